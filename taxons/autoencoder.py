@@ -1,0 +1,215 @@
+"""The paper's convolutional autoencoder: outcome descriptors, surprise and online training.
+
+Architecture (Section IV): the encoder has 4 convolutions with [32, 128, 128, 64] channels
+(kernel 4, stride 2, padding 1) taking the 64x64x3 frame to 64x4x4 = 1024 features, then fully
+connected layers of [1024, 256, 10] units; the decoder has fully connected layers of [256, 512]
+units, the 512 read as 32x4x4, then 4 transposed convolutions with [64, 32, 32, 3] channels.
+Every layer is followed by SELU except the last, followed by ReLU. Frames enter as floats in
+[0, 1].
+
+Surprise is the reconstruction error of a frame, taken as the mean squared error over its
+pixels and channels: the paper's squared norm divided by a constant, so it ranks frames the
+same way.
+
+Training (:meth:`Autoencoder.train`) shuffles the buffer with the numpy generator it is given
+and visits every frame exactly once per epoch in minibatches; the paper's code lost rows here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+__all__ = ["Autoencoder", "AutoencoderNet", "TrainingReport", "resolve_precision"]
+
+
+class AutoencoderNet(nn.Module):
+    """The network alone: ``encode`` (B, 3, 64, 64) -> (B, latent) and ``decode`` back."""
+
+    def __init__(self, *, latent_dim: int = 10):
+        super().__init__()
+        act = nn.SELU
+        self.encoder = nn.Sequential(
+            nn.Conv2d(3, 32, 4, 2, 1),
+            act(),
+            nn.Conv2d(32, 128, 4, 2, 1),
+            act(),
+            nn.Conv2d(128, 128, 4, 2, 1),
+            act(),
+            nn.Conv2d(128, 64, 4, 2, 1),
+            act(),
+            nn.Flatten(),
+            nn.Linear(1024, 1024),
+            act(),
+            nn.Linear(1024, 256),
+            act(),
+            nn.Linear(256, latent_dim),
+            act(),
+        )
+        self.decoder = nn.Sequential(
+            nn.Linear(latent_dim, 256),
+            act(),
+            nn.Linear(256, 512),
+            act(),
+            nn.Unflatten(1, (32, 4, 4)),
+            nn.ConvTranspose2d(32, 64, 4, 2, 1),
+            act(),
+            nn.ConvTranspose2d(64, 32, 4, 2, 1),
+            act(),
+            nn.ConvTranspose2d(32, 32, 4, 2, 1),
+            act(),
+            nn.ConvTranspose2d(32, 3, 4, 2, 1),
+            nn.ReLU(),
+        )
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        return self.encoder(x)
+
+    def decode(self, z: torch.Tensor) -> torch.Tensor:
+        return self.decoder(z)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.decoder(self.encoder(x))
+
+
+@dataclass(frozen=True)
+class TrainingReport:
+    """What one training produced: mean loss of each epoch and the batch order used."""
+
+    epoch_losses: list[float]
+    orders: list[np.ndarray]
+
+
+def _cpu_has_bf16() -> bool:
+    capability = torch.backends.cpu.get_cpu_capability()
+    return "AVX512" in capability and torch.ops.mkldnn._is_mkldnn_bf16_supported()
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """Turns the job's ``precision`` ("auto", "fp32" or "bf16") into "fp32" or "bf16".
+
+    "auto" picks bf16 autocast where the hardware runs it natively (CUDA with bf16, or a CPU
+    with AVX-512 BF16 / AMX) and fp32 elsewhere; "bf16" on hardware without it falls back to
+    fp32 as well, since emulated bf16 is slower than fp32.
+    """
+    if precision == "fp32":
+        return "fp32"
+    if device.type == "cuda":
+        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
+    return "bf16" if _cpu_has_bf16() else "fp32"
+
+
+class Autoencoder:
+    """The network with its optimiser, precision and device, as the search uses it.
+
+    Args:
+        seed: seeds the weight initialisation (torch's generator is forked, so the global
+            torch state is left as it was).
+        latent_dim: size of the outcome descriptor.
+        learning_rate: Adam's learning rate.
+        batch_size: minibatch size for training and inference.
+        precision: "fp32", "bf16" or "auto" (see :func:`resolve_precision`).
+        device: "auto" (CUDA when present, else CPU), or a torch device string.
+    """
+
+    def __init__(
+        self,
+        *,
+        seed: int,
+        latent_dim: int = 10,
+        learning_rate: float = 1e-3,
+        batch_size: int = 128,
+        precision: str = "fp32",
+        device: str = "auto",
+    ):
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        self.device = torch.device(device)
+        self.precision = resolve_precision(precision, self.device)
+        self.batch_size = batch_size
+        self.latent_dim = latent_dim
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.net = AutoencoderNet(latent_dim=latent_dim)
+        self.net.to(self.device, memory_format=torch.channels_last)
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=learning_rate)
+        self.trainings = 0
+
+    def _autocast(self):
+        return torch.autocast(
+            device_type=self.device.type,
+            dtype=torch.bfloat16,
+            enabled=self.precision == "bf16",
+        )
+
+    def _to_input(self, frames: np.ndarray) -> torch.Tensor:
+        x = torch.from_numpy(np.ascontiguousarray(frames)).to(self.device)
+        x = x.permute(0, 3, 1, 2).float().div_(255.0)
+        return x.contiguous(memory_format=torch.channels_last)
+
+    @torch.no_grad()
+    def describe(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Outcome descriptors (B, latent) and surprise (B,) of uint8 frames (B, 64, 64, 3)."""
+        self.net.eval()
+        latents, errors = [], []
+        for start in range(0, len(frames), self.batch_size):
+            x = self._to_input(frames[start : start + self.batch_size])
+            with self._autocast():
+                z = self.net.encode(x)
+                y = self.net.decode(z)
+            latents.append(z.float().cpu())
+            errors.append((y.float() - x).pow(2).mean(dim=(1, 2, 3)).cpu())
+        if not latents:
+            return np.zeros((0, self.latent_dim), np.float32), np.zeros(0, np.float32)
+        return torch.cat(latents).numpy(), torch.cat(errors).numpy()
+
+    def encode(self, frames: np.ndarray) -> np.ndarray:
+        """Outcome descriptors (B, latent) of uint8 frames (B, 64, 64, 3)."""
+        return self.describe(frames)[0]
+
+    def train(self, frames: np.ndarray, *, epochs: int, rng: np.random.Generator) -> TrainingReport:
+        """Trains on ``frames`` for ``epochs`` epochs; every frame is used once per epoch.
+
+        Args:
+            frames: uint8 (N, 64, 64, 3), the training buffer.
+            epochs: passes over the buffer.
+            rng: draws each epoch's order (a permutation of range(N)).
+
+        Returns:
+            The mean loss of each epoch and each epoch's order.
+        """
+        self.net.train()
+        losses, orders = [], []
+        for _ in range(epochs):
+            order = rng.permutation(len(frames))
+            total, count = 0.0, 0
+            for start in range(0, len(order), self.batch_size):
+                batch = order[start : start + self.batch_size]
+                x = self._to_input(frames[batch])
+                with self._autocast():
+                    y = self.net(x)
+                loss = (y.float() - x).pow(2).mean()
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                self.optimizer.step()
+                total += float(loss.detach()) * len(batch)
+                count += len(batch)
+            losses.append(total / max(count, 1))
+            orders.append(order)
+        self.trainings += 1
+        return TrainingReport(epoch_losses=losses, orders=orders)
+
+    def state_dict(self) -> dict:
+        return {
+            "net": self.net.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "trainings": self.trainings,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.net.load_state_dict(state["net"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.trainings = int(state["trainings"])

@@ -1,0 +1,36 @@
+"""Coverage of the ground-truth outcome space: the paper's evaluation metric.
+
+The bounds are divided into a grid x grid lattice of equal cells; coverage is the percentage of
+cells holding at least one archived outcome. Positions on or beyond a bound fall into the edge
+cell, so a robot pressed against the outer wall still counts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["coverage", "coverage_grid"]
+
+
+def coverage_grid(positions: np.ndarray, bounds: np.ndarray, grid: int = 50) -> np.ndarray:
+    """Counts of outcomes per cell, int64 (grid, grid), indexed [x cell, y cell].
+
+    Args:
+        positions: (N, 2) ground-truth (x, y) outcomes.
+        bounds: ((x_min, x_max), (y_min, y_max)).
+        grid: cells along each axis.
+    """
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    bounds = np.asarray(bounds, dtype=np.float64)
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    cells = np.floor((positions - lo) / (hi - lo) * grid).astype(np.int64)
+    cells = np.clip(cells, 0, grid - 1)
+    counts = np.zeros((grid, grid), dtype=np.int64)
+    np.add.at(counts, (cells[:, 0], cells[:, 1]), 1)
+    return counts
+
+
+def coverage(positions: np.ndarray, bounds: np.ndarray, grid: int = 50) -> float:
+    """Percentage (0 to 100) of the grid's cells that hold at least one of ``positions``."""
+    counts = coverage_grid(positions, bounds, grid)
+    return 100.0 * np.count_nonzero(counts) / counts.size

@@ -1,0 +1,133 @@
+"""The environment interface: what the search needs from a simulator, and how one is found.
+
+An environment turns a batch of policy parameter vectors into the final observation of each
+episode (a 64x64 RGB frame) and the ground-truth outcome (a 2-D position) that only the coverage
+metric ever sees. The search never imports a simulator: a job names an environment, each worker
+process builds it once with :func:`make_environment`, and the main process asks it only for its
+static facts (:class:`EnvironmentSpec`).
+
+Writing a new environment takes a class with the attributes and methods of :class:`Environment`,
+registered under a name (``register("my-env", "my_package.module:MyEnv")``) or named directly in
+the job file as ``"my_package.module:MyEnv"``. Environments are built inside the workers from that
+name and the job's options, never pickled, so they may hold simulator handles.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+__all__ = [
+    "FRAME_SHAPE",
+    "Environment",
+    "EnvironmentSpec",
+    "Outcome",
+    "UnknownEnvironmentError",
+    "make_environment",
+    "register",
+    "registered_environments",
+]
+
+#: Shape of every final observation: the paper's autoencoder takes 64x64 RGB images.
+FRAME_SHAPE = (64, 64, 3)
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What a batch of episodes produced.
+
+    Attributes:
+        frames: uint8 array (B, 64, 64, 3), the final observation of each episode.
+        positions: float32 array (B, 2), the ground-truth final (x, y) of each episode. It is
+            used for coverage only; no search method other than ``ns`` may look at it.
+    """
+
+    frames: np.ndarray
+    positions: np.ndarray
+
+
+@dataclass(frozen=True)
+class EnvironmentSpec:
+    """The static facts about an environment that the main process needs.
+
+    Attributes:
+        name: the registered name.
+        param_count: length P of a policy parameter vector.
+        bounds: float64 array ((x_min, x_max), (y_min, y_max)) of the ground-truth outcome
+            space; coverage is measured on a grid over it.
+        param_limit: parameters are kept in [-param_limit, param_limit] by the mutation.
+    """
+
+    name: str
+    param_count: int
+    bounds: np.ndarray
+    param_limit: float
+
+
+@runtime_checkable
+class Environment(Protocol):
+    """A simulator the search can drive. Built once per worker process.
+
+    Implementations must be deterministic: the same parameter vector always gives the same
+    frame and position, whatever else is in the batch, so that results do not depend on how the
+    population is split between workers.
+    """
+
+    spec: EnvironmentSpec
+
+    def initial_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """Draws ``n`` random policies, float32 (n, P), from the environment's prior."""
+        ...
+
+    def evaluate(self, params: np.ndarray) -> Outcome:
+        """Runs one episode per row of ``params`` (float32 (B, P)) and returns the outcomes."""
+        ...
+
+
+_REGISTRY: dict[str, str] = {
+    "maze": "taxons.maze:HardMaze",
+}
+
+
+class UnknownEnvironmentError(ValueError):
+    """Raised when a job names an environment that is neither registered nor importable."""
+
+
+def register(name: str, target: str) -> None:
+    """Registers ``target`` (``"package.module:Class"``) under ``name``."""
+    _REGISTRY[name] = target
+
+
+def registered_environments() -> list[str]:
+    """The names that :func:`make_environment` accepts without a ``module:Class`` path."""
+    return sorted(_REGISTRY)
+
+
+def _resolve(name: str) -> Any:
+    target = _REGISTRY.get(name, name)
+    if ":" not in target:
+        raise UnknownEnvironmentError(
+            f"unknown environment {name!r}: known are {', '.join(registered_environments())} "
+            "(or give 'package.module:Class')"
+        )
+    module_name, _, attr = target.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+        return getattr(module, attr)
+    except (ImportError, AttributeError) as exc:
+        raise UnknownEnvironmentError(f"environment {name!r} cannot be loaded: {exc}") from exc
+
+
+def make_environment(name: str, options: dict[str, Any] | None = None) -> Environment:
+    """Builds the environment ``name`` with the job's ``options``.
+
+    Raises:
+        UnknownEnvironmentError: ``name`` is not registered and not an importable
+            ``module:Class``.
+        ValueError: an option is unknown or out of range (the environment's own message).
+    """
+    cls = _resolve(name)
+    return cls(**(options or {}))

@@ -1,0 +1,251 @@
+"""The TAXONS search loop (Algorithm 1 of Paolo et al., 2020), from plain parts.
+
+One generation, read top to bottom in :meth:`Search.step`:
+
+1. **mutate** every policy of the population (each parameter, with probability ``p_d``, gets
+   N(0, sigma) noise; parameters stay within the environment's limit);
+2. **evaluate** them in the environment (the evaluator pool) into final frames and positions;
+3. **describe** each frame with the autoencoder: the outcome descriptor is its encoder code,
+   its surprise the reconstruction error; the frames go to the training buffer;
+4. **score**: novelty is the mean distance to the k nearest descriptors among the archive and
+   the current population (itself excluded); a fair coin picks novelty or surprise as this
+   generation's metric;
+5. **select**: the Q best by that metric enter the archive (the repertoire) and replace the Q
+   worst in the population;
+6. every I generations the autoencoder trains J epochs on the buffer, the buffer is emptied and
+   every archived frame is re-encoded, so archived descriptors always match the autoencoder.
+
+Before the first training the autoencoder is random and its reconstruction error says nothing
+about how often an outcome was seen, so selection uses novelty only (as the paper's code did);
+the coin is still drawn so that the random streams do not depend on the training schedule.
+
+Random state is explicit: a :class:`numpy.random.SeedSequence` from the job's seed spawns one
+generator per purpose (initial population, mutation, metric choice, training order, network
+initialisation). Nothing random happens in the workers, so results do not depend on how many
+there are.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from taxons.autoencoder import Autoencoder
+from taxons.coverage import coverage
+from taxons.environment import EnvironmentSpec, Outcome
+from taxons.job import Job
+from taxons.store import METRIC_NAMES, GenerationRecord, Store
+
+__all__ = [
+    "NOVELTY",
+    "SURPRISE",
+    "Search",
+    "mutate",
+    "novelty",
+    "select",
+]
+
+NOVELTY, SURPRISE = METRIC_NAMES.index("novelty"), METRIC_NAMES.index("surprise")
+
+Evaluator = Callable[[np.ndarray], Outcome]
+
+
+def mutate(
+    params: np.ndarray, rng: np.random.Generator, *, rate: float, sigma: float, limit: float
+) -> np.ndarray:
+    """A mutated copy of ``params``: each entry, with probability ``rate``, gets N(0, sigma)
+    noise; the result is clipped to [-limit, limit]."""
+    mask = rng.random(params.shape) < rate
+    noise = rng.normal(0.0, sigma, size=params.shape)
+    out = params.astype(np.float64) + np.where(mask, noise, 0.0)
+    return np.clip(out, -limit, limit).astype(np.float32)
+
+
+def novelty(descriptors: np.ndarray, reference: np.ndarray, k: int) -> np.ndarray:
+    """Novelty of each row of ``descriptors``: mean Euclidean distance to its ``k`` nearest rows
+    of ``reference``, itself excluded.
+
+    Every descriptor must also be a row of ``reference`` (the paper's reference set is the
+    archive plus the current population). Its own row is at distance 0, so the k + 1 nearest
+    are taken and the nearest dropped; when another row is identical, dropping either gives the
+    same distances. With fewer than k other rows, the mean is over all of them.
+    """
+    descriptors = np.asarray(descriptors, dtype=np.float64)
+    reference = np.asarray(reference, dtype=np.float64)
+    neighbours = min(k + 1, len(reference))
+    if neighbours < 2:
+        return np.zeros(len(descriptors))
+    distances, _ = cKDTree(reference).query(descriptors, k=neighbours)
+    return distances[:, 1:].mean(axis=1)
+
+
+def select(scores: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the ``q`` best (highest) and ``q`` worst scores; ties go to the lower index."""
+    order = np.argsort(-np.asarray(scores), kind="stable")
+    return order[:q], order[len(order) - q :]
+
+
+@dataclass
+class Archive:
+    """The repertoire in memory (the store holds the same rows on disk)."""
+
+    params: list[np.ndarray] = field(default_factory=list)
+    frames: list[np.ndarray] = field(default_factory=list)
+    positions: list[np.ndarray] = field(default_factory=list)
+    latents: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return sum(len(p) for p in self.params)
+
+    def all_frames(self) -> np.ndarray:
+        return np.concatenate(self.frames) if self.frames else np.zeros((0, 64, 64, 3), np.uint8)
+
+    def all_positions(self) -> np.ndarray:
+        return np.concatenate(self.positions) if self.positions else np.zeros((0, 2), np.float32)
+
+
+@dataclass(frozen=True)
+class GenerationReport:
+    """What :meth:`Search.step` returns, for progress display."""
+
+    generation: int
+    metric: int
+    archive_size: int
+    evaluations: int
+    coverage: float
+    ae_loss: float
+    seconds: float
+
+
+class Search:
+    """One TAXONS run: the population, the archive, the autoencoder and the random streams.
+
+    Args:
+        job: the validated job.
+        spec: the environment's static facts.
+        evaluate: maps a (M, P) float32 population to its :class:`Outcome` (usually
+            :meth:`taxons.pool.EvaluatorPool.evaluate`).
+        store: where each generation is written.
+        initial_params: a callable drawing the initial population from a generator (the
+            environment's ``initial_params``).
+    """
+
+    def __init__(
+        self,
+        *,
+        job: Job,
+        spec: EnvironmentSpec,
+        evaluate: Evaluator,
+        store: Store,
+        initial_params: Callable[[np.random.Generator, int], np.ndarray],
+    ):
+        self.job = job
+        self.spec = spec
+        self.evaluate = evaluate
+        self.store = store
+        seeds = np.random.SeedSequence(job.seed).spawn(5)
+        init_rng, self.mutation_rng, self.metric_rng, self.training_rng, torch_seed = seeds
+        self.mutation_rng = np.random.default_rng(self.mutation_rng)
+        self.metric_rng = np.random.default_rng(self.metric_rng)
+        self.training_rng = np.random.default_rng(self.training_rng)
+        a = job.autoencoder
+        self.autoencoder = Autoencoder(
+            seed=int(torch_seed.generate_state(1)[0]),
+            latent_dim=a.latent_dim,
+            learning_rate=a.learning_rate,
+            batch_size=a.batch_size,
+            precision=a.precision,
+            device=a.device,
+        )
+        self.population = initial_params(np.random.default_rng(init_rng), job.search.population)
+        self.archive = Archive(latents=np.zeros((0, a.latent_dim), np.float32))
+        self.buffer: list[np.ndarray] = []
+        self.generation = 0
+        self.evaluations = 0
+        self.started = time.perf_counter()
+
+    def step(self) -> GenerationReport:
+        """Runs one generation and writes it to the store."""
+        s, a = self.job.search, self.job.autoencoder
+        t0 = time.perf_counter()
+        self.population = mutate(
+            self.population, self.mutation_rng,
+            rate=s.mutation_rate, sigma=s.mutation_sigma, limit=self.spec.param_limit,
+        )
+        outcome = self.evaluate(self.population)
+        self.evaluations += len(self.population)
+        t1 = time.perf_counter()
+
+        latents, surprise = self.autoencoder.describe(outcome.frames)
+        self.buffer.append(outcome.frames)
+        t2 = time.perf_counter()
+
+        reference = np.concatenate([self.archive.latents, latents])
+        novelty_scores = novelty(latents, reference, s.novelty_k)
+        coin = self.metric_rng.random() < 0.5
+        metric = SURPRISE if coin and self.autoencoder.trainings > 0 else NOVELTY
+        scores = surprise if metric == SURPRISE else novelty_scores
+        best, worst = select(scores, s.archive_per_generation)
+        self.archive.params.append(self.population[best].copy())
+        self.archive.frames.append(outcome.frames[best])
+        self.archive.positions.append(outcome.positions[best])
+        self.archive.latents = np.concatenate([self.archive.latents, latents[best]])
+        self.population[worst] = self.population[best]
+        t3 = time.perf_counter()
+
+        loss = float("nan")
+        retrained = (self.generation + 1) % a.train_interval == 0
+        if retrained:
+            report = self.autoencoder.train(
+                np.concatenate(self.buffer), epochs=a.epochs, rng=self.training_rng
+            )
+            loss = report.epoch_losses[-1]
+            self.buffer.clear()
+            self.archive.latents = self.autoencoder.encode(self.archive.all_frames())
+        t4 = time.perf_counter()
+
+        q = len(best)
+        cov = coverage(self.archive.all_positions(), self.spec.bounds, self.job.coverage.grid)
+        record = GenerationRecord(
+            params=self.archive.params[-1],
+            frames=self.archive.frames[-1],
+            latents=self.archive.latents[-q:],
+            positions=self.archive.positions[-1],
+            score=scores[best].astype(np.float32),
+            metric=metric,
+            relabelled=self.archive.latents[:-q] if retrained else None,
+            history={
+                "generation": self.generation,
+                "coverage": cov,
+                "archive_size": len(self.archive),
+                "metric": metric,
+                "evaluations": self.evaluations,
+                "ae_loss": loss,
+                "wall_time": t4 - self.started,
+                "time_evaluate": t1 - t0,
+                "time_autoencoder": (t2 - t1) + (t4 - t3),
+                "time_novelty": t3 - t2,
+            },
+        )
+        self.store.append(record)
+        self.generation += 1
+        return GenerationReport(
+            generation=self.generation - 1,
+            metric=metric,
+            archive_size=len(self.archive),
+            evaluations=self.evaluations,
+            coverage=cov,
+            ae_loss=loss,
+            seconds=time.perf_counter() - t0,
+        )
+
+    def run(self, generations: int, on_generation: Callable[[GenerationReport], None] | None = None) -> None:
+        """Runs generations until ``generations`` are done in total."""
+        while self.generation < generations:
+            report = self.step()
+            if on_generation is not None:
+                on_generation(report)
