@@ -161,8 +161,9 @@ def _sigmoid(v):
 
 
 @numba.njit(cache=True)
-def simulate(params, boxes, steps, trajectory):
-    """Runs one episode per row of ``params`` (float (B, 42)); returns final (x, y, heading).
+def simulate(params, starts, boxes, steps, trajectory):
+    """Runs one episode per row of ``params`` (float (B, 42)) from the poses ``starts``
+    ((B, 3): x, y, heading); returns the final (x, y, heading) (B, 3).
 
     ``trajectory`` is a (B, T, 2) float64 array that receives the positions of every step when
     T == ``steps``; pass a (B, 0, 2) array to skip recording.
@@ -180,7 +181,7 @@ def simulate(params, boxes, steps, trajectory):
         k = N_HIDDEN * N_INPUTS + N_HIDDEN
         w2 = p[k : k + N_OUTPUTS * N_HIDDEN].reshape(N_OUTPUTS, N_HIDDEN)
         b2 = p[k + N_OUTPUTS * N_HIDDEN :]
-        x, y, heading = START[0], START[1], START[2]
+        x, y, heading = starts[r, 0], starts[r, 1], starts[r, 2]
         bump_plus, bump_minus = 0.0, 0.0
         for s in range(steps):
             for i in range(3):
@@ -299,13 +300,21 @@ class HardMaze:
         draws = rng.normal(0.0, self.init_std, size=(n, PARAM_COUNT))
         return np.clip(draws, -limit, limit).astype(np.float32)
 
-    def rollout(self, params: np.ndarray, record: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """Final (x, y, heading) (B, 3) and, with ``record``, every step's (x, y) (B, T, 2)."""
+    def rollout(
+        self, params: np.ndarray, *, record: bool = False, starts: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Final (x, y, heading) (B, 3) and, with ``record``, every step's (x, y) (B, T, 2).
+
+        ``starts`` ((B, 3) x, y, heading) replaces the maze's start pose, for tests and tools.
+        """
         params = np.ascontiguousarray(params, dtype=np.float32)
         if params.ndim != 2 or params.shape[1] != PARAM_COUNT:
             raise ValueError(f"maze policies have {PARAM_COUNT} parameters, got {params.shape}")
+        if starts is None:
+            starts = np.tile(np.array(START), (len(params), 1))
+        starts = np.ascontiguousarray(starts, dtype=np.float64)
         trajectory = np.zeros((params.shape[0], self.steps if record else 0, 2))
-        final = simulate(params, BOXES, self.steps, trajectory)
+        final = simulate(params, starts, BOXES, self.steps, trajectory)
         return final, trajectory
 
     def render(self, positions: np.ndarray) -> np.ndarray:

@@ -141,6 +141,9 @@ class Store:
         for name, dtype in HISTORY_FIELDS.items():
             hist.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(1024,))
         file.flush()
+        # single-writer/multiple-reader mode: `taxons status` and user scripts may read the
+        # store while the run writes it (no new datasets or attributes after this point)
+        file.swmr_mode = True
         return cls(path, file)
 
     @classmethod
@@ -160,7 +163,10 @@ class Store:
         if not archive.exists():
             raise StoreError(f"{path}: not a store (no {ARCHIVE_FILE} in it)")
         try:
-            file = h5py.File(archive, mode)
+            if mode == "r":
+                file = h5py.File(archive, "r", libver="latest", swmr=True)
+            else:
+                file = h5py.File(archive, mode, libver="latest")
         except OSError as exc:
             raise StoreError(f"{archive}: cannot be opened as HDF5 (truncated or corrupted?): {exc}") from None
         version = file.attrs.get("format_version")
@@ -240,7 +246,8 @@ class Store:
         return {
             "generation": g,
             "evaluations": int(hist["evaluations"][g - 1]) if g else 0,
-            "archive_size": self.archive_size,
+            # from the history row, so a reader racing the writer sees one generation's figures
+            "archive_size": int(hist["archive_size"][g - 1]) if g else 0,
             "coverage": float(hist["coverage"][g - 1]) if g else 0.0,
         }
 

@@ -1,0 +1,86 @@
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from taxons.autoencoder import Autoencoder, AutoencoderNet, resolve_precision
+
+
+def test_architecture_follows_the_paper():
+    net = AutoencoderNet(latent_dim=10)
+    convs = [m for m in net.encoder if isinstance(m, nn.Conv2d)]
+    assert [c.out_channels for c in convs] == [32, 128, 128, 64]
+    assert all(c.kernel_size == (4, 4) and c.stride == (2, 2) and c.padding == (1, 1) for c in convs)
+    assert [m.out_features for m in net.encoder if isinstance(m, nn.Linear)] == [1024, 256, 10]
+    assert [m.out_features for m in net.decoder if isinstance(m, nn.Linear)] == [256, 512]
+    deconvs = [m for m in net.decoder if isinstance(m, nn.ConvTranspose2d)]
+    assert [c.out_channels for c in deconvs] == [64, 32, 32, 3]
+    acts = [m for m in [*net.encoder, *net.decoder] if isinstance(m, (nn.SELU, nn.ReLU))]
+    assert all(isinstance(a, nn.SELU) for a in acts[:-1]) and isinstance(acts[-1], nn.ReLU)
+    x = torch.zeros(2, 3, 64, 64)
+    assert net.encode(x).shape == (2, 10) and net(x).shape == (2, 3, 64, 64)
+
+
+def indexed_frames(n: int) -> np.ndarray:
+    """Frames that carry their own index in their first pixel."""
+    frames = np.zeros((n, 64, 64, 3), np.uint8)
+    frames[:, 0, 0, 0] = np.arange(n) % 256
+    frames[:, 0, 0, 1] = np.arange(n) // 256
+    return frames
+
+
+@pytest.mark.parametrize("n,batch", [(300, 128), (64, 64), (7, 128)])
+def test_every_buffered_frame_is_used_exactly_once_per_epoch(n, batch, monkeypatch):
+    ae = Autoencoder(seed=0, batch_size=batch)
+    used: list[np.ndarray] = []
+    original = ae._to_input
+
+    def spy(frames):
+        used.append(frames[:, 0, 0, 0].astype(int) + 256 * frames[:, 0, 0, 1].astype(int))
+        return original(frames)
+
+    monkeypatch.setattr(ae, "_to_input", spy)
+    epochs = 3
+    report = ae.train(indexed_frames(n), epochs=epochs, rng=np.random.default_rng(0))
+    batches_per_epoch = -(-n // batch)
+    assert len(used) == epochs * batches_per_epoch
+    for e in range(epochs):
+        seen = np.concatenate(used[e * batches_per_epoch : (e + 1) * batches_per_epoch])
+        assert sorted(seen.tolist()) == list(range(n))
+    # the order is shuffled and differs between epochs
+    if n > 10:
+        assert not np.array_equal(report.orders[0], np.arange(n))
+        assert not np.array_equal(report.orders[0], report.orders[1])
+
+
+def test_training_reduces_the_reconstruction_error():
+    rng = np.random.default_rng(0)
+    frames = np.full((64, 64, 64, 3), 255, np.uint8)
+    for i, frame in enumerate(frames):  # a dark square at a varying place
+        r, c = divmod(i, 8)
+        frame[8 * r : 8 * r + 8, 8 * c : 8 * c + 8] = 0
+    ae = Autoencoder(seed=0, batch_size=32)
+    before = ae.describe(frames)[1].mean()
+    report = ae.train(frames, epochs=8, rng=rng)
+    after = ae.describe(frames)[1].mean()
+    assert after < 0.5 * before
+    assert report.epoch_losses[-1] < report.epoch_losses[0]
+
+
+def test_same_seed_same_network_and_global_torch_state_untouched():
+    torch.manual_seed(123)
+    expected = torch.rand(1)
+    torch.manual_seed(123)
+    a, b = Autoencoder(seed=5), Autoencoder(seed=5)
+    assert torch.rand(1) == expected
+    for pa, pb in zip(a.net.parameters(), b.net.parameters()):
+        assert torch.equal(pa, pb)
+    c = Autoencoder(seed=6)
+    assert not torch.equal(next(a.net.parameters()), next(c.net.parameters()))
+
+
+def test_precision_resolution():
+    cpu = torch.device("cpu")
+    assert resolve_precision("fp32", cpu) == "fp32"
+    assert resolve_precision("auto", cpu) in ("fp32", "bf16")
+    assert resolve_precision("bf16", cpu) == resolve_precision("auto", cpu)

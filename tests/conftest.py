@@ -1,0 +1,34 @@
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SMOKE_JOB = ROOT / "jobs" / "maze-smoke.toml"
+
+
+def read_pbm(path: Path) -> np.ndarray:
+    """A binary (P4) PBM as a bool array, True where the image is black."""
+    data = path.read_bytes()
+    tokens: list[bytes] = []
+    pos = 0
+    while len(tokens) < 3:
+        end = data.index(b"\n", pos)
+        line = data[pos:end]
+        pos = end + 1
+        if not line.startswith(b"#"):
+            tokens += line.split()
+    assert tokens[0] == b"P4", "not a binary PBM"
+    width, height = int(tokens[1]), int(tokens[2])
+    bits = np.unpackbits(np.frombuffer(data[pos:], np.uint8)).reshape(height, -1)
+    return bits[:, :width].astype(bool)
+
+
+@pytest.fixture(scope="session")
+def maze_bitmap() -> np.ndarray:
+    """The reference hard maze (200x200, True = wall) from the shared data folder."""
+    path = Path(os.environ.get("TAXONS_MAZE_PBM", ROOT.parent / "shared" / "data" / "maze_hard.pbm"))
+    if not path.exists():
+        pytest.skip(f"reference maze bitmap not found at {path} (set TAXONS_MAZE_PBM)")
+    return read_pbm(path)

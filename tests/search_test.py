@@ -1,0 +1,160 @@
+import numpy as np
+import pytest
+
+from taxons.autoencoder import Autoencoder
+from taxons.job import parse_job
+from taxons.maze import HardMaze
+from taxons.search import NOVELTY, SURPRISE, Search, mutate, novelty, select
+from taxons.store import Store
+
+
+def brute_force_novelty(descriptors, reference, k):
+    out = []
+    for d in descriptors:
+        dist = np.sort(np.linalg.norm(reference - d, axis=1))
+        # drop exactly one zero: the descriptor itself
+        assert dist[0] == 0.0
+        out.append(dist[1 : k + 1].mean())
+    return np.array(out)
+
+
+@pytest.mark.parametrize("n_archive", [0, 3, 50, 400])
+def test_novelty_matches_brute_force(n_archive):
+    rng = np.random.default_rng(n_archive)
+    archive = rng.normal(size=(n_archive, 10))
+    population = rng.normal(size=(30, 10))
+    population[5] = population[4]  # identical outcomes: each still sees the other at 0
+    population[7] = archive[0] if n_archive else population[7]
+    reference = np.concatenate([archive, population])
+    ours = novelty(population, reference, 15)
+    np.testing.assert_allclose(ours, brute_force_novelty(population, reference, 15), rtol=1e-12)
+
+
+def test_novelty_excludes_only_itself():
+    reference = np.array([[0.0], [1.0], [3.0]])
+    np.testing.assert_allclose(novelty(reference, reference, 1), [1.0, 1.0, 2.0])
+    np.testing.assert_allclose(novelty(reference[:1], reference, 15), [2.0])  # all others
+    assert novelty(reference[:1], reference[:1], 15).tolist() == [0.0]
+
+
+def test_mutation_statistics():
+    rng = np.random.default_rng(0)
+    params = np.zeros((2000, 50), np.float32)
+    out = mutate(params, rng, rate=0.2, sigma=0.05, limit=5.0)
+    changed = out != 0
+    assert out.dtype == np.float32 and out.shape == params.shape
+    assert changed.mean() == pytest.approx(0.2, abs=0.005)
+    assert out[changed].std() == pytest.approx(0.05, rel=0.02)
+    assert abs(out[changed].mean()) < 0.002
+    assert not np.shares_memory(out, params) and (params == 0).all()
+
+
+def test_mutation_clips_to_the_limit():
+    params = np.full((100, 10), 4.99, np.float32)
+    out = mutate(params, np.random.default_rng(1), rate=1.0, sigma=1.0, limit=5.0)
+    assert out.max() <= 5.0 and out.min() >= -5.0 and (out == 5.0).any()
+
+
+def test_mutation_is_reproducible():
+    params = np.random.default_rng(0).normal(size=(10, 5)).astype(np.float32)
+    a = mutate(params, np.random.default_rng(7), rate=0.2, sigma=0.05, limit=5.0)
+    b = mutate(params, np.random.default_rng(7), rate=0.2, sigma=0.05, limit=5.0)
+    assert np.array_equal(a, b)
+
+
+def test_select_best_and_worst():
+    scores = np.array([0.5, 3.0, 1.0, 3.0, -1.0, 2.0])
+    best, worst = select(scores, 2)
+    assert best.tolist() == [1, 3]  # tie broken by index
+    assert sorted(worst.tolist()) == [0, 4]
+    assert not set(best) & set(worst)
+
+
+SMALL_JOB = """
+name = "unit"
+seed = 3
+generations = 6
+[search]
+population = 12
+archive_per_generation = 3
+[autoencoder]
+train_interval = 2
+epochs = 1
+batch_size = 8
+[environment]
+name = "maze"
+steps = 50
+"""
+
+
+@pytest.fixture
+def small_search(tmp_path):
+    job = parse_job(SMALL_JOB)
+    env = HardMaze(**job.environment.options)
+    store = Store.create(tmp_path / "run", job=job, spec=env.spec)
+    search = Search(job=job, spec=env.spec, evaluate=env.evaluate, store=store,
+                    initial_params=env.initial_params)
+    yield search
+    store.close()
+
+
+def test_generation_archives_q_best_and_replaces_q_worst(small_search, monkeypatch):
+    search = small_search
+    seen = {}
+    original = search.evaluate
+
+    def spy(params):
+        seen["params"] = params.copy()
+        return original(params)
+
+    monkeypatch.setattr(search, "evaluate", spy)
+    search.step()
+    evaluated = seen["params"]
+    outcome = original(evaluated)
+    latents, _ = search.autoencoder.describe(outcome.frames)
+    scores = novelty(latents, latents, 15)  # empty archive: reference is the population
+    best, worst = select(scores, 3)
+    assert np.array_equal(search.archive.params[0], evaluated[best])
+    assert np.array_equal(search.population[worst], evaluated[best])
+    keep = np.setdiff1d(np.arange(12), worst)
+    assert np.array_equal(search.population[keep], evaluated[keep])
+    assert search.store.file["history/metric"][0] == NOVELTY
+
+
+def test_latents_always_match_the_current_autoencoder(small_search):
+    search = small_search
+    for _ in range(6):
+        search.step()
+        codes = search.autoencoder.encode(search.archive.all_frames())
+        np.testing.assert_allclose(search.archive.latents, codes, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(search.store.file["archive/latents"][()], codes, rtol=1e-6, atol=1e-6)
+    assert search.autoencoder.trainings == 3
+    history = search.store.history()
+    assert np.isnan(history["ae_loss"]).tolist() == [True, False] * 3
+
+
+def test_surprise_is_reconstruction_error():
+    ae = Autoencoder(seed=0)
+    frames = np.random.default_rng(0).integers(0, 256, (5, 64, 64, 3), dtype=np.uint8)
+    latents, surprise = ae.describe(frames)
+    import torch
+
+    x = torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255
+    with torch.no_grad():
+        y = ae.net(x)
+        z = ae.net.encode(x)
+    np.testing.assert_allclose(surprise, ((y - x) ** 2).mean(dim=(1, 2, 3)).numpy(), rtol=1e-5)
+    np.testing.assert_allclose(latents, z.numpy(), rtol=1e-5, atol=1e-6)
+
+
+def test_surprise_is_only_used_after_the_first_training(tmp_path):
+    job = parse_job(SMALL_JOB.replace("train_interval = 2", "train_interval = 3"))
+    env = HardMaze(**job.environment.options)
+    with Store.create(tmp_path / "run", job=job, spec=env.spec) as store:
+        search = Search(job=job, spec=env.spec, evaluate=env.evaluate, store=store,
+                        initial_params=env.initial_params)
+        search.run(24)
+        metric = store.history()["metric"]
+    assert (metric[:3] == NOVELTY).all()
+    later = metric[3:]
+    assert (later == SURPRISE).sum() >= 5 and (later == NOVELTY).sum() >= 5
