@@ -7,6 +7,7 @@ environment options included, has been validated.
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import sys
@@ -17,7 +18,12 @@ import click
 from tqdm import tqdm
 
 from taxons import __version__
-from taxons.environment import EnvironmentSpec, UnknownEnvironmentError, make_environment
+from taxons.environment import (
+    EnvironmentSpec,
+    UnknownEnvironmentError,
+    make_environment,
+    resolve_environment,
+)
 from taxons.job import Job, JobError, load_job
 from taxons.pool import EvaluatorPool
 from taxons.search import METRIC_NAMES, GenerationReport, Search
@@ -41,12 +47,23 @@ def check_environment(job: Job, source: str):
     """
     env = job.environment
     try:
-        return make_environment(env.name, env.options)
+        cls = resolve_environment(env.name)
     except UnknownEnvironmentError as exc:
         raise JobError(f"{source}: environment.name: {exc}") from None
-    except TypeError as exc:
-        raise JobError(f"{source}: environment: bad option for {env.name!r}: {exc}") from None
-    except ValueError as exc:
+    known = [
+        p.name
+        for p in inspect.signature(cls).parameters.values()
+        if p.kind is inspect.Parameter.KEYWORD_ONLY
+    ]
+    unknown = sorted(set(env.options) - set(known))
+    if unknown:
+        raise JobError(
+            f"{source}: environment.{unknown[0]}: unknown option for {env.name!r} "
+            f"(known: {', '.join(known)})"
+        )
+    try:
+        return make_environment(env.name, env.options)
+    except (TypeError, ValueError) as exc:
         raise JobError(f"{source}: {exc}") from None
 
 
@@ -58,18 +75,41 @@ def main() -> None:
 
 @main.command()
 @click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--store", "store_dir", type=click.Path(path_type=Path),
-              help="Run directory [default: store/<job name>].")
-@click.option("--workers", type=click.IntRange(min=1), default=None,
-              help="Evaluator processes [default: all cores].")
-@click.option("--seed", type=click.IntRange(min=0, max=2**63 - 1), default=None,
-              help="Override the job's seed.")
-@click.option("--generations", type=click.IntRange(min=1), default=None,
-              help="Override the job's number of generations.")
+@click.option(
+    "--store",
+    "store_dir",
+    type=click.Path(path_type=Path),
+    help="Run directory [default: store/<job name>].",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Evaluator processes [default: all cores].",
+)
+@click.option(
+    "--seed",
+    type=click.IntRange(min=0, max=2**63 - 1),
+    default=None,
+    help="Override the job's seed.",
+)
+@click.option(
+    "--generations",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Override the job's number of generations.",
+)
 @click.option("--force", is_flag=True, help="Replace an existing store.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def start(job_file: Path, store_dir: Path | None, workers: int | None, seed: int | None,
-          generations: int | None, force: bool, quiet: bool) -> None:
+def start(
+    job_file: Path,
+    store_dir: Path | None,
+    workers: int | None,
+    seed: int | None,
+    generations: int | None,
+    force: bool,
+    quiet: bool,
+) -> None:
     """Start the search described by JOB_FILE."""
     try:
         job = load_job(job_file).with_overrides(seed=seed, generations=generations)
@@ -84,18 +124,27 @@ def start(job_file: Path, store_dir: Path | None, workers: int | None, seed: int
     except OSError as exc:
         _fail(f"{store_dir}: cannot create the store: {exc.strerror or exc}")
     workers = workers or os.cpu_count() or 1
-    click.echo(f"taxons {__version__}: job {job.name!r} ({job.method} on {job.environment.name}, "
-               f"seed {job.seed}, {job.generations} generations) into {store_dir}, "
-               f"{workers} workers", err=True)
+    click.echo(
+        f"taxons {__version__}: job {job.name!r} ({job.method} on {job.environment.name}, "
+        f"seed {job.seed}, {job.generations} generations) into {store_dir}, "
+        f"{workers} workers",
+        err=True,
+    )
     _run(job, environment.spec, environment.initial_params, store, workers, quiet)
 
 
-def _run(job: Job, spec: EnvironmentSpec, initial_params, store: Store, workers: int,
-         quiet: bool) -> None:
-    with store, EvaluatorPool(environment=job.environment.name, options=job.environment.options,
-                              workers=workers) as pool:
-        search = Search(job=job, spec=spec, evaluate=pool.evaluate, store=store,
-                        initial_params=initial_params)
+def _run(
+    job: Job, spec: EnvironmentSpec, initial_params, store: Store, workers: int, quiet: bool
+) -> None:
+    with (
+        store,
+        EvaluatorPool(
+            environment=job.environment.name, options=job.environment.options, workers=workers
+        ) as pool,
+    ):
+        search = Search(
+            job=job, spec=spec, evaluate=pool.evaluate, store=store, initial_params=initial_params
+        )
         bar = tqdm(total=job.generations, disable=quiet, unit="gen", dynamic_ncols=True)
         started = time.perf_counter()
 
@@ -111,14 +160,17 @@ def _run(job: Job, spec: EnvironmentSpec, initial_params, store: Store, workers:
             search.run(job.generations, on_generation=show)
         except KeyboardInterrupt:
             bar.close()
-            click.echo(f"\ninterrupted: {store.generations_done} generations are in {store.path}",
-                       err=True)
+            click.echo(
+                f"\ninterrupted: {store.generations_done} generations are in {store.path}", err=True
+            )
             sys.exit(130)
         bar.close()
         summary = store.summary()
-    click.echo(f"done: {summary['generation']} generations, {summary['evaluations']} evaluations, "
-               f"archive {summary['archive_size']}, coverage {summary['coverage']:.2f}% "
-               f"in {store.path}")
+    click.echo(
+        f"done: {summary['generation']} generations, {summary['evaluations']} evaluations, "
+        f"archive {summary['archive_size']}, coverage {summary['coverage']:.2f}% "
+        f"in {store.path}"
+    )
 
 
 @main.command()

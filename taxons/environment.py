@@ -7,6 +7,7 @@ process builds it once with :func:`make_environment`, and the main process asks 
 static facts (:class:`EnvironmentSpec`).
 
 Writing a new environment takes a class with the attributes and methods of :class:`Environment`,
+whose options are keyword-only constructor arguments (the job's ``[environment]`` keys),
 registered under a name (``register("my-env", "my_package.module:MyEnv")``) or named directly in
 the job file as ``"my_package.module:MyEnv"``. Environments are built inside the workers from that
 name and the job's options, never pickled, so they may hold simulator handles.
@@ -29,6 +30,7 @@ __all__ = [
     "make_environment",
     "register",
     "registered_environments",
+    "resolve_environment",
 ]
 
 #: Shape of every final observation: the paper's autoencoder takes 64x64 RGB images.
@@ -106,7 +108,8 @@ def registered_environments() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def _resolve(name: str) -> Any:
+def resolve_environment(name: str) -> Any:
+    """The class registered as ``name``, or named by a ``module:Class`` path."""
     target = _REGISTRY.get(name, name)
     if ":" not in target:
         raise UnknownEnvironmentError(
@@ -129,5 +132,5 @@ def make_environment(name: str, options: dict[str, Any] | None = None) -> Enviro
             ``module:Class``.
         ValueError: an option is unknown or out of range (the environment's own message).
     """
-    cls = _resolve(name)
+    cls = resolve_environment(name)
     return cls(**(options or {}))

@@ -149,32 +149,63 @@ def _require(condition: bool, where: str, message: str) -> None:
 def _check_values(job: Job, source: str) -> None:
     s, a, c = job.search, job.autoencoder, job.coverage
     at = f"{source}: "
-    _require(bool(re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", job.name)), at + "name",
-             f"must be letters, digits, '.', '_' or '-' (it names the store), got {job.name!r}")
+    _require(
+        bool(re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", job.name)),
+        at + "name",
+        f"must be letters, digits, '.', '_' or '-' (it names the store), got {job.name!r}",
+    )
     _require(0 <= job.seed < 2**63, at + "seed", f"must be in [0, 2**63), got {job.seed}")
-    _require(job.method in METHODS, at + "method",
-             f"unknown method {job.method!r} (known: {', '.join(METHODS)})")
+    _require(
+        job.method in METHODS,
+        at + "method",
+        f"unknown method {job.method!r} (known: {', '.join(METHODS)})",
+    )
     _require(job.generations >= 1, at + "generations", f"must be at least 1, got {job.generations}")
     _require(s.population >= 2, at + "search.population", f"must be at least 2, got {s.population}")
-    _require(1 <= s.archive_per_generation <= s.population // 2, at + "search.archive_per_generation",
-             f"must be in [1, population // 2 = {s.population // 2}] (the best replace as many "
-             f"worst), got {s.archive_per_generation}")
+    _require(
+        1 <= s.archive_per_generation <= s.population // 2,
+        at + "search.archive_per_generation",
+        f"must be in [1, population // 2 = {s.population // 2}] (the best replace as many "
+        f"worst), got {s.archive_per_generation}",
+    )
     _require(s.novelty_k >= 1, at + "search.novelty_k", f"must be at least 1, got {s.novelty_k}")
-    _require(0.0 <= s.mutation_rate <= 1.0, at + "search.mutation_rate",
-             f"must be a probability in [0, 1], got {s.mutation_rate}")
-    _require(math.isfinite(s.mutation_sigma) and s.mutation_sigma >= 0, at + "search.mutation_sigma",
-             f"must be a finite number >= 0, got {s.mutation_sigma}")
-    _require(a.latent_dim >= 1, at + "autoencoder.latent_dim", f"must be at least 1, got {a.latent_dim}")
-    _require(a.train_interval >= 1, at + "autoencoder.train_interval",
-             f"must be at least 1, got {a.train_interval}")
+    _require(
+        0.0 <= s.mutation_rate <= 1.0,
+        at + "search.mutation_rate",
+        f"must be a probability in [0, 1], got {s.mutation_rate}",
+    )
+    _require(
+        math.isfinite(s.mutation_sigma) and s.mutation_sigma >= 0,
+        at + "search.mutation_sigma",
+        f"must be a finite number >= 0, got {s.mutation_sigma}",
+    )
+    _require(
+        a.latent_dim >= 1, at + "autoencoder.latent_dim", f"must be at least 1, got {a.latent_dim}"
+    )
+    _require(
+        a.train_interval >= 1,
+        at + "autoencoder.train_interval",
+        f"must be at least 1, got {a.train_interval}",
+    )
     _require(a.epochs >= 1, at + "autoencoder.epochs", f"must be at least 1, got {a.epochs}")
-    _require(math.isfinite(a.learning_rate) and a.learning_rate > 0, at + "autoencoder.learning_rate",
-             f"must be a finite number > 0, got {a.learning_rate}")
-    _require(a.batch_size >= 1, at + "autoencoder.batch_size", f"must be at least 1, got {a.batch_size}")
-    _require(a.precision in ("auto", "fp32", "bf16"), at + "autoencoder.precision",
-             f"must be 'auto', 'fp32' or 'bf16', got {a.precision!r}")
-    _require(a.device == "auto" or bool(re.fullmatch(r"(cpu|cuda(:\d+)?)", a.device)),
-             at + "autoencoder.device", f"must be 'auto', 'cpu' or 'cuda[:N]', got {a.device!r}")
+    _require(
+        math.isfinite(a.learning_rate) and a.learning_rate > 0,
+        at + "autoencoder.learning_rate",
+        f"must be a finite number > 0, got {a.learning_rate}",
+    )
+    _require(
+        a.batch_size >= 1, at + "autoencoder.batch_size", f"must be at least 1, got {a.batch_size}"
+    )
+    _require(
+        a.precision in ("auto", "fp32", "bf16"),
+        at + "autoencoder.precision",
+        f"must be 'auto', 'fp32' or 'bf16', got {a.precision!r}",
+    )
+    _require(
+        a.device == "auto" or bool(re.fullmatch(r"(cpu|cuda(:\d+)?)", a.device)),
+        at + "autoencoder.device",
+        f"must be 'auto', 'cpu' or 'cuda[:N]', got {a.device!r}",
+    )
     _require(c.grid >= 1, at + "coverage.grid", f"must be at least 1, got {c.grid}")
 
 
@@ -182,7 +213,7 @@ def parse_job(text: str, source: str = "job") -> Job:
     """Parses and validates TOML ``text``; ``source`` names it in error messages.
 
     The environment's own options are checked when the environment is built (see
-    :func:`taxons.search.check_environment`), which ``taxons start`` does before writing.
+    :func:`taxons.cli.check_environment`), which ``taxons start`` does before writing.
     """
     try:
         raw = tomllib.loads(text)
@@ -191,14 +222,19 @@ def parse_job(text: str, source: str = "job") -> Job:
     known = {f.name for f in fields(Job)}
     unknown = sorted(set(raw) - known)
     if unknown:
-        raise JobError(f"{source}: {unknown[0]}: unknown key (known keys: {', '.join(sorted(known))})")
+        raise JobError(
+            f"{source}: {unknown[0]}: unknown key (known keys: {', '.join(sorted(known))})"
+        )
     if "name" not in raw:
         raise JobError(f"{source}: name: missing (every job needs a name; it names the store)")
     top = {}
     for key in ("name", "seed", "method", "generations"):
         if key in raw:
-            top[key] = _coerce(raw[key], _KINDS[next(f.type for f in fields(Job) if f.name == key)],
-                               f"{source}: {key}")
+            top[key] = _coerce(
+                raw[key],
+                _KINDS[next(f.type for f in fields(Job) if f.name == key)],
+                f"{source}: {key}",
+            )
     tables = {
         "search": SearchConfig,
         "autoencoder": AutoencoderConfig,

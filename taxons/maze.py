@@ -185,7 +185,9 @@ def simulate(params, starts, boxes, steps, trajectory):
         bump_plus, bump_minus = 0.0, 0.0
         for s in range(steps):
             for i in range(3):
-                inputs[i] = _laser(boxes, x, y, heading + LASER_ANGLES[i], LASER_RANGE) / LASER_RANGE
+                inputs[i] = (
+                    _laser(boxes, x, y, heading + LASER_ANGLES[i], LASER_RANGE) / LASER_RANGE
+                )
             inputs[3] = bump_plus
             inputs[4] = bump_minus
             for h in range(N_HIDDEN):
@@ -197,7 +199,9 @@ def simulate(params, starts, boxes, steps, trajectory):
                 acc = b2[o]
                 for h in range(N_HIDDEN):
                     acc += w2[o, h] * hidden[h]
-                wheels[o] = min(max(OUTPUT_SCALE * math.tanh(acc), -MAX_WHEEL_SPEED), MAX_WHEEL_SPEED)
+                wheels[o] = min(
+                    max(OUTPUT_SCALE * math.tanh(acc), -MAX_WHEEL_SPEED), MAX_WHEEL_SPEED
+                )
             left, right = wheels[0], wheels[1]
             # differential drive, wheels 2 * radius apart
             heading += (right - left) / (2.0 * ROBOT_RADIUS)

@@ -40,7 +40,7 @@ def split(n: int, chunks: int) -> list[slice]:
     """``chunks`` contiguous slices of range(n) whose sizes differ by at most one."""
     chunks = max(1, min(chunks, n))
     bounds = np.linspace(0, n, chunks + 1).round().astype(int)
-    return [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    return [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
 
 
 class EvaluatorPool:

@@ -173,8 +173,11 @@ class Search:
         s, a = self.job.search, self.job.autoencoder
         t0 = time.perf_counter()
         self.population = mutate(
-            self.population, self.mutation_rng,
-            rate=s.mutation_rate, sigma=s.mutation_sigma, limit=self.spec.param_limit,
+            self.population,
+            self.mutation_rng,
+            rate=s.mutation_rate,
+            sigma=s.mutation_sigma,
+            limit=self.spec.param_limit,
         )
         outcome = self.evaluate(self.population)
         self.evaluations += len(self.population)
@@ -243,7 +246,9 @@ class Search:
             seconds=time.perf_counter() - t0,
         )
 
-    def run(self, generations: int, on_generation: Callable[[GenerationReport], None] | None = None) -> None:
+    def run(
+        self, generations: int, on_generation: Callable[[GenerationReport], None] | None = None
+    ) -> None:
         """Runs generations until ``generations`` are done in total."""
         while self.generation < generations:
             report = self.step()

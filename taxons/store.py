@@ -91,7 +91,9 @@ class Store:
         self.file = file
 
     @classmethod
-    def create(cls, path: str | Path, *, job: Job, spec: EnvironmentSpec, force: bool = False) -> Store:
+    def create(
+        cls, path: str | Path, *, job: Job, spec: EnvironmentSpec, force: bool = False
+    ) -> Store:
         """Makes a new store at ``path``.
 
         Raises:
@@ -134,7 +136,10 @@ class Store:
         ):
             chunk_rows = 64 if name == "frames" else 1024
             arc.create_dataset(
-                name, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype,
+                name,
+                shape=(0, *shape),
+                maxshape=(None, *shape),
+                dtype=dtype,
                 chunks=(chunk_rows, *shape),
             )
         hist = file.create_group("history")
@@ -168,7 +173,9 @@ class Store:
             else:
                 file = h5py.File(archive, mode, libver="latest")
         except OSError as exc:
-            raise StoreError(f"{archive}: cannot be opened as HDF5 (truncated or corrupted?): {exc}") from None
+            raise StoreError(
+                f"{archive}: cannot be opened as HDF5 (truncated or corrupted?): {exc}"
+            ) from None
         version = file.attrs.get("format_version")
         if version != FORMAT_VERSION:
             file.close()
@@ -177,9 +184,13 @@ class Store:
             )
         missing = [
             f"{group}/{name}"
-            for group, names in (("archive", ("params", "frames", "latents", "positions",
-                                              "generation", "score", "metric")),
-                                 ("history", tuple(HISTORY_FIELDS)))
+            for group, names in (
+                (
+                    "archive",
+                    ("params", "frames", "latents", "positions", "generation", "score", "metric"),
+                ),
+                ("history", tuple(HISTORY_FIELDS)),
+            )
             for name in names
             if f"{group}/{name}" not in file
         ]

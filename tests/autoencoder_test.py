@@ -10,7 +10,9 @@ def test_architecture_follows_the_paper():
     net = AutoencoderNet(latent_dim=10)
     convs = [m for m in net.encoder if isinstance(m, nn.Conv2d)]
     assert [c.out_channels for c in convs] == [32, 128, 128, 64]
-    assert all(c.kernel_size == (4, 4) and c.stride == (2, 2) and c.padding == (1, 1) for c in convs)
+    assert all(
+        c.kernel_size == (4, 4) and c.stride == (2, 2) and c.padding == (1, 1) for c in convs
+    )
     assert [m.out_features for m in net.encoder if isinstance(m, nn.Linear)] == [1024, 256, 10]
     assert [m.out_features for m in net.decoder if isinstance(m, nn.Linear)] == [256, 512]
     deconvs = [m for m in net.decoder if isinstance(m, nn.ConvTranspose2d)]
@@ -73,7 +75,7 @@ def test_same_seed_same_network_and_global_torch_state_untouched():
     torch.manual_seed(123)
     a, b = Autoencoder(seed=5), Autoencoder(seed=5)
     assert torch.rand(1) == expected
-    for pa, pb in zip(a.net.parameters(), b.net.parameters()):
+    for pa, pb in zip(a.net.parameters(), b.net.parameters(), strict=True):
         assert torch.equal(pa, pb)
     c = Autoencoder(seed=6)
     assert not torch.equal(next(a.net.parameters()), next(c.net.parameters()))

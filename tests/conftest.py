@@ -28,7 +28,9 @@ def read_pbm(path: Path) -> np.ndarray:
 @pytest.fixture(scope="session")
 def maze_bitmap() -> np.ndarray:
     """The reference hard maze (200x200, True = wall) from the shared data folder."""
-    path = Path(os.environ.get("TAXONS_MAZE_PBM", ROOT.parent / "shared" / "data" / "maze_hard.pbm"))
+    path = Path(
+        os.environ.get("TAXONS_MAZE_PBM", ROOT.parent / "shared" / "data" / "maze_hard.pbm")
+    )
     if not path.exists():
         pytest.skip(f"reference maze bitmap not found at {path} (set TAXONS_MAZE_PBM)")
     return read_pbm(path)

@@ -52,7 +52,7 @@ def test_walls_never_crossed_from_many_poses():
     n = len(starts)
     # straight at full speed into whatever is ahead, and some curving and reversing robots
     speeds = np.array([(4.0, 4.0), (4.0, 3.5), (-4.0, -4.0), (3.9, 4.0)])
-    params = np.concatenate([constant_wheels(l, r, n) for l, r in speeds])
+    params = np.concatenate([constant_wheels(left, right, n) for left, right in speeds])
     starts = np.tile(starts, (len(speeds), 1))
     env = HardMaze(steps=400)
     final, trajectory = env.rollout(params, record=True, starts=starts)
@@ -122,7 +122,7 @@ def test_frame_shows_maze_and_robot():
     env = HardMaze()
     frames = env.render(np.array([[60.0, 450.0], [500.0, 100.0]]))
     assert frames.shape == (2, 64, 64, 3) and frames.dtype == np.uint8
-    for frame, (x, y) in zip(frames, [(60, 450), (500, 100)]):
+    for frame, (x, y) in zip(frames, [(60, 450), (500, 100)], strict=True):
         i, j = int(y * 64 / 600), int(x * 64 / 600)
         assert tuple(frame[i, j]) == (0, 0, 255)
     background = env.render(np.array([[-1000.0, -1000.0]]))[0]

@@ -92,8 +92,13 @@ def small_search(tmp_path):
     job = parse_job(SMALL_JOB)
     env = HardMaze(**job.environment.options)
     store = Store.create(tmp_path / "run", job=job, spec=env.spec)
-    search = Search(job=job, spec=env.spec, evaluate=env.evaluate, store=store,
-                    initial_params=env.initial_params)
+    search = Search(
+        job=job,
+        spec=env.spec,
+        evaluate=env.evaluate,
+        store=store,
+        initial_params=env.initial_params,
+    )
     yield search
     store.close()
 
@@ -127,7 +132,9 @@ def test_latents_always_match_the_current_autoencoder(small_search):
         search.step()
         codes = search.autoencoder.encode(search.archive.all_frames())
         np.testing.assert_allclose(search.archive.latents, codes, rtol=1e-6, atol=1e-6)
-        np.testing.assert_allclose(search.store.file["archive/latents"][()], codes, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(
+            search.store.file["archive/latents"][()], codes, rtol=1e-6, atol=1e-6
+        )
     assert search.autoencoder.trainings == 3
     history = search.store.history()
     assert np.isnan(history["ae_loss"]).tolist() == [True, False] * 3
@@ -151,8 +158,13 @@ def test_surprise_is_only_used_after_the_first_training(tmp_path):
     job = parse_job(SMALL_JOB.replace("train_interval = 2", "train_interval = 3"))
     env = HardMaze(**job.environment.options)
     with Store.create(tmp_path / "run", job=job, spec=env.spec) as store:
-        search = Search(job=job, spec=env.spec, evaluate=env.evaluate, store=store,
-                        initial_params=env.initial_params)
+        search = Search(
+            job=job,
+            spec=env.spec,
+            evaluate=env.evaluate,
+            store=store,
+            initial_params=env.initial_params,
+        )
         search.run(24)
         metric = store.history()["metric"]
     assert (metric[:3] == NOVELTY).all()

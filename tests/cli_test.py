@@ -1,0 +1,188 @@
+"""End to end: the CLI as a user runs it, on the smoke job, with real worker processes."""
+
+import json
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from taxons.cli import main
+from taxons.coverage import coverage
+from taxons.job import load_job, parse_job
+from taxons.store import HISTORY_FIELDS
+
+from .conftest import SMOKE_JOB
+
+pytestmark = pytest.mark.slow
+
+
+def run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "taxons.cli", *args], capture_output=True, text=True, timeout=600
+    )
+
+
+@pytest.fixture(scope="module")
+def smoke_stores(tmp_path_factory):
+    """The smoke job run with one and with two workers."""
+    root = tmp_path_factory.mktemp("runs")
+    stores = {}
+    for workers in (1, 2):
+        store = root / f"w{workers}"
+        result = run(
+            "start", str(SMOKE_JOB), "--store", str(store), "--workers", str(workers), "--quiet"
+        )
+        assert result.returncode == 0, result.stderr
+        stores[workers] = store
+    return stores
+
+
+def test_smoke_run_store_layout(smoke_stores):
+    job = load_job(SMOKE_JOB)
+    q, gens = job.search.archive_per_generation, job.generations
+    n = q * gens
+    with h5py.File(smoke_stores[2] / "archive.h5", "r") as f:
+        arc = f["archive"]
+        assert arc["params"].shape == (n, 42) and arc["params"].dtype == np.float32
+        assert arc["frames"].shape == (n, 64, 64, 3) and arc["frames"].dtype == np.uint8
+        assert arc["latents"].shape == (n, 10) and arc["latents"].dtype == np.float32
+        assert arc["positions"].shape == (n, 2) and arc["positions"].dtype == np.float32
+        assert arc["generation"][()].tolist() == np.repeat(np.arange(gens), q).tolist()
+        assert np.isin(arc["metric"][()], [0, 1]).all() and np.isfinite(arc["score"][()]).all()
+        hist = f["history"]
+        assert set(HISTORY_FIELDS) <= set(hist)
+        assert hist["generation"][()].tolist() == list(range(gens))
+        assert hist["archive_size"][()].tolist() == [q * (g + 1) for g in range(gens)]
+        assert hist["evaluations"][-1] == gens * job.search.population
+        trained = ~np.isnan(hist["ae_loss"][()])
+        assert np.flatnonzero(trained).tolist() == [3, 7, 11]
+        assert (hist["metric"][:4] == 0).all() and set(hist["metric"][4:]) == {0, 1}
+        bounds = f.attrs["bounds"]
+        for g in range(gens):
+            expected = coverage(arc["positions"][: q * (g + 1)], bounds, 50)
+            assert hist["coverage"][g] == pytest.approx(expected)
+        assert np.all(np.diff(hist["wall_time"][()]) > 0)
+        assert parse_job(f.attrs["job"]) == job
+        assert (f.attrs["seed"], f.attrs["environment"], f.attrs["method"]) == (0, "maze", "taxons")
+        assert f.attrs["version"] and f.attrs["format_version"] == 1
+        # the archived frames are the frames of the archived policies
+        from taxons.maze import HardMaze
+
+        replay = HardMaze(**job.environment.options).evaluate(arc["params"][::7])
+        assert np.array_equal(replay.frames, arc["frames"][::7])
+        assert np.array_equal(replay.positions, arc["positions"][::7])
+
+
+def test_results_do_not_depend_on_the_number_of_workers(smoke_stores):
+    with (
+        h5py.File(smoke_stores[1] / "archive.h5") as a,
+        h5py.File(smoke_stores[2] / "archive.h5") as b,
+    ):
+        for name in ("params", "frames", "latents", "positions", "generation", "score", "metric"):
+            assert np.array_equal(a[f"archive/{name}"][()], b[f"archive/{name}"][()]), name
+        for name in ("coverage", "metric", "evaluations", "archive_size", "ae_loss"):
+            assert np.array_equal(
+                a[f"history/{name}"][()], b[f"history/{name}"][()], equal_nan=True
+            )
+
+
+def test_status(smoke_stores):
+    result = CliRunner().invoke(main, ["status", str(smoke_stores[1]), "--json"])
+    assert result.exit_code == 0, result.output
+    status = json.loads(result.output)
+    job = load_job(SMOKE_JOB)
+    assert status["generation"] == job.generations
+    assert status["evaluations"] == job.generations * job.search.population
+    assert status["archive_size"] == job.generations * job.search.archive_per_generation
+    with h5py.File(smoke_stores[1] / "archive.h5") as f:
+        assert status["coverage"] == pytest.approx(f["history/coverage"][-1])
+    text = CliRunner().invoke(main, ["status", str(smoke_stores[1])])
+    assert text.exit_code == 0 and "coverage" in text.output and "generation 12" in text.output
+
+
+def test_start_refuses_an_existing_store_without_force(smoke_stores):
+    store = smoke_stores[1]
+    before = (store / "archive.h5").read_bytes()
+    result = run("start", str(SMOKE_JOB), "--store", str(store))
+    assert result.returncode == 2
+    assert "already there" in result.stderr and "--force" in result.stderr
+    assert (store / "archive.h5").read_bytes() == before
+
+
+def test_force_replaces_and_overrides_apply(tmp_path):
+    store = tmp_path / "s"
+    args = ["start", str(SMOKE_JOB), "--store", str(store), "--workers", "1", "--quiet"]
+    assert run(*args, "--generations", "2").returncode == 0
+    result = run(*args, "--generations", "3", "--seed", "9", "--force")
+    assert result.returncode == 0, result.stderr
+    with h5py.File(store / "archive.h5") as f:
+        assert f["history/generation"].shape == (3,)
+        assert f.attrs["seed"] == 9 and parse_job(f.attrs["job"]).generations == 3
+
+
+def test_default_store_is_under_store_slash_job_name(tmp_path):
+    job = tmp_path / "tiny.toml"
+    job.write_text(
+        SMOKE_JOB.read_text()
+        .replace('name = "maze-smoke"', 'name = "tiny"')
+        .replace("generations = 12", "generations = 1")
+    )
+    result = subprocess.run(
+        [sys.executable, "-m", "taxons.cli", "start", str(job), "--quiet", "--workers", "1"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "store" / "tiny" / "archive.h5").exists()
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda t: "bogus = 1\n" + t, "bogus: unknown key"),
+        (lambda t: t + "\nbogus = 1\n", "environment.bogus: unknown option for 'maze'"),
+        (lambda t: t.replace("population = 40", 'population = "forty"'), "search.population"),
+        (lambda t: t.replace("steps = 400", "steps = -4"), "environment.steps"),
+        (lambda t: t.replace("steps = 400", "stepz = 400"), "environment.stepz: unknown option"),
+        (lambda t: t.replace("steps = 400", "steps = 4.5"), "environment.steps"),
+        (
+            lambda t: t.replace('name = "maze"\nsteps', 'name = "mazee"\nsteps'),
+            "unknown environment",
+        ),
+        (lambda t: t.replace('method = "taxons"', 'method = "nope"'), "method"),
+    ],
+)
+def test_bad_job_files_write_nothing(tmp_path, edit, message):
+    job = tmp_path / "job.toml"
+    job.write_text(edit(SMOKE_JOB.read_text()))
+    store = tmp_path / "store"
+    result = CliRunner().invoke(main, ["start", str(job), "--store", str(store)])
+    assert result.exit_code == 2
+    assert message in result.output and "taxons: error:" in result.output
+    assert len(result.output.strip().splitlines()) == 1
+    assert not store.exists()
+
+
+@pytest.mark.parametrize(
+    "setup, message",
+    [
+        (lambda p: None, "no such store"),
+        (lambda p: p.mkdir(), "not a store"),
+        (lambda p: (p.mkdir(), (p / "archive.h5").write_bytes(b"not hdf5")), "cannot be opened"),
+    ],
+)
+def test_status_of_bad_stores(tmp_path, setup, message):
+    path = tmp_path / "s"
+    setup(path)
+    result = CliRunner().invoke(main, ["status", str(path)])
+    assert result.exit_code == 2 and message in result.output
+
+
+def test_missing_job_file(tmp_path):
+    result = CliRunner().invoke(main, ["start", str(tmp_path / "none.toml")])
+    assert result.exit_code == 2 and "job file not found" in result.output

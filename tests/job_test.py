@@ -1,0 +1,81 @@
+from pathlib import Path
+
+import pytest
+
+from taxons.job import Job, JobError, load_job, parse_job
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_paper_job_has_the_paper_settings():
+    job = load_job(ROOT / "jobs" / "maze.toml")
+    assert (job.generations, job.search.population, job.search.archive_per_generation) == (
+        1000,
+        100,
+        5,
+    )
+    assert (job.search.novelty_k, job.search.mutation_rate, job.search.mutation_sigma) == (
+        15,
+        0.2,
+        0.05,
+    )
+    a = job.autoencoder
+    assert (a.latent_dim, a.train_interval, a.epochs, a.learning_rate) == (10, 30, 5, 1e-3)
+    assert job.environment.name == "maze" and job.environment.options == {"steps": 2000}
+    assert job.coverage.grid == 50
+
+
+def test_defaults_are_the_paper_settings():
+    defaults = parse_job('name = "x"\n[environment]\nsteps = 2000')
+    assert defaults == load_job(ROOT / "jobs" / "maze.toml").with_overrides(name="x")
+    from taxons.maze import HardMaze
+
+    assert HardMaze().steps == 2000
+
+
+def test_round_trip_through_toml():
+    job = load_job(ROOT / "jobs" / "maze-smoke.toml")
+    assert parse_job(job.to_toml()) == job
+
+
+@pytest.mark.parametrize(
+    "text, key",
+    [
+        ('name = "x"\ngenerationz = 3', "generationz: unknown key"),
+        ('name = "x"\n[search]\npopulaton = 3', "search.populaton: unknown key"),
+        ('name = "x"\n[autoencoder]\nepochs = "five"', "autoencoder.epochs: expected an integer"),
+        ('name = "x"\n[search]\nmutation_rate = true', "search.mutation_rate: expected a number"),
+        ('name = "x"\nseed = 1.5', "seed: expected an integer"),
+        ('name = "x"\ngenerations = 0', "generations: must be at least 1"),
+        (
+            'name = "x"\n[search]\nmutation_rate = 1.5',
+            "search.mutation_rate: must be a probability",
+        ),
+        (
+            'name = "x"\n[search]\npopulation = 10\narchive_per_generation = 6',
+            "search.archive_per_generation",
+        ),
+        ('name = "x"\n[autoencoder]\nlearning_rate = -1.0', "autoencoder.learning_rate"),
+        ('name = "x"\n[autoencoder]\nprecision = "fp8"', "autoencoder.precision"),
+        ('name = "x"\nmethod = "taxonz"', "method: unknown method 'taxonz'"),
+        ('name = "x"\nsearch = 3', "search: expected a table"),
+        ('name = "a b"', "name: must be letters"),
+        ("seed = 1", "name: missing"),
+        ('name = "x"\n[search\n', "not valid TOML"),
+    ],
+)
+def test_bad_values_name_their_key(text, key):
+    with pytest.raises(JobError, match=key.replace("(", r"\(").replace(".", r"\.")):
+        parse_job(text, "job.toml")
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(JobError, match="job file not found"):
+        load_job(tmp_path / "nope.toml")
+
+
+def test_overrides_are_validated():
+    job = Job(name="x")
+    assert job.with_overrides(seed=4, generations=None).seed == 4
+    with pytest.raises(JobError, match="generations"):
+        job.with_overrides(generations=0)
