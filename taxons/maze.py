@@ -21,7 +21,7 @@ two checks.
 
 The episode's final observation is a 64x64 top view: white floor, black walls, and the robot as
 a blue disc. At 64 px the robot's true radius is about one pixel, so it is drawn with radius
-``draw_radius`` (20 units by default) and anti-aliased, which lets the picture carry sub-pixel
+``draw_radius`` (40 units by default, about 4 px) and anti-aliased, which lets the picture carry sub-pixel
 position.
 """
 
@@ -273,7 +273,7 @@ class HardMaze:
         init_std: standard deviation of the normal prior of the initial policy parameters.
     """
 
-    def __init__(self, *, steps: int = 2000, draw_radius: float = 20.0, init_std: float = 1.0):
+    def __init__(self, *, steps: int = 2000, draw_radius: float = 40.0, init_std: float = 1.0):
         if not isinstance(steps, int) or steps < 1:
             raise ValueError(f"environment.steps must be a positive integer, got {steps!r}")
         if not draw_radius > 0:
