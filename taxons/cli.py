@@ -176,18 +176,44 @@ def _run(
 @main.command()
 @click.argument("store_dir", type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON object.")
-def status(store_dir: Path, as_json: bool) -> None:
+@click.option(
+    "--at",
+    "at",
+    type=click.IntRange(min=1),
+    multiple=True,
+    help="Also give the figures after this many generations (repeatable).",
+)
+def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
     """Print the generation, evaluations, archive size and coverage of a store."""
     try:
         with Store.open(store_dir) as store:
             summary = store.summary()
             attrs = store.file.attrs
             detail = {k: str(attrs[k]) for k in ("environment", "method", "seed", "version")}
+            history = store.history()
     except StoreError as exc:
         _fail(str(exc))
+    done = len(history["generation"])
+    later = [g for g in at if g > done]
+    if later:
+        _fail(f"{store_dir}: --at {later[0]}: the store has {done} generations")
+    points = [
+        {
+            "generation": g,
+            "evaluations": int(history["evaluations"][g - 1]),
+            "archive_size": int(history["archive_size"][g - 1]),
+            "coverage": float(history["coverage"][g - 1]),
+        }
+        for g in at
+    ]
     if as_json:
-        click.echo(json.dumps({**summary, **detail}))
+        click.echo(json.dumps({**summary, **detail, **({"at": points} if at else {})}))
         return
+    for p in points:
+        click.echo(
+            f"after {p['generation']} generations: archive {p['archive_size']}, "
+            f"coverage {p['coverage']:.2f}%"
+        )
     click.echo(
         f"{store_dir}: {detail['method']} on {detail['environment']} (seed {detail['seed']}), "
         f"generation {summary['generation']}, {summary['evaluations']} evaluations, "

@@ -20,8 +20,9 @@ is at most 4 units, less than the robot's radius, so a robot cannot jump through
 two checks.
 
 The episode's final observation is a 64x64 top view: white floor, black walls, and the robot as
-a blue disc. At 64 px the robot's true radius is about one pixel, so it is drawn with radius
-``draw_radius`` (40 units by default, about 4 px) and anti-aliased, which lets the picture carry sub-pixel
+a blue disc. At 64 px the robot's true radius is about one pixel, which the autoencoder learns to
+ignore (its loss barely depends on it), so the disc is drawn with radius ``draw_radius`` (40
+units by default, about 4 px) and anti-aliased, which lets the picture carry sub-pixel
 position.
 """
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
@@ -24,6 +25,8 @@ _ENV: Environment | None = None
 
 
 def _init_worker(name: str, options: dict[str, Any]) -> None:
+    # Ctrl-C reaches the whole process group; only the main process decides what to do.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     # MuJoCo reads MUJOCO_GL when it is first imported; set it before any environment loads.
     os.environ.setdefault("MUJOCO_GL", "egl")
     global _ENV

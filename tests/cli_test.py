@@ -101,6 +101,15 @@ def test_status(smoke_stores):
         assert status["coverage"] == pytest.approx(f["history/coverage"][-1])
     text = CliRunner().invoke(main, ["status", str(smoke_stores[1])])
     assert text.exit_code == 0 and "coverage" in text.output and "generation 12" in text.output
+    at = CliRunner().invoke(
+        main, ["status", str(smoke_stores[1]), "--json", "--at", "4", "--at", "12"]
+    )
+    points = json.loads(at.output)["at"]
+    assert [p["generation"] for p in points] == [4, 12]
+    assert [p["archive_size"] for p in points] == [20, 60]
+    assert points[1]["coverage"] == status["coverage"]
+    beyond = CliRunner().invoke(main, ["status", str(smoke_stores[1]), "--at", "13"])
+    assert beyond.exit_code == 2 and "has 12 generations" in beyond.output
 
 
 def test_start_refuses_an_existing_store_without_force(smoke_stores):
