@@ -23,6 +23,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from taxons.checkpoint import fault_point
+
 __all__ = ["Autoencoder", "AutoencoderNet", "TrainingReport", "resolve_precision"]
 
 
@@ -195,6 +197,8 @@ class Autoencoder:
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 self.optimizer.step()
+                if start == 0:
+                    fault_point("training", self.trainings)
                 total += float(loss.detach()) * len(batch)
                 count += len(batch)
             losses.append(total / max(count, 1))

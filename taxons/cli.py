@@ -1,4 +1,4 @@
-"""The ``taxons`` command line: ``start`` a run from a job file, ``status`` of a store.
+"""The ``taxons`` command line: ``start`` a run from a job file, ``resume`` it, ``status``.
 
 Every error a user can cause (a bad job file, an existing or broken store) is one line on
 stderr starting with ``taxons: error:`` and exit code 2; nothing is written before the job,
@@ -10,6 +10,7 @@ from __future__ import annotations
 import inspect
 import json
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -18,16 +19,16 @@ import click
 from tqdm import tqdm
 
 from taxons import __version__
+from taxons.checkpoint import CHECKPOINT_DIR, CheckpointError, load_autoencoder, load_checkpoint
 from taxons.environment import (
-    EnvironmentSpec,
     UnknownEnvironmentError,
     make_environment,
     resolve_environment,
 )
-from taxons.job import Job, JobError, load_job
-from taxons.pool import EvaluatorPool
+from taxons.job import Job, JobError, load_job, parse_job
+from taxons.pool import EvaluatorPool, PoolError
 from taxons.search import METRIC_NAMES, GenerationReport, Search
-from taxons.store import Store, StoreError
+from taxons.store import ARCHIVE_FILE, Store, StoreError
 
 __all__ = ["main"]
 
@@ -67,6 +68,15 @@ def check_environment(job: Job, source: str):
         raise JobError(f"{source}: {exc}") from None
 
 
+worker_timeout_option = click.option(
+    "--worker-timeout",
+    type=click.FloatRange(min=0, min_open=True),
+    default=600.0,
+    show_default=True,
+    help="Seconds a population's evaluation may take before hung workers are replaced.",
+)
+
+
 @click.group()
 @click.version_option(__version__, prog_name="taxons")
 def main() -> None:
@@ -101,6 +111,7 @@ def main() -> None:
 )
 @click.option("--force", is_flag=True, help="Replace an existing store.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
+@worker_timeout_option
 def start(
     job_file: Path,
     store_dir: Path | None,
@@ -109,6 +120,7 @@ def start(
     generations: int | None,
     force: bool,
     quiet: bool,
+    worker_timeout: float,
 ) -> None:
     """Start the search described by JOB_FILE."""
     try:
@@ -130,42 +142,184 @@ def start(
         f"{workers} workers",
         err=True,
     )
-    _run(job, environment.spec, environment.initial_params, store, workers, quiet)
+
+    def build(pool: EvaluatorPool) -> Search:
+        return Search(
+            job=job,
+            spec=environment.spec,
+            evaluate=pool.evaluate,
+            store=store,
+            initial_params=environment.initial_params,
+            faults=lambda: pool.faults,
+        )
+
+    _run(job, store, build, workers, quiet, worker_timeout)
+
+
+@main.command()
+@click.argument("store_dir", type=click.Path(path_type=Path))
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Evaluator processes [default: all cores].",
+)
+@click.option(
+    "--generations",
+    type=click.IntRange(min=1),
+    default=None,
+    help="New total budget in generations (extends a finished run).",
+)
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+@worker_timeout_option
+def resume(
+    store_dir: Path,
+    workers: int | None,
+    generations: int | None,
+    quiet: bool,
+    worker_timeout: float,
+) -> None:
+    """Continue the run in STORE_DIR from its last checkpoint, exactly."""
+    try:
+        with Store.open(store_dir) as existing:
+            job_text = str(existing.file.attrs["job"])
+        job = parse_job(job_text, f"{store_dir}/{ARCHIVE_FILE} (job attribute)")
+        checkpoint = load_checkpoint(store_dir / CHECKPOINT_DIR)
+        if generations is not None and generations < checkpoint.generation:
+            raise JobError(
+                f"--generations {generations}: the run already has {checkpoint.generation}"
+            )
+        job = job.with_overrides(generations=generations)
+        environment = check_environment(job, str(store_dir))
+        autoencoder_state = load_autoencoder(
+            store_dir / CHECKPOINT_DIR, checkpoint.autoencoder_file
+        )
+    except (StoreError, CheckpointError, JobError) as exc:
+        _fail(str(exc))
+    if checkpoint.generation >= job.generations:
+        click.echo(
+            f"{store_dir}: the run is complete ({checkpoint.generation} generations); "
+            "use --generations to extend it"
+        )
+        return
+    try:
+        store = Store.reopen(
+            store_dir,
+            generation=checkpoint.generation,
+            archive_size=checkpoint.archive_size,
+            latents=checkpoint.latents,
+            job_toml=job.to_toml(),
+        )
+    except StoreError as exc:
+        _fail(str(exc))
+    except OSError as exc:
+        _fail(f"{store_dir}: cannot open the store for writing: {exc.strerror or exc}")
+    workers = workers or os.cpu_count() or 1
+    click.echo(
+        f"taxons {__version__}: resuming {store_dir} at generation {checkpoint.generation} "
+        f"of {job.generations}, {workers} workers",
+        err=True,
+    )
+
+    def build(pool: EvaluatorPool) -> Search:
+        pool.faults = checkpoint.faults
+        return Search.resume(
+            job=job,
+            spec=environment.spec,
+            evaluate=pool.evaluate,
+            store=store,
+            checkpoint=checkpoint,
+            autoencoder_state=autoencoder_state,
+            faults=lambda: pool.faults,
+        )
+
+    _run(job, store, build, workers, quiet, worker_timeout, done=checkpoint.generation)
+
+
+class _StopRequest:
+    """SIGINT and SIGTERM ask the run to stop after the current generation; a second one
+    stops it at once (the store is safe to kill)."""
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+    def __call__(self, signum: int, frame: object) -> None:
+        if self.signal is not None:
+            os._exit(128 + signum)
+        self.signal = signum
+        click.echo(
+            f"\n{signal.Signals(signum).name}: stopping after this generation "
+            "(again to stop at once)",
+            err=True,
+        )
+
+    def __enter__(self) -> _StopRequest:
+        self._saved = {s: signal.signal(s, self) for s in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, handler in self._saved.items():
+            signal.signal(s, handler)
 
 
 def _run(
-    job: Job, spec: EnvironmentSpec, initial_params, store: Store, workers: int, quiet: bool
+    job: Job,
+    store: Store,
+    build,
+    workers: int,
+    quiet: bool,
+    worker_timeout: float,
+    done: int = 0,
 ) -> None:
-    with (
-        store,
-        EvaluatorPool(
-            environment=job.environment.name, options=job.environment.options, workers=workers
-        ) as pool,
-    ):
-        search = Search(
-            job=job, spec=spec, evaluate=pool.evaluate, store=store, initial_params=initial_params
-        )
-        bar = tqdm(total=job.generations, disable=quiet, unit="gen", dynamic_ncols=True)
-        started = time.perf_counter()
-
-        def show(report: GenerationReport) -> None:
-            bar.update(1)
-            rate = report.evaluations / (time.perf_counter() - started)
-            bar.set_postfix_str(
-                f"{rate:.0f} eval/s, archive {report.archive_size}, "
-                f"coverage {report.coverage:.2f}%, {METRIC_NAMES[report.metric]}"
+    try:
+        with (
+            store,
+            _StopRequest() as stop,
+            EvaluatorPool(
+                environment=job.environment.name,
+                options=job.environment.options,
+                workers=workers,
+                timeout=worker_timeout,
+            ) as pool,
+        ):
+            search = build(pool)
+            bar = tqdm(
+                total=job.generations, initial=done, disable=quiet, unit="gen", dynamic_ncols=True
             )
+            started, first = time.perf_counter(), search.evaluations
 
-        try:
-            search.run(job.generations, on_generation=show)
-        except KeyboardInterrupt:
+            def show(report: GenerationReport) -> None:
+                bar.update(1)
+                rate = (report.evaluations - first) / (time.perf_counter() - started)
+                bar.set_postfix_str(
+                    f"{rate:.0f} eval/s, archive {report.archive_size}, "
+                    f"coverage {report.coverage:.2f}%, {METRIC_NAMES[report.metric]}"
+                )
+
+            finished = search.run(
+                job.generations, on_generation=show, should_stop=lambda: stop.signal is not None
+            )
             bar.close()
-            click.echo(
-                f"\ninterrupted: {store.generations_done} generations are in {store.path}", err=True
-            )
-            sys.exit(130)
-        bar.close()
-        summary = store.summary()
+            summary = store.summary()
+    except PoolError as exc:
+        _fail(
+            f"{exc}; the store keeps every checkpointed generation: "
+            f"'taxons resume {store.path}' continues",
+            code=1,
+        )
+    except OSError as exc:
+        _fail(
+            f"writing {store.path} failed: {exc}; the store keeps every checkpointed "
+            f"generation: free space or fix the cause, then 'taxons resume {store.path}'",
+            code=1,
+        )
+    if not finished:
+        click.echo(
+            f"stopped after generation {summary['generation']}; continue with: "
+            f"taxons resume {store.path}",
+            err=True,
+        )
+        sys.exit(128 + stop.signal)
     click.echo(
         f"done: {summary['generation']} generations, {summary['evaluations']} evaluations, "
         f"archive {summary['archive_size']}, coverage {summary['coverage']:.2f}% "

@@ -1,6 +1,7 @@
 """Job specifications: a TOML file, validated completely before anything is written.
 
-A job file has top-level keys ``name``, ``seed``, ``method``, ``generations`` and the tables
+A job file has top-level keys ``name``, ``seed``, ``method``, ``generations``,
+``checkpoint_interval`` (generations between checkpoints, 1 by default) and the tables
 ``[search]``, ``[autoencoder]``, ``[environment]`` and ``[coverage]``. Every key has a default
 (the paper's settings, see ``jobs/maze.toml``) except ``name``. ``[environment]`` holds ``name``
 and the environment's own options, which the environment itself validates.
@@ -79,6 +80,7 @@ class Job:
     seed: int = 0
     method: str = "taxons"
     generations: int = 1000
+    checkpoint_interval: int = 1
     search: SearchConfig = SearchConfig()
     autoencoder: AutoencoderConfig = AutoencoderConfig()
     environment: EnvironmentConfig = EnvironmentConfig()
@@ -206,6 +208,12 @@ def _check_values(job: Job, source: str) -> None:
         at + "autoencoder.device",
         f"must be 'auto', 'cpu' or 'cuda[:N]', got {a.device!r}",
     )
+    _require(
+        1 <= job.checkpoint_interval <= a.train_interval,
+        at + "checkpoint_interval",
+        f"must be in [1, autoencoder.train_interval = {a.train_interval}], "
+        f"got {job.checkpoint_interval}",
+    )
     _require(c.grid >= 1, at + "coverage.grid", f"must be at least 1, got {c.grid}")
 
 
@@ -228,7 +236,7 @@ def parse_job(text: str, source: str = "job") -> Job:
     if "name" not in raw:
         raise JobError(f"{source}: name: missing (every job needs a name; it names the store)")
     top = {}
-    for key in ("name", "seed", "method", "generations"):
+    for key in ("name", "seed", "method", "generations", "checkpoint_interval"):
         if key in raw:
             top[key] = _coerce(
                 raw[key],

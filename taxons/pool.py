@@ -2,29 +2,57 @@
 
 The main process splits a population into chunks, sends each chunk's parameters to a worker
 and puts the outcomes back together in chunk order, so the result is the same whatever the
-number of workers. Workers are started with the ``spawn`` context: simulators, EGL contexts and
+number of workers.
+
+A worker that dies (a segfault in a simulator, the OOM killer) or does not answer within
+``timeout`` seconds is handled by killing the pool's processes, starting fresh ones and running
+the unfinished chunks again; :attr:`EvaluatorPool.faults` counts these events. Evaluation is
+deterministic, so a rerun chunk gives what the first try would have.
+
+Workers are started with the ``spawn`` context: simulators, EGL contexts and
 thread pools do not survive ``fork``. Each worker builds its environment once, from the
 environment's name and options (never a pickled object), in the pool's initializer.
 """
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import os
 import signal
+import sys
+import time
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 import numpy as np
 
 from taxons.environment import Environment, Outcome, make_environment
 
-__all__ = ["EvaluatorPool", "split"]
+__all__ = ["EvaluatorPool", "PoolError", "split"]
+
+
+class PoolError(RuntimeError):
+    """The pool failed the same chunks more than ``max_retries`` times in a row."""
+
 
 _ENV: Environment | None = None
 
 
+def _die_with_parent() -> None:
+    """Asks Linux to kill this worker when the main process dies, even by SIGKILL: an orphan
+    would hold the pipes and the CPU of a run that no longer exists."""
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        if os.getppid() == 1:  # the parent died before the call
+            os._exit(1)
+
+
 def _init_worker(name: str, options: dict[str, Any]) -> None:
+    _die_with_parent()
     # Ctrl-C reaches the whole process group; only the main process decides what to do.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # MuJoCo reads MUJOCO_GL when it is first imported; set it before any environment loads.
@@ -55,6 +83,9 @@ class EvaluatorPool:
         workers: number of worker processes (default: all cores).
         chunks_per_worker: how many chunks each worker gets per population; more than one
             evens out episodes of unequal cost.
+        timeout: seconds one population may take before its unfinished chunks are taken as
+            hung and run again on fresh workers (None: wait for ever).
+        max_retries: fresh starts allowed for one population before :class:`PoolError`.
     """
 
     def __init__(
@@ -64,24 +95,67 @@ class EvaluatorPool:
         options: dict[str, Any] | None = None,
         workers: int | None = None,
         chunks_per_worker: int = 2,
+        timeout: float | None = 600.0,
+        max_retries: int = 3,
     ):
         self.workers = workers or os.cpu_count() or 1
         self.chunks_per_worker = chunks_per_worker
-        self._executor = ProcessPoolExecutor(
+        self.timeout = timeout
+        self.max_retries = max_retries
+        self.faults = 0
+        self._initargs = (environment, dict(options or {}))
+        self._executor = self._start()
+
+    def _start(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(
             max_workers=self.workers,
             mp_context=multiprocessing.get_context("spawn"),
             initializer=_init_worker,
-            initargs=(environment, dict(options or {})),
+            initargs=self._initargs,
         )
+
+    def _restart(self) -> None:
+        # a hung worker never returns, so shutdown() alone would wait for ever: kill them all
+        for process in list(getattr(self._executor, "_processes", {}).values()):
+            process.kill()
+        self._executor.shutdown(wait=True, cancel_futures=True)
+        self._executor = self._start()
+
+    def worker_pids(self) -> list[int]:
+        """Process ids of the live workers (they start on the first evaluation)."""
+        return [p.pid for p in getattr(self._executor, "_processes", {}).values() if p.is_alive()]
 
     def evaluate(self, params: np.ndarray) -> Outcome:
         """Outcomes of every row of ``params``, in row order."""
         slices = split(len(params), self.workers * self.chunks_per_worker)
-        futures = [self._executor.submit(_evaluate_chunk, params[s]) for s in slices]
-        results = [f.result() for f in futures]
+        results: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        for _ in range(self.max_retries + 1):
+            pending = [i for i in range(len(slices)) if i not in results]
+            futures = {
+                i: self._executor.submit(_evaluate_chunk, params[slices[i]]) for i in pending
+            }
+            deadline = None if self.timeout is None else time.monotonic() + self.timeout
+            try:
+                for i, future in futures.items():
+                    left = None if deadline is None else max(0.0, deadline - time.monotonic())
+                    results[i] = future.result(timeout=left)
+                break
+            except (BrokenProcessPool, FutureTimeout):
+                # keep what finished, replace the workers, run the rest again
+                for i, future in futures.items():
+                    if i not in results and future.done() and not future.exception():
+                        results[i] = future.result()
+                self.faults += 1
+                self._restart()
+        else:
+            raise PoolError(
+                f"evaluation failed {self.max_retries + 1} times in a row "
+                f"(workers died or hung past {self.timeout} s)"
+            )
+        ordered = [results[i] for i in range(len(slices))]
         return Outcome(
-            frames=np.concatenate([r[0] for r in results]),
-            positions=np.concatenate([r[1] for r in results]),
+            frames=np.concatenate([r[0] for r in ordered]),
+            positions=np.concatenate([r[1] for r in ordered]),
         )
 
     def close(self) -> None:

@@ -35,6 +35,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from taxons.autoencoder import Autoencoder
+from taxons.checkpoint import (
+    CHECKPOINT_DIR,
+    Checkpoint,
+    fault_point,
+    remove_stale_autoencoders,
+    save_autoencoder,
+    save_checkpoint,
+)
 from taxons.coverage import coverage
 from taxons.environment import EnvironmentSpec, Outcome
 from taxons.job import Job
@@ -142,16 +150,20 @@ class Search:
         evaluate: Evaluator,
         store: Store,
         initial_params: Callable[[np.random.Generator, int], np.ndarray],
+        faults: Callable[[], int] = lambda: 0,
     ):
         self.job = job
         self.spec = spec
         self.evaluate = evaluate
         self.store = store
+        self.faults = faults
         seeds = np.random.SeedSequence(job.seed).spawn(5)
-        init_rng, self.mutation_rng, self.metric_rng, self.training_rng, torch_seed = seeds
-        self.mutation_rng = np.random.default_rng(self.mutation_rng)
-        self.metric_rng = np.random.default_rng(self.metric_rng)
-        self.training_rng = np.random.default_rng(self.training_rng)
+        init_rng, mutation_seed, metric_seed, training_seed, torch_seed = seeds
+        self.rngs = {
+            "mutation": np.random.default_rng(mutation_seed),
+            "metric": np.random.default_rng(metric_seed),
+            "training": np.random.default_rng(training_seed),
+        }
         a = job.autoencoder
         self.autoencoder = Autoencoder(
             seed=int(torch_seed.generate_state(1)[0]),
@@ -166,7 +178,102 @@ class Search:
         self.buffer: list[np.ndarray] = []
         self.generation = 0
         self.evaluations = 0
+        self.last_training = -1
+        self.checkpointed = 0
+        self.elapsed_before = 0.0
         self.started = time.perf_counter()
+        self.checkpoint_dir = store.path / CHECKPOINT_DIR
+        self.autoencoder_file = save_autoencoder(
+            self.checkpoint_dir, 0, self.autoencoder.state_dict()
+        )
+        self.checkpoint()  # generation 0: a run killed before its first generation resumes
+
+    @classmethod
+    def resume(
+        cls,
+        *,
+        job: Job,
+        spec: EnvironmentSpec,
+        evaluate: Evaluator,
+        store: Store,
+        checkpoint: Checkpoint,
+        autoencoder_state: dict,
+        faults: Callable[[], int] = lambda: 0,
+    ) -> Search:
+        """A search continuing from ``checkpoint``, exactly as if it had never stopped.
+
+        ``store`` must have been reopened at the checkpoint (:meth:`Store.reopen`).
+        """
+        self = cls.__new__(cls)
+        self.job, self.spec, self.evaluate, self.store, self.faults = (
+            job,
+            spec,
+            evaluate,
+            store,
+            faults,
+        )
+        self.rngs = {}
+        for name, state in checkpoint.rng.items():
+            rng = np.random.default_rng()
+            rng.bit_generator.state = state
+            self.rngs[name] = rng
+        a = job.autoencoder
+        self.autoencoder = Autoencoder(
+            seed=0,
+            latent_dim=a.latent_dim,
+            learning_rate=a.learning_rate,
+            batch_size=a.batch_size,
+            precision=a.precision,
+            device=a.device,
+        )
+        self.autoencoder.load_state_dict(autoencoder_state)
+        self.population = checkpoint.population.copy()
+        rows = store.archive()
+        q = job.search.archive_per_generation
+        self.archive = Archive(
+            params=[rows["params"][i : i + q] for i in range(0, len(rows["params"]), q)],
+            frames=[rows["frames"][i : i + q] for i in range(0, len(rows["frames"]), q)],
+            positions=[rows["positions"][i : i + q] for i in range(0, len(rows["positions"]), q)],
+            latents=checkpoint.latents.copy(),
+        )
+        self.generation = checkpoint.generation
+        self.evaluations = checkpoint.evaluations
+        self.last_training = checkpoint.last_training
+        buffered = store.buffer(range(checkpoint.last_training + 1, checkpoint.generation))
+        m = job.search.population
+        self.buffer = [buffered[i : i + m] for i in range(0, len(buffered), m)]
+        self.checkpointed = checkpoint.generation
+        self.elapsed_before = checkpoint.elapsed
+        self.started = time.perf_counter()
+        self.checkpoint_dir = store.path / CHECKPOINT_DIR
+        self.autoencoder_file = checkpoint.autoencoder_file
+        return self
+
+    def elapsed(self) -> float:
+        """Seconds of search so far, over every session of this run."""
+        return self.elapsed_before + time.perf_counter() - self.started
+
+    def checkpoint(self) -> None:
+        """Writes the checkpoint of the generations done so far (see ``taxons.checkpoint``)."""
+        fault_point("checkpoint", self.generation - 1)
+        save_checkpoint(
+            self.checkpoint_dir,
+            Checkpoint(
+                generation=self.generation,
+                evaluations=self.evaluations,
+                elapsed=self.elapsed(),
+                archive_size=len(self.archive),
+                population=self.population,
+                latents=self.archive.latents,
+                rng={name: rng.bit_generator.state for name, rng in self.rngs.items()},
+                trainings=self.autoencoder.trainings,
+                last_training=self.last_training,
+                autoencoder_file=self.autoencoder_file,
+                faults=self.faults(),
+            ),
+        )
+        remove_stale_autoencoders(self.checkpoint_dir, keep=self.autoencoder_file)
+        self.checkpointed = self.generation
 
     def step(self) -> GenerationReport:
         """Runs one generation and writes it to the store."""
@@ -174,11 +281,12 @@ class Search:
         t0 = time.perf_counter()
         self.population = mutate(
             self.population,
-            self.mutation_rng,
+            self.rngs["mutation"],
             rate=s.mutation_rate,
             sigma=s.mutation_sigma,
             limit=self.spec.param_limit,
         )
+        faults_before = self.faults()
         outcome = self.evaluate(self.population)
         self.evaluations += len(self.population)
         t1 = time.perf_counter()
@@ -189,7 +297,7 @@ class Search:
 
         reference = np.concatenate([self.archive.latents, latents])
         novelty_scores = novelty(latents, reference, s.novelty_k)
-        coin = self.metric_rng.random() < 0.5
+        coin = self.rngs["metric"].random() < 0.5
         metric = SURPRISE if coin and self.autoencoder.trainings > 0 else NOVELTY
         scores = surprise if metric == SURPRISE else novelty_scores
         best, worst = select(scores, s.archive_per_generation)
@@ -204,11 +312,16 @@ class Search:
         retrained = (self.generation + 1) % a.train_interval == 0
         if retrained:
             report = self.autoencoder.train(
-                np.concatenate(self.buffer), epochs=a.epochs, rng=self.training_rng
+                np.concatenate(self.buffer), epochs=a.epochs, rng=self.rngs["training"]
             )
             loss = report.epoch_losses[-1]
             self.buffer.clear()
+            self.last_training = self.generation
             self.archive.latents = self.autoencoder.encode(self.archive.all_frames())
+            # a new name, written before the checkpoint that points at it
+            self.autoencoder_file = save_autoencoder(
+                self.checkpoint_dir, self.autoencoder.trainings, self.autoencoder.state_dict()
+            )
         t4 = time.perf_counter()
 
         q = len(best)
@@ -221,6 +334,7 @@ class Search:
             score=scores[best].astype(np.float32),
             metric=metric,
             relabelled=self.archive.latents[:-q] if retrained else None,
+            buffer_frames=outcome.frames,
             history={
                 "generation": self.generation,
                 "coverage": cov,
@@ -228,14 +342,16 @@ class Search:
                 "metric": metric,
                 "evaluations": self.evaluations,
                 "ae_loss": loss,
-                "wall_time": t4 - self.started,
+                "wall_time": self.elapsed_before + t4 - self.started,
+                "faults": self.faults() - faults_before,
                 "time_evaluate": t1 - t0,
                 "time_autoencoder": (t2 - t1) + (t4 - t3),
                 "time_novelty": t3 - t2,
             },
         )
-        self.store.append(record)
         self.generation += 1
+        due = self.generation % self.job.checkpoint_interval == 0
+        self.store.append(record, checkpoint=self.checkpoint if due else None)
         return GenerationReport(
             generation=self.generation - 1,
             metric=metric,
@@ -247,10 +363,21 @@ class Search:
         )
 
     def run(
-        self, generations: int, on_generation: Callable[[GenerationReport], None] | None = None
-    ) -> None:
-        """Runs generations until ``generations`` are done in total."""
-        while self.generation < generations:
+        self,
+        generations: int,
+        on_generation: Callable[[GenerationReport], None] | None = None,
+        should_stop: Callable[[], bool] = lambda: False,
+    ) -> bool:
+        """Runs generations until ``generations`` are done in total or ``should_stop()`` says
+        so between two generations; the last generation is always checkpointed.
+
+        Returns:
+            True when all ``generations`` are done.
+        """
+        while self.generation < generations and not should_stop():
             report = self.step()
             if on_generation is not None:
                 on_generation(report)
+        if self.checkpointed < self.generation:
+            self.checkpoint()
+        return self.generation >= generations

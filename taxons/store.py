@@ -11,20 +11,37 @@ Schema of ``archive.h5`` (format version 1), N archived policies, G generations 
 ``/history`` (one row per generation)
     ``generation`` int32, ``coverage`` float64 (percent), ``archive_size`` int64, ``metric``
     int8, ``evaluations`` int64 (so far), ``ae_loss`` float64 (last epoch's mean loss when the
-    autoencoder trained that generation, else NaN), ``wall_time`` float64 (seconds since the
-    run started), and the split of the generation's time: ``time_evaluate``,
-    ``time_autoencoder``, ``time_novelty``, ``time_store`` float64 (seconds).
+    autoencoder trained that generation, else NaN), ``wall_time`` float64 (seconds of search
+    since the run started, summed over resumed sessions), ``faults`` int64 (worker faults
+    recovered in that generation), and the split of the generation's time: ``time_evaluate``,
+    ``time_autoencoder``, ``time_novelty``, ``time_store``, ``time_checkpoint`` float64
+    (seconds).
+``/buffer/frames`` uint8 (2 I, M, 64, 64, 3)
+    the autoencoder's training buffer, generation g in slot g mod 2I, so that a resumed run
+    finds the frames of every generation since the last training.
 root attributes
     ``job`` (the job as TOML), ``version`` (the package's), ``format_version``, ``seed``,
     ``environment``, ``method``, ``param_count``, ``bounds``, ``metric_names``.
 
-Generations are written whole: archive rows first, history row last, then the file is
-flushed; ``generations_done`` always counts complete generations.
+Generations are written whole: archive rows and buffer slot first, the history row last
+(its ``generation`` column last of all, so that its length counts complete generations and
+``history/archive_size`` of the last one counts their archive rows), flushed and fsync'ed,
+then the checkpoint (``taxons.checkpoint``). The file is in HDF5's SWMR
+mode while a run writes it, so readers see a consistent file at every moment, and so does a
+resumed run after a kill: it truncates everything past the checkpoint.
+
+A run holds an exclusive ``fcntl`` lock on ``STORE/lock``; the kernel drops it when the process
+dies, so a killed run never blocks ``taxons resume``.
 """
 
 from __future__ import annotations
 
+import ctypes
+import errno
+import fcntl
+import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,10 +49,12 @@ import h5py
 import numpy as np
 
 from taxons import __version__
+from taxons.checkpoint import CHECKPOINT_DIR, fault_point
 from taxons.environment import FRAME_SHAPE, EnvironmentSpec
 from taxons.job import Job
 
 __all__ = [
+    "ARCHIVE_FIELDS",
     "ARCHIVE_FILE",
     "FORMAT_VERSION",
     "HISTORY_FIELDS",
@@ -43,11 +62,14 @@ __all__ = [
     "GenerationRecord",
     "Store",
     "StoreError",
+    "StoreLock",
 ]
 
 ARCHIVE_FILE = "archive.h5"
 FORMAT_VERSION = 1
 METRIC_NAMES = ("novelty", "surprise")
+
+ARCHIVE_FIELDS = ("params", "frames", "latents", "positions", "generation", "score", "metric")
 
 HISTORY_FIELDS: dict[str, str] = {
     "generation": "int32",
@@ -61,6 +83,8 @@ HISTORY_FIELDS: dict[str, str] = {
     "time_autoencoder": "float64",
     "time_novelty": "float64",
     "time_store": "float64",
+    "time_checkpoint": "float64",
+    "faults": "int64",
 }
 
 
@@ -81,14 +105,66 @@ class GenerationRecord:
     history: dict[str, float]
     relabelled: np.ndarray | None = None
     """New latent codes of every row archived before this generation (after a training)."""
+    buffer_frames: np.ndarray | None = None
+    """The whole population's frames, for the training buffer."""
+
+
+LOCK_FILE = "lock"
+
+
+def writable(path: Path) -> bool:
+    """Whether ``path`` may be written: on a writable file system, and with a write bit set
+    (root passes ``os.access`` whatever the mode, but a user who made a store read-only
+    means it)."""
+    if os.statvfs(path).f_flag & os.ST_RDONLY:
+        return False
+    return os.access(path, os.W_OK) and bool(path.stat().st_mode & 0o222)
+
+
+class StoreLock:
+    """An exclusive lock on a store directory, held while a run writes it."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._fd: int | None = None
+
+    def acquire(self) -> None:
+        """Takes the lock.
+
+        Raises:
+            StoreError: another live process holds it.
+        """
+        lock = self.path / LOCK_FILE
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "another process"
+            os.close(fd)
+            if exc.errno in (errno.EAGAIN, errno.EACCES):
+                raise StoreError(
+                    f"{self.path}: in use by a running taxons (pid {holder}); "
+                    "wait for it or stop it first"
+                ) from None
+            raise
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd = fd
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 class Store:
-    """A run directory and its ``archive.h5``. Use :meth:`create` or :meth:`open`."""
+    """A run directory and its ``archive.h5``. Use :meth:`create`, :meth:`open` or
+    :meth:`reopen`."""
 
-    def __init__(self, path: Path, file: h5py.File):
+    def __init__(self, path: Path, file: h5py.File, lock: StoreLock | None = None):
         self.path = path
         self.file = file
+        self.lock = lock
 
     @classmethod
     def create(
@@ -104,14 +180,30 @@ class Store:
         archive = path / ARCHIVE_FILE
         if path.exists() and not path.is_dir():
             raise StoreError(f"{path}: exists and is not a directory")
-        if archive.exists():
-            if not force:
-                raise StoreError(
-                    f"{path}: a store is already there; use --force to replace it, "
-                    f"or 'taxons status {path}' to see it"
-                )
-            archive.unlink()
+        if archive.exists() and not force:
+            raise StoreError(
+                f"{path}: a store is already there; use --force to replace it, "
+                f"'taxons resume {path}' to continue it, or 'taxons status {path}' to see it"
+            )
         path.mkdir(parents=True, exist_ok=True)
+        if not writable(path):
+            raise StoreError(f"{path}: the directory is read-only")
+        lock = StoreLock(path)
+        lock.acquire()
+        try:
+            return cls._create_file(path, lock, job=job, spec=spec)
+        except BaseException:
+            lock.release()
+            raise
+
+    @classmethod
+    def _create_file(cls, path: Path, lock: StoreLock, *, job: Job, spec: EnvironmentSpec) -> Store:
+        archive = path / ARCHIVE_FILE
+        archive.unlink(missing_ok=True)
+        checkpoints = path / CHECKPOINT_DIR
+        if checkpoints.exists():
+            for old in checkpoints.iterdir():
+                old.unlink()
         file = h5py.File(archive, "w", libver="latest")
         attrs = file.attrs
         attrs["job"] = job.to_toml()
@@ -145,21 +237,21 @@ class Store:
         hist = file.create_group("history")
         for name, dtype in HISTORY_FIELDS.items():
             hist.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(1024,))
+        slots, m = 2 * job.autoencoder.train_interval, job.search.population
+        file.create_dataset(
+            "buffer/frames",
+            shape=(slots, m, *FRAME_SHAPE),
+            dtype="uint8",
+            chunks=(1, m, *FRAME_SHAPE),
+        )
         file.flush()
         # single-writer/multiple-reader mode: `taxons status` and user scripts may read the
         # store while the run writes it (no new datasets or attributes after this point)
         file.swmr_mode = True
-        return cls(path, file)
+        return cls(path, file, lock)
 
-    @classmethod
-    def open(cls, path: str | Path, mode: str = "r") -> Store:
-        """Opens an existing store; ``mode`` is "r" (read) or "r+" (read and write).
-
-        Raises:
-            StoreError: the directory or its ``archive.h5`` is missing, unreadable, or of
-                another format version.
-        """
-        path = Path(path)
+    @staticmethod
+    def _open_file(path: Path, mode: str) -> h5py.File:
         if not path.exists():
             raise StoreError(f"{path}: no such store (the directory does not exist)")
         if not path.is_dir():
@@ -176,28 +268,102 @@ class Store:
             raise StoreError(
                 f"{archive}: cannot be opened as HDF5 (truncated or corrupted?): {exc}"
             ) from None
-        version = file.attrs.get("format_version")
-        if version != FORMAT_VERSION:
-            file.close()
-            raise StoreError(
-                f"{archive}: store format version {version!r}, this taxons reads {FORMAT_VERSION}"
-            )
-        missing = [
-            f"{group}/{name}"
+        try:
+            version = file.attrs.get("format_version")
+            if version != FORMAT_VERSION:
+                raise StoreError(
+                    f"{archive}: store format version {version!r}, "
+                    f"this taxons reads {FORMAT_VERSION}"
+                )
             for group, names in (
-                (
-                    "archive",
-                    ("params", "frames", "latents", "positions", "generation", "score", "metric"),
-                ),
+                ("archive", ARCHIVE_FIELDS),
                 ("history", tuple(HISTORY_FIELDS)),
-            )
-            for name in names
-            if f"{group}/{name}" not in file
-        ]
-        if missing:
+                ("buffer", ("frames",)),
+            ):
+                for name in names:
+                    if f"{group}/{name}" not in file:
+                        raise StoreError(
+                            f"{archive}: not a complete store: missing dataset /{group}/{name}"
+                        )
+            for name in ("job", "seed", "environment", "method", "param_count", "bounds"):
+                if name not in file.attrs:
+                    raise StoreError(f"{archive}: not a complete store: missing attribute {name}")
+        except BaseException:
             file.close()
-            raise StoreError(f"{archive}: not a complete store: missing dataset /{missing[0]}")
-        return cls(path, file)
+            raise
+        return file
+
+    @classmethod
+    def open(cls, path: str | Path) -> Store:
+        """Opens an existing store for reading (also while a run writes it).
+
+        Raises:
+            StoreError: the directory or its ``archive.h5`` is missing, unreadable, of
+                another format version, or lacks a dataset.
+        """
+        path = Path(path)
+        return cls(path, cls._open_file(path, "r"))
+
+    @classmethod
+    def reopen(
+        cls,
+        path: str | Path,
+        *,
+        generation: int,
+        archive_size: int,
+        latents: np.ndarray,
+        job_toml: str,
+    ) -> Store:
+        """Opens a store to continue its run from a checkpoint.
+
+        Everything past the checkpoint (a generation that was being written, rows archived
+        after it) is cut off, the archived latent codes are set to the checkpoint's, and the
+        job text is replaced (a resumed run may have a larger budget). Nothing is changed
+        unless the store, its lock and the checkpoint all check out.
+
+        Raises:
+            StoreError: the store is unusable, read-only, in use, or holds less than its
+                checkpoint says.
+        """
+        path = Path(path)
+        cls._open_file(path, "r").close()  # every check before anything is written
+        if not writable(path) or not writable(path / ARCHIVE_FILE):
+            raise StoreError(f"{path}: the store is read-only; resuming needs to write to it")
+        lock = StoreLock(path)
+        lock.acquire()
+        try:
+            # a writer that was killed leaves HDF5's "open for writing" flag set; we hold the
+            # lock, so no writer is alive
+            clear_status_flags(path / ARCHIVE_FILE)
+            file = cls._open_file(path, "r+")
+            try:
+                cls._truncate(file, generation, archive_size, latents)
+                file.attrs["job"] = job_toml
+                file.flush()
+                _fsync(file)
+                file.swmr_mode = True
+            except BaseException:
+                file.close()
+                raise
+        except BaseException:
+            lock.release()
+            raise
+        return cls(path, file, lock)
+
+    @staticmethod
+    def _truncate(file: h5py.File, generation: int, archive_size: int, latents: np.ndarray) -> None:
+        have_g = file["history/generation"].shape[0]
+        have_n = file["archive/params"].shape[0]
+        if have_g < generation or have_n < archive_size:
+            raise StoreError(
+                f"{file.filename}: holds {have_g} generations and {have_n} archived policies, "
+                f"fewer than its checkpoint ({generation}, {archive_size}): the store was damaged"
+            )
+        for name in ARCHIVE_FIELDS:
+            file[f"archive/{name}"].resize(archive_size, axis=0)
+        for name in HISTORY_FIELDS:
+            file[f"history/{name}"].resize(generation, axis=0)
+        file["archive/latents"][:archive_size] = latents
 
     @property
     def archive_size(self) -> int:
@@ -208,16 +374,36 @@ class Store:
         return int(self.file["history/generation"].shape[0])
 
     def history(self) -> dict[str, np.ndarray]:
-        """Every history column, read whole."""
-        return {name: self.file[f"history/{name}"][()] for name in HISTORY_FIELDS}
+        """Every history column, for the complete generations."""
+        g = self.generations_done
+        return {name: self.file[f"history/{name}"][:g] for name in HISTORY_FIELDS}
 
-    def append(self, record: GenerationRecord) -> None:
-        """Writes one generation: relabelled latents, new archive rows, then the history row.
+    def archive(self) -> dict[str, np.ndarray]:
+        """Every archive column of the complete generations, read whole."""
+        g = self.generations_done
+        n = int(self.file["history/archive_size"][g - 1]) if g else 0
+        return {name: self.file[f"archive/{name}"][:n] for name in ARCHIVE_FIELDS}
 
-        The history row's ``time_store`` is measured here: the time to write and flush
-        everything before the history row itself.
+    def buffer(self, generations: range) -> np.ndarray:
+        """The training-buffer frames of ``generations``, concatenated."""
+        ds = self.file["buffer/frames"]
+        slots = ds.shape[0]
+        parts = [ds[g % slots] for g in generations]
+        return np.concatenate(parts) if parts else np.zeros((0, *FRAME_SHAPE), np.uint8)
+
+    def append(
+        self, record: GenerationRecord, checkpoint: Callable[[], None] | None = None
+    ) -> None:
+        """Writes one generation, then calls ``checkpoint``.
+
+        Order: relabelled latents, new archive rows and the buffer slot, the history row;
+        flush and fsync; then the checkpoint. A kill at any point leaves the store readable
+        and the checkpoint at this generation or the one before, whose rows are all here.
+        The history row's ``time_store`` and ``time_checkpoint`` are filled in afterwards, in
+        place, and reach the disk with the next generation's flush.
         """
         start = time.perf_counter()
+        g = int(record.history["generation"])
         arc = self.file["archive"]
         n, q = self.archive_size, len(record.params)
         if record.relabelled is not None:
@@ -227,12 +413,13 @@ class Store:
                     f"{n} rows"
                 )
             arc["latents"][:n] = record.relabelled
+            fault_point("store-latents", g)
         rows = {
             "params": record.params,
             "frames": record.frames,
             "latents": record.latents,
             "positions": record.positions,
-            "generation": np.full(q, record.history["generation"], dtype=np.int32),
+            "generation": np.full(q, g, dtype=np.int32),
             "score": record.score,
             "metric": np.full(q, record.metric, dtype=np.int8),
         }
@@ -240,15 +427,25 @@ class Store:
             ds = arc[name]
             ds.resize(n + q, axis=0)
             ds[n:] = values
-        self.file.flush()
-        history = {**record.history, "time_store": time.perf_counter() - start}
+        if record.buffer_frames is not None:
+            ds = self.file["buffer/frames"]
+            ds[g % ds.shape[0]] = record.buffer_frames
+        fault_point("store-rows", g)
         hist = self.file["history"]
-        g = self.generations_done
-        for name in HISTORY_FIELDS:
+        row = self.generations_done
+        history = {"time_store": 0.0, "time_checkpoint": 0.0, **record.history}
+        # "generation" last: its length is the number of complete generations a reader sees
+        for name in (*(n for n in HISTORY_FIELDS if n != "generation"), "generation"):
             ds = hist[name]
-            ds.resize(g + 1, axis=0)
-            ds[g] = history[name]
+            ds.resize(row + 1, axis=0)
+            ds[row] = history[name]
         self.file.flush()
+        _fsync(self.file)
+        stored = time.perf_counter()
+        if checkpoint is not None:
+            checkpoint()
+        hist["time_store"][row] = stored - start
+        hist["time_checkpoint"][row] = time.perf_counter() - stored
 
     def summary(self) -> dict[str, float | int]:
         """The run's state: generation, evaluations, archive size and coverage."""
@@ -264,10 +461,49 @@ class Store:
 
     def close(self) -> None:
         if self.file.id.valid:
+            self.file.flush()
             self.file.close()
+        if self.lock is not None:
+            self.lock.release()
 
     def __enter__(self) -> Store:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _loaded_libhdf5() -> ctypes.CDLL:
+    """The HDF5 library h5py itself uses (its property list ids are only valid there)."""
+    with open("/proc/self/maps") as maps:
+        paths = {line.split()[-1] for line in maps if "libhdf5" in line and "_hl" not in line}
+    paths = [p for p in paths if os.path.basename(p).startswith("libhdf5")]
+    if len(paths) != 1:
+        raise StoreError(
+            "cannot find the HDF5 library h5py uses (to clear a crashed "
+            "writer's flag, run 'h5clear -s STORE/archive.h5' by hand)"
+        )
+    return ctypes.CDLL(paths[0])
+
+
+def clear_status_flags(archive: Path) -> None:
+    """Clears the superblock's "open for writing" flags that a killed writer leaves behind,
+    as ``h5clear -s`` does: through the file-access property "clear_status_flags"."""
+    lib = _loaded_libhdf5()
+    lib.H5Pset.argtypes = [ctypes.c_int64, ctypes.c_char_p, ctypes.c_void_p]
+    fapl = h5py.h5p.create(h5py.h5p.FILE_ACCESS)
+    fapl.set_libver_bounds(h5py.h5f.LIBVER_LATEST, h5py.h5f.LIBVER_LATEST)
+    flag = ctypes.c_bool(True)
+    if lib.H5Pset(fapl.id, b"clear_status_flags", ctypes.byref(flag)) < 0:
+        raise StoreError(f"{archive}: cannot clear HDF5's status flags")
+    try:
+        h5py.h5f.open(os.fsencode(archive), h5py.h5f.ACC_RDWR, fapl=fapl).close()
+    except OSError as exc:
+        raise StoreError(
+            f"{archive}: cannot be opened as HDF5 (truncated or corrupted?): {exc}"
+        ) from None
+
+
+def _fsync(file: h5py.File) -> None:
+    """Makes what HDF5 has flushed durable (it only hands it to the kernel)."""
+    os.fsync(file.id.get_vfd_handle())

@@ -1,0 +1,45 @@
+"""Environments that misbehave once, for the pool's fault tests (imported by the workers).
+
+Each takes the maze's options plus ``marker``: a file path. The first worker that finds the
+file deletes it and misbehaves; every evaluation after that is the plain maze's.
+"""
+
+import os
+import signal
+import time
+
+from taxons.maze import HardMaze
+
+
+def _claim(marker: str) -> bool:
+    try:
+        os.unlink(marker)
+        return True
+    except FileNotFoundError:
+        return False
+
+
+class KillOnce(HardMaze):
+    """Its worker dies (SIGKILL) in the middle of one evaluation."""
+
+    def __init__(self, *, marker: str = "", **options):
+        super().__init__(**options)
+        self.marker = marker
+
+    def evaluate(self, params):
+        if self.marker and _claim(self.marker):
+            os.kill(os.getpid(), signal.SIGKILL)
+        return super().evaluate(params)
+
+
+class HangOnce(HardMaze):
+    """Its worker hangs in one evaluation."""
+
+    def __init__(self, *, marker: str = "", **options):
+        super().__init__(**options)
+        self.marker = marker
+
+    def evaluate(self, params):
+        if self.marker and _claim(self.marker):
+            time.sleep(3600)
+        return super().evaluate(params)
