@@ -34,6 +34,7 @@ __all__ = [
     "CHECKPOINT_DIR",
     "Checkpoint",
     "CheckpointError",
+    "MissingCheckpointError",
     "atomic_write",
     "fault_point",
     "load_autoencoder",
@@ -61,6 +62,10 @@ def fault_point(name: str, index: int) -> None:
 
 class CheckpointError(Exception):
     """A checkpoint that is missing or unreadable; the message names the file."""
+
+
+class MissingCheckpointError(CheckpointError):
+    """No checkpoint at all: the run was stopped before its first one."""
 
 
 @dataclass(frozen=True)
@@ -140,9 +145,7 @@ def save_checkpoint(directory: Path, checkpoint: Checkpoint) -> None:
 def load_checkpoint(directory: Path) -> Checkpoint:
     path = directory / STATE_FILE
     if not path.exists():
-        raise CheckpointError(
-            f"{path}: no checkpoint: the run was stopped before it started; start it again with --force"
-        )
+        raise MissingCheckpointError(f"{path}: no checkpoint")
     try:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))

@@ -19,7 +19,13 @@ import click
 from tqdm import tqdm
 
 from taxons import __version__
-from taxons.checkpoint import CHECKPOINT_DIR, CheckpointError, load_autoencoder, load_checkpoint
+from taxons.checkpoint import (
+    CHECKPOINT_DIR,
+    CheckpointError,
+    MissingCheckpointError,
+    load_autoencoder,
+    load_checkpoint,
+)
 from taxons.environment import (
     UnknownEnvironmentError,
     make_environment,
@@ -56,7 +62,9 @@ def check_environment(job: Job, source: str):
         for p in inspect.signature(cls).parameters.values()
         if p.kind is inspect.Parameter.KEYWORD_ONLY
     ]
-    unknown = sorted(set(env.options) - set(known))
+    params = inspect.signature(cls).parameters.values()
+    open_ended = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params)
+    unknown = [] if open_ended else sorted(set(env.options) - set(known))
     if unknown:
         raise JobError(
             f"{source}: environment.{unknown[0]}: unknown option for {env.name!r} "
@@ -129,6 +137,19 @@ def start(
     except JobError as exc:
         _fail(str(exc))
     store_dir = store_dir or DEFAULT_STORE_ROOT / job.name
+    _start_run(job, environment, store_dir, workers, quiet, worker_timeout, force=force)
+
+
+def _start_run(
+    job: Job,
+    environment,
+    store_dir: Path,
+    workers: int | None,
+    quiet: bool,
+    worker_timeout: float,
+    *,
+    force: bool,
+) -> None:
     try:
         store = Store.create(store_dir, job=job, spec=environment.spec, force=force)
     except StoreError as exc:
@@ -183,8 +204,23 @@ def resume(
     try:
         with Store.open(store_dir) as existing:
             job_text = str(existing.file.attrs["job"])
+            empty = existing.generations_done == 0
         job = parse_job(job_text, f"{store_dir}/{ARCHIVE_FILE} (job attribute)")
-        checkpoint = load_checkpoint(store_dir / CHECKPOINT_DIR)
+        try:
+            checkpoint = load_checkpoint(store_dir / CHECKPOINT_DIR)
+        except MissingCheckpointError:
+            if not empty:
+                raise
+            # stopped before its first checkpoint: nothing to keep, so begin it again
+            job = job.with_overrides(generations=generations)
+            environment = check_environment(job, str(store_dir))
+            checkpoint = None
+    except (StoreError, CheckpointError, JobError) as exc:
+        _fail(str(exc))
+    if checkpoint is None:
+        _start_run(job, environment, store_dir, workers, quiet, worker_timeout, force=True)
+        return
+    try:
         if generations is not None and generations < checkpoint.generation:
             raise JobError(
                 f"--generations {generations}: the run already has {checkpoint.generation}"

@@ -198,13 +198,16 @@ class Store:
 
     @classmethod
     def _create_file(cls, path: Path, lock: StoreLock, *, job: Job, spec: EnvironmentSpec) -> Store:
-        archive = path / ARCHIVE_FILE
-        archive.unlink(missing_ok=True)
+        # the old checkpoint goes first: it must never sit beside a newer archive
         checkpoints = path / CHECKPOINT_DIR
         if checkpoints.exists():
             for old in checkpoints.iterdir():
                 old.unlink()
-        file = h5py.File(archive, "w", libver="latest")
+        archive = path / ARCHIVE_FILE
+        archive.unlink(missing_ok=True)
+        # built under another name and renamed whole, so archive.h5 is never half made
+        partial = path / (ARCHIVE_FILE + ".partial")
+        file = h5py.File(partial, "w", libver="latest")
         attrs = file.attrs
         attrs["job"] = job.to_toml()
         attrs["version"] = __version__
@@ -248,6 +251,12 @@ class Store:
         # single-writer/multiple-reader mode: `taxons status` and user scripts may read the
         # store while the run writes it (no new datasets or attributes after this point)
         file.swmr_mode = True
+        _fsync(file)
+        # renamed while open (the handle keeps the inode), so no reader can slip in between
+        os.replace(partial, archive)
+        fd = os.open(path, os.O_RDONLY)
+        os.fsync(fd)
+        os.close(fd)
         return cls(path, file, lock)
 
     @staticmethod
@@ -260,20 +269,28 @@ class Store:
         if not archive.exists():
             raise StoreError(f"{path}: not a store (no {ARCHIVE_FILE} in it)")
         try:
-            if mode == "r":
-                file = h5py.File(archive, "r", libver="latest", swmr=True)
-            else:
-                file = h5py.File(archive, mode, libver="latest")
+            file = _open_retrying(archive, mode)
         except OSError as exc:
-            raise StoreError(
-                f"{archive}: cannot be opened as HDF5 (truncated or corrupted?): {exc}"
-            ) from None
+            if mode != "r" or "already open for write" not in str(exc):
+                raise StoreError(
+                    f"{archive}: cannot be opened as HDF5 (truncated or corrupted?): {exc}"
+                ) from None
+            # a run is writing it, or one was killed: read it as a SWMR reader. Those retry
+            # unreadable metadata for a long time, so a truncated file is caught first.
+            _check_not_truncated(archive)
+            try:
+                file = h5py.File(archive, "r", libver="latest", swmr=True)
+            except OSError as exc:
+                raise StoreError(
+                    f"{archive}: cannot be opened as HDF5 (truncated or corrupted?): {exc}"
+                ) from None
         try:
             version = file.attrs.get("format_version")
             if version != FORMAT_VERSION:
+                written = file.attrs.get("version", "an unknown version")
                 raise StoreError(
-                    f"{archive}: store format version {version!r}, "
-                    f"this taxons reads {FORMAT_VERSION}"
+                    f"{archive}: store format version {version}, written by taxons {written}; "
+                    f"this taxons ({__version__}) reads format {FORMAT_VERSION}"
                 )
             for group, names in (
                 ("archive", ARCHIVE_FIELDS),
@@ -471,6 +488,34 @@ class Store:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _open_retrying(archive: Path, mode: str, seconds: float = 5.0) -> h5py.File:
+    """Opens ``archive``, waiting while HDF5's own file lock is held: a writer switching to
+    SWMR mode, or a reader that opened it just then, holds it for a moment only."""
+    deadline = time.monotonic() + seconds
+    while True:
+        try:
+            return h5py.File(archive, mode, libver="latest")
+        except OSError as exc:
+            if "unable to lock file" not in str(exc) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+
+
+def _check_not_truncated(archive: Path) -> None:
+    """Compares the file's size with the end of file its superblock (version 2 or 3) records."""
+    with open(archive, "rb") as f:
+        head = f.read(48)
+    if head[:8] != b"\x89HDF\r\n\x1a\n" or head[8] not in (2, 3) or head[9] != 8:
+        return
+    stored_eof = int.from_bytes(head[28:36], "little")
+    size = archive.stat().st_size
+    if size < stored_eof:
+        raise StoreError(
+            f"{archive}: cannot be opened as HDF5 (truncated or corrupted?): the file has "
+            f"{size} bytes, its superblock says {stored_eof}"
+        )
 
 
 def _loaded_libhdf5() -> ctypes.CDLL:

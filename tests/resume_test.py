@@ -97,14 +97,17 @@ def test_killed_at_random_moments_resumes_exactly(reference, tmp_path):
     store = tmp_path / "store"
     args = ["start", SMOKE_JOB, "--store", store, "--quiet"]
     kills = 0
-    for _ in range(12):
+    for attempt in range(6):
         proc = taxons(*args, "--workers", rng.choice([1, 2]))
         try:
-            proc.wait(timeout=rng.uniform(2.0, 9.0))
+            # four kills at random moments, then it may finish
+            proc.wait(timeout=rng.uniform(2.0, 10.0) if attempt < 4 else 600)
         except subprocess.TimeoutExpired:
             proc.send_signal(signal.SIGKILL)
             proc.wait()
             kills += 1
+            if not (store / "archive.h5").exists():
+                continue  # killed before the store was made: start again, as a user would
             # after a kill at any moment the store opens and holds whole generations
             with Store.open(store) as s:
                 history, archive = s.history(), s.archive()
@@ -117,7 +120,7 @@ def test_killed_at_random_moments_resumes_exactly(reference, tmp_path):
         args = ["resume", store, "--quiet"]
     else:
         raise AssertionError("never finished")
-    assert kills >= 2
+    assert kills == 4
     assert_same_run(store, reference)
 
 
@@ -341,7 +344,8 @@ def test_a_reader_sees_whole_generations_only(tmp_path):
             assert history["generation"].tolist() == list(range(g))
             assert history["archive_size"].tolist() == [5 * (i + 1) for i in range(g)]
             assert archive["generation"].tolist() == np.repeat(np.arange(g), 5).tolist()
-            assert (archive["frames"].reshape(len(archive["frames"]), -1).max(axis=1) > 0).all()
+            if g:
+                assert (archive["frames"].max(axis=(1, 2, 3)) > 0).all()
             reads += 1
     assert proc.returncode == 0, proc.stderr.read()
     assert reads >= 10
