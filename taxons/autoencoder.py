@@ -127,6 +127,10 @@ class Autoencoder:
         precision: str = "fp32",
         device: str = "auto",
     ):
+        # Without this, CPU training slows down tenfold once weights and Adam's moments drift
+        # into denormal floats (seen in a full maze run: 28 s per training at first, 300 s
+        # after 600 generations). It is process-wide and flushes them to zero.
+        torch.set_flush_denormal(True)
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
