@@ -15,7 +15,7 @@ import numpy as np
 
 from taxons.store import Store
 
-PARTS = ("time_evaluate", "time_autoencoder", "time_novelty", "time_store")
+PARTS = ("time_evaluate", "time_autoencoder", "time_novelty", "time_store", "time_checkpoint")
 
 
 def main() -> None:

@@ -35,7 +35,7 @@ import numpy as np
 
 from taxons.environment import FRAME_SHAPE, EnvironmentSpec, Outcome
 
-__all__ = ["WALLS", "HardMaze", "wall_mask", "simulate"]
+__all__ = ["WALLS", "HardMaze", "distance_to_walls", "simulate", "wall_mask"]
 
 WORLD_SIZE = 600.0
 ROBOT_RADIUS = 10.0
@@ -99,6 +99,18 @@ def wall_mask(size: int, supersample: int = 1) -> np.ndarray:
         o = -(xs - cx) * uy + (ys - cy) * ux
         inside |= (np.abs(t) <= hl) & (np.abs(o) <= ht)
     return inside.reshape(size, supersample, size, supersample).mean(axis=(1, 3))
+
+
+def distance_to_walls(points: np.ndarray) -> np.ndarray:
+    """Distance from each (x, y) of ``points`` (N, 2) to the nearest wall (0 inside one)."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    best = np.full(len(points), np.inf)
+    for cx, cy, ux, uy, hl, ht, *_ in BOXES:
+        dx, dy = points[:, 0] - cx, points[:, 1] - cy
+        t = np.maximum(np.abs(dx * ux + dy * uy) - hl, 0)
+        o = np.maximum(np.abs(-dx * uy + dy * ux) - ht, 0)
+        best = np.minimum(best, np.hypot(t, o))
+    return best
 
 
 @numba.njit(cache=True, inline="always")

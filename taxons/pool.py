@@ -16,11 +16,10 @@ environment's name and options (never a pickled object), in the pool's initializ
 
 from __future__ import annotations
 
-import ctypes
 import multiprocessing
 import os
 import signal
-import sys
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
@@ -42,13 +41,17 @@ _ENV: Environment | None = None
 
 
 def _die_with_parent() -> None:
-    """Asks Linux to kill this worker when the main process dies, even by SIGKILL: an orphan
-    would hold the pipes and the CPU of a run that no longer exists."""
-    if sys.platform.startswith("linux"):
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-        if os.getppid() == 1:  # the parent died before the call
-            os._exit(1)
+    """Ends this worker soon after the main process dies, even by SIGKILL: an orphan would
+    hold the pipes and the CPU of a run that no longer exists. (Linux's PR_SET_PDEATHSIG is
+    tied to the thread that started the worker, which may end long before the pool.)"""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="taxons-parent-watch", daemon=True).start()
 
 
 def _init_worker(name: str, options: dict[str, Any]) -> None:

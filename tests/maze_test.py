@@ -4,7 +4,16 @@ import numpy as np
 import pytest
 
 from taxons import maze
-from taxons.maze import BOXES, PARAM_COUNT, ROBOT_RADIUS, START, WALLS, HardMaze, wall_mask
+from taxons.maze import (
+    BOXES,
+    PARAM_COUNT,
+    ROBOT_RADIUS,
+    START,
+    WALLS,
+    HardMaze,
+    distance_to_walls,
+    wall_mask,
+)
 
 
 def constant_wheels(left: float, right: float, n: int = 1) -> np.ndarray:
@@ -14,17 +23,6 @@ def constant_wheels(left: float, right: float, n: int = 1) -> np.ndarray:
     params[:, -2] = math.atanh(left / maze.OUTPUT_SCALE)
     params[:, -1] = math.atanh(right / maze.OUTPUT_SCALE)
     return params
-
-
-def distance_to_walls(points: np.ndarray) -> np.ndarray:
-    """Distance from each point (N, 2) to the nearest wall rectangle (0 inside one)."""
-    best = np.full(len(points), np.inf)
-    for cx, cy, ux, uy, hl, ht, *_ in BOXES:
-        dx, dy = points[:, 0] - cx, points[:, 1] - cy
-        t = np.maximum(np.abs(dx * ux + dy * uy) - hl, 0)
-        o = np.maximum(np.abs(-dx * uy + dy * ux) - ht, 0)
-        best = np.minimum(best, np.hypot(t, o))
-    return best
 
 
 def test_layout_matches_reference_bitmap(maze_bitmap):
