@@ -40,11 +40,12 @@ class PoolError(RuntimeError):
 _ENV: Environment | None = None
 
 
-def _die_with_parent() -> None:
-    """Ends this worker soon after the main process dies, even by SIGKILL: an orphan would
-    hold the pipes and the CPU of a run that no longer exists. (Linux's PR_SET_PDEATHSIG is
-    tied to the thread that started the worker, which may end long before the pool.)"""
-    parent = os.getppid()
+def _die_with_parent(parent: int) -> None:
+    """Ends this worker soon after the main process ``parent`` dies, even by SIGKILL: an
+    orphan would hold the pipes and the CPU of a run that no longer exists. (Linux's
+    PR_SET_PDEATHSIG is tied to the thread that started the worker, which may end long before
+    the pool.) The parent's pid comes from the parent, since it may already be gone when this
+    runs."""
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -54,8 +55,8 @@ def _die_with_parent() -> None:
     threading.Thread(target=watch, name="taxons-parent-watch", daemon=True).start()
 
 
-def _init_worker(name: str, options: dict[str, Any]) -> None:
-    _die_with_parent()
+def _init_worker(parent: int, name: str, options: dict[str, Any]) -> None:
+    _die_with_parent(parent)
     # Ctrl-C reaches the whole process group; only the main process decides what to do.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # MuJoCo reads MUJOCO_GL when it is first imported; set it before any environment loads.
@@ -106,7 +107,7 @@ class EvaluatorPool:
         self.timeout = timeout
         self.max_retries = max_retries
         self.faults = 0
-        self._initargs = (environment, dict(options or {}))
+        self._initargs = (os.getpid(), environment, dict(options or {}))
         self._executor = self._start()
 
     def _start(self) -> ProcessPoolExecutor:
