@@ -76,6 +76,13 @@ def check_environment(job: Job, source: str):
         raise JobError(f"{source}: {exc}") from None
 
 
+workers_option = click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Evaluator processes [default: all cores].",
+)
+quiet_option = click.option("--quiet", is_flag=True, help="No progress bar.")
 worker_timeout_option = click.option(
     "--worker-timeout",
     type=click.FloatRange(min=0, min_open=True),
@@ -99,12 +106,7 @@ def main() -> None:
     type=click.Path(path_type=Path),
     help="Run directory [default: store/<job name>].",
 )
-@click.option(
-    "--workers",
-    type=click.IntRange(min=1),
-    default=None,
-    help="Evaluator processes [default: all cores].",
-)
+@workers_option
 @click.option(
     "--seed",
     type=click.IntRange(min=0, max=2**63 - 1),
@@ -118,7 +120,7 @@ def main() -> None:
     help="Override the job's number of generations.",
 )
 @click.option("--force", is_flag=True, help="Replace an existing store.")
-@click.option("--quiet", is_flag=True, help="No progress bar.")
+@quiet_option
 @worker_timeout_option
 def start(
     job_file: Path,
@@ -179,19 +181,14 @@ def _start_run(
 
 @main.command()
 @click.argument("store_dir", type=click.Path(path_type=Path))
-@click.option(
-    "--workers",
-    type=click.IntRange(min=1),
-    default=None,
-    help="Evaluator processes [default: all cores].",
-)
+@workers_option
 @click.option(
     "--generations",
     type=click.IntRange(min=1),
     default=None,
     help="New total budget in generations (extends a finished run).",
 )
-@click.option("--quiet", is_flag=True, help="No progress bar.")
+@quiet_option
 @worker_timeout_option
 def resume(
     store_dir: Path,
