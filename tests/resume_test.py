@@ -93,7 +93,8 @@ def wait_for_generation(store: Path, generation: int, proc: subprocess.Popen) ->
 
 
 def test_killed_at_random_moments_resumes_exactly(reference, tmp_path):
-    rng = random.Random(20201)
+    # TAXONS_KILL_SEED picks other moments, for running this many times by hand
+    rng = random.Random(int(os.environ.get("TAXONS_KILL_SEED", "20201")))
     store = tmp_path / "store"
     args = ["start", SMOKE_JOB, "--store", store, "--quiet"]
     kills = 0
