@@ -230,6 +230,10 @@ def resume(
     except (StoreError, CheckpointError, JobError) as exc:
         _fail(str(exc))
     if checkpoint.generation >= job.generations:
+        try:
+            Store.settle(store_dir)
+        except StoreError as exc:
+            _fail(str(exc))
         click.echo(
             f"{store_dir}: the run is complete ({checkpoint.generation} generations); "
             "use --generations to extend it"

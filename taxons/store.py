@@ -367,6 +367,24 @@ class Store:
             raise
         return cls(path, file, lock)
 
+    @classmethod
+    def settle(cls, path: str | Path) -> None:
+        """Clears the flag a killed writer left on a store that needs no more writing (a run
+        killed after its last checkpoint), so that plain readers can open it.
+
+        Raises:
+            StoreError: the store is in use or read-only.
+        """
+        path = Path(path)
+        if not writable(path) or not writable(path / ARCHIVE_FILE):
+            raise StoreError(f"{path}: the store is read-only; resuming needs to write to it")
+        lock = StoreLock(path)
+        lock.acquire()
+        try:
+            clear_status_flags(path / ARCHIVE_FILE)
+        finally:
+            lock.release()
+
     @staticmethod
     def _truncate(file: h5py.File, generation: int, archive_size: int, latents: np.ndarray) -> None:
         have_g = file["history/generation"].shape[0]

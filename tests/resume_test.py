@@ -101,8 +101,8 @@ def test_killed_at_random_moments_resumes_exactly(reference, tmp_path):
     for attempt in range(6):
         proc = taxons(*args, "--workers", rng.choice([1, 2]))
         try:
-            # four kills at random moments, then it may finish
-            proc.wait(timeout=rng.uniform(2.0, 10.0) if attempt < 4 else 600)
+            # up to four kills at random moments (start-up takes 2-3 s), then it may finish
+            proc.wait(timeout=rng.uniform(1.5, 7.0) if attempt < 4 else 600)
         except subprocess.TimeoutExpired:
             proc.send_signal(signal.SIGKILL)
             proc.wait()
@@ -121,7 +121,8 @@ def test_killed_at_random_moments_resumes_exactly(reference, tmp_path):
         args = ["resume", store, "--quiet"]
     else:
         raise AssertionError("never finished")
-    assert kills == 4
+    assert kills >= 2  # a resumed run may finish before its kill comes
+    # a plain (non-SWMR) reader opens it too: resume settled even a run killed after its end
     assert_same_run(store, reference)
 
 
@@ -168,6 +169,8 @@ def test_resume_extends_a_finished_run(reference, tmp_path):
     )
     again = finish("resume", store, "--quiet")
     assert again.returncode == 0 and "complete" in again.stdout
+    with h5py.File(store / "archive.h5", "r") as f:  # a plain reader still opens it
+        assert f["history/generation"].shape == (6,)
     result = finish("resume", store, "--quiet", "--generations", 12)
     assert result.returncode == 0, result.stderr
     assert_same_run(store, reference)
