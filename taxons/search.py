@@ -140,6 +140,11 @@ class Search:
         store: where each generation is written.
         initial_params: a callable drawing the initial population from a generator (the
             environment's ``initial_params``).
+        faults: returns the evaluator's fault count so far (for the history).
+
+    Every generation ends with a checkpoint (every ``job.checkpoint_interval``), and
+    :meth:`resume` continues from one exactly: the random streams, the autoencoder and its
+    optimiser, the buffer and the archive are restored, not recomputed.
     """
 
     def __init__(
