@@ -31,9 +31,13 @@ __all__ = ["Autoencoder", "AutoencoderNet", "TrainingReport", "resolve_precision
 class AutoencoderNet(nn.Module):
     """The network alone: ``encode`` (B, 3, 64, 64) -> (B, latent) and ``decode`` back."""
 
-    def __init__(self, *, latent_dim: int = 10):
+    def __init__(self, *, latent_dim: int = 10, code_activation: str = "selu"):
         super().__init__()
         act = nn.SELU
+        if code_activation not in ("selu", "linear"):
+            raise ValueError(f"code_activation must be 'selu' or 'linear', got {code_activation!r}")
+        # "selu" is the paper's; "linear" leaves the 10-unit code unsquashed (see docs/results.md)
+        code_act = act() if code_activation == "selu" else nn.Identity()
         self.encoder = nn.Sequential(
             nn.Conv2d(3, 32, 4, 2, 1),
             act(),
@@ -49,7 +53,7 @@ class AutoencoderNet(nn.Module):
             nn.Linear(1024, 256),
             act(),
             nn.Linear(256, latent_dim),
-            act(),
+            code_act,
         )
         self.decoder = nn.Sequential(
             nn.Linear(latent_dim, 256),
@@ -115,6 +119,7 @@ class Autoencoder:
         batch_size: minibatch size for training and inference.
         precision: "fp32", "bf16" or "auto" (see :func:`resolve_precision`).
         device: "auto" (CUDA when present, else CPU), or a torch device string.
+        code_activation: "selu" (the paper: SELU after the code layer too) or "linear".
     """
 
     def __init__(
@@ -126,6 +131,7 @@ class Autoencoder:
         batch_size: int = 128,
         precision: str = "fp32",
         device: str = "auto",
+        code_activation: str = "selu",
     ):
         # Without this, CPU training slows down tenfold once weights and Adam's moments drift
         # into denormal floats (seen in a full maze run: 28 s per training at first, 300 s
@@ -139,7 +145,7 @@ class Autoencoder:
         self.latent_dim = latent_dim
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            self.net = AutoencoderNet(latent_dim=latent_dim)
+            self.net = AutoencoderNet(latent_dim=latent_dim, code_activation=code_activation)
         self.net.to(self.device, memory_format=torch.channels_last)
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=learning_rate)
         self.trainings = 0

@@ -61,6 +61,7 @@ class AutoencoderConfig:
     batch_size: int = 128
     precision: str = "fp32"
     device: str = "auto"
+    code_activation: str = "selu"
 
 
 @dataclass(frozen=True)
@@ -207,6 +208,11 @@ def _check_values(job: Job, source: str) -> None:
         a.device == "auto" or bool(re.fullmatch(r"(cpu|cuda(:\d+)?)", a.device)),
         at + "autoencoder.device",
         f"must be 'auto', 'cpu' or 'cuda[:N]', got {a.device!r}",
+    )
+    _require(
+        a.code_activation in ("selu", "linear"),
+        at + "autoencoder.code_activation",
+        f"must be 'selu' (the paper's) or 'linear', got {a.code_activation!r}",
     )
     _require(
         1 <= job.checkpoint_interval <= a.train_interval,

@@ -177,6 +177,7 @@ class Search:
             batch_size=a.batch_size,
             precision=a.precision,
             device=a.device,
+            code_activation=a.code_activation,
         )
         self.population = initial_params(np.random.default_rng(init_rng), job.search.population)
         self.archive = Archive(latents=np.zeros((0, a.latent_dim), np.float32))
@@ -230,6 +231,7 @@ class Search:
             batch_size=a.batch_size,
             precision=a.precision,
             device=a.device,
+            code_activation=a.code_activation,
         )
         self.autoencoder.load_state_dict(autoencoder_state)
         self.population = checkpoint.population.copy()

@@ -23,6 +23,15 @@ def test_architecture_follows_the_paper():
     assert net.encode(x).shape == (2, 10) and net(x).shape == (2, 3, 64, 64)
 
 
+def test_linear_code_option_changes_only_the_code_layer():
+    paper, linear = AutoencoderNet(), AutoencoderNet(code_activation="linear")
+    assert isinstance(paper.encoder[-1], nn.SELU) and isinstance(linear.encoder[-1], nn.Identity)
+    kinds = [type(m) for m in paper.encoder][:-1] + [type(m) for m in paper.decoder]
+    assert kinds == [type(m) for m in linear.encoder][:-1] + [type(m) for m in linear.decoder]
+    with pytest.raises(ValueError, match="code_activation"):
+        AutoencoderNet(code_activation="tanh")
+
+
 def indexed_frames(n: int) -> np.ndarray:
     """Frames that carry their own index in their first pixel."""
     frames = np.zeros((n, 64, 64, 3), np.uint8)

@@ -57,6 +57,7 @@ def test_round_trip_through_toml():
         ),
         ('name = "x"\n[autoencoder]\nlearning_rate = -1.0', "autoencoder.learning_rate"),
         ('name = "x"\n[autoencoder]\nprecision = "fp8"', "autoencoder.precision"),
+        ('name = "x"\n[autoencoder]\ncode_activation = "tanh"', "autoencoder.code_activation"),
         ('name = "x"\nmethod = "taxonz"', "method: unknown method 'taxonz'"),
         ('name = "x"\nsearch = 3', "search: expected a table"),
         ('name = "a b"', "name: must be letters"),
