@@ -97,6 +97,19 @@ def select(scores: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
     return order[:q], order[len(order) - q :]
 
 
+def _autoencoder(job: Job, *, seed: int) -> Autoencoder:
+    a = job.autoencoder
+    return Autoencoder(
+        seed=seed,
+        latent_dim=a.latent_dim,
+        learning_rate=a.learning_rate,
+        batch_size=a.batch_size,
+        precision=a.precision,
+        device=a.device,
+        code_activation=a.code_activation,
+    )
+
+
 @dataclass
 class Archive:
     """The repertoire in memory (the store holds the same rows on disk)."""
@@ -170,15 +183,7 @@ class Search:
             "training": np.random.default_rng(training_seed),
         }
         a = job.autoencoder
-        self.autoencoder = Autoencoder(
-            seed=int(torch_seed.generate_state(1)[0]),
-            latent_dim=a.latent_dim,
-            learning_rate=a.learning_rate,
-            batch_size=a.batch_size,
-            precision=a.precision,
-            device=a.device,
-            code_activation=a.code_activation,
-        )
+        self.autoencoder = _autoencoder(job, seed=int(torch_seed.generate_state(1)[0]))
         self.population = initial_params(np.random.default_rng(init_rng), job.search.population)
         self.archive = Archive(latents=np.zeros((0, a.latent_dim), np.float32))
         self.buffer: list[np.ndarray] = []
@@ -223,16 +228,7 @@ class Search:
             rng = np.random.default_rng()
             rng.bit_generator.state = state
             self.rngs[name] = rng
-        a = job.autoencoder
-        self.autoencoder = Autoencoder(
-            seed=0,
-            latent_dim=a.latent_dim,
-            learning_rate=a.learning_rate,
-            batch_size=a.batch_size,
-            precision=a.precision,
-            device=a.device,
-            code_activation=a.code_activation,
-        )
+        self.autoencoder = _autoencoder(job, seed=0)
         self.autoencoder.load_state_dict(autoencoder_state)
         self.population = checkpoint.population.copy()
         rows = store.archive()
