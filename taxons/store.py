@@ -344,14 +344,8 @@ class Store:
         """
         path = Path(path)
         cls._open_file(path, "r").close()  # every check before anything is written
-        if not writable(path) or not writable(path / ARCHIVE_FILE):
-            raise StoreError(f"{path}: the store is read-only; resuming needs to write to it")
-        lock = StoreLock(path)
-        lock.acquire()
+        lock = cls._take_over(path)
         try:
-            # a writer that was killed leaves HDF5's "open for writing" flag set; we hold the
-            # lock, so no writer is alive
-            clear_status_flags(path / ARCHIVE_FILE)
             file = cls._open_file(path, "r+")
             try:
                 cls._truncate(file, generation, archive_size, latents)
@@ -375,15 +369,26 @@ class Store:
         Raises:
             StoreError: the store is in use or read-only.
         """
-        path = Path(path)
+        cls._take_over(Path(path)).release()
+
+    @staticmethod
+    def _take_over(path: Path) -> StoreLock:
+        """Locks a store for writing and clears the "open for writing" flag that a killed
+        writer leaves in HDF5's superblock (with the lock held, no writer is alive).
+
+        Raises:
+            StoreError: the store is read-only or in use.
+        """
         if not writable(path) or not writable(path / ARCHIVE_FILE):
             raise StoreError(f"{path}: the store is read-only; resuming needs to write to it")
         lock = StoreLock(path)
         lock.acquire()
         try:
             clear_status_flags(path / ARCHIVE_FILE)
-        finally:
+        except BaseException:
             lock.release()
+            raise
+        return lock
 
     @staticmethod
     def _truncate(file: h5py.File, generation: int, archive_size: int, latents: np.ndarray) -> None:
