@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import inspect
 import json
+import math
 import os
 import signal
 import sys
@@ -165,6 +166,12 @@ def _start_run(
         f"{workers} workers",
         err=True,
     )
+    if environment.spec.bounds is None:
+        click.echo(
+            f"taxons: note: {job.environment.name} gives no ground-truth position "
+            "(no environment.position), so this run reports no coverage",
+            err=True,
+        )
 
     def build(pool: EvaluatorPool) -> Search:
         return Search(
@@ -330,7 +337,7 @@ def _run(
                 rate = (report.evaluations - first) / (time.perf_counter() - started)
                 bar.set_postfix_str(
                     f"{rate:.0f} eval/s, archive {report.archive_size}, "
-                    f"coverage {report.coverage:.2f}%, {METRIC_NAMES[report.metric]}"
+                    f"coverage {_percent(report.coverage)}, {METRIC_NAMES[report.metric]}"
                 )
 
             finished = search.run(
@@ -359,9 +366,13 @@ def _run(
         sys.exit(128 + stop.signal)
     click.echo(
         f"done: {summary['generation']} generations, {summary['evaluations']} evaluations, "
-        f"archive {summary['archive_size']}, coverage {summary['coverage']:.2f}% "
+        f"archive {summary['archive_size']}, coverage {_percent(summary['coverage'])} "
         f"in {store.path}"
     )
+
+
+def _percent(value: float) -> str:
+    return "n/a" if math.isnan(value) else f"{value:.2f}%"
 
 
 @main.command()
@@ -398,17 +409,21 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
         for g in at
     ]
     if as_json:
+        # JSON has no NaN: a run without ground truth reports its coverage as null
+        for record in (summary, *points):
+            if math.isnan(record["coverage"]):
+                record["coverage"] = None
         click.echo(json.dumps({**summary, **detail, **({"at": points} if at else {})}))
         return
     for p in points:
         click.echo(
             f"after {p['generation']} generations: archive {p['archive_size']}, "
-            f"coverage {p['coverage']:.2f}%"
+            f"coverage {_percent(p['coverage'])}"
         )
     click.echo(
         f"{store_dir}: {detail['method']} on {detail['environment']} (seed {detail['seed']}), "
         f"generation {summary['generation']}, {summary['evaluations']} evaluations, "
-        f"archive {summary['archive_size']}, coverage {summary['coverage']:.2f}%"
+        f"archive {summary['archive_size']}, coverage {_percent(summary['coverage'])}"
     )
 
 

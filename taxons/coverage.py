@@ -30,7 +30,12 @@ def coverage_grid(positions: np.ndarray, bounds: np.ndarray, grid: int = 50) -> 
     return counts
 
 
-def coverage(positions: np.ndarray, bounds: np.ndarray, grid: int = 50) -> float:
-    """Percentage (0 to 100) of the grid's cells that hold at least one of ``positions``."""
+def coverage(positions: np.ndarray, bounds: np.ndarray | None, grid: int = 50) -> float:
+    """Percentage (0 to 100) of the grid's cells that hold at least one of ``positions``.
+
+    NaN when ``bounds`` is None or NaN: the environment has no ground truth to measure.
+    """
+    if bounds is None or np.isnan(np.asarray(bounds, dtype=np.float64)).any():
+        return float("nan")
     counts = coverage_grid(positions, bounds, grid)
     return 100.0 * np.count_nonzero(counts) / counts.size

@@ -59,13 +59,14 @@ class EnvironmentSpec:
         name: the registered name.
         param_count: length P of a policy parameter vector.
         bounds: float64 array ((x_min, x_max), (y_min, y_max)) of the ground-truth outcome
-            space; coverage is measured on a grid over it.
+            space; coverage is measured on a grid over it. None when the environment has no
+            ground truth: its positions are NaN and the run reports no coverage.
         param_limit: parameters are kept in [-param_limit, param_limit] by the mutation.
     """
 
     name: str
     param_count: int
-    bounds: np.ndarray
+    bounds: np.ndarray | None
     param_limit: float
 
 
@@ -91,6 +92,9 @@ class Environment(Protocol):
 
 _REGISTRY: dict[str, str] = {
     "maze": "taxons.maze:HardMaze",
+    "ant": "taxons.ant:Ant",
+    "kuka": "taxons.kuka:Kuka",
+    "gym": "taxons.gym:GymEnvironment",
 }
 
 

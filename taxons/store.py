@@ -216,7 +216,8 @@ class Store:
         attrs["environment"] = job.environment.name
         attrs["method"] = job.method
         attrs["param_count"] = spec.param_count
-        attrs["bounds"] = spec.bounds
+        # NaN bounds: the environment has no ground truth, so there is no coverage
+        attrs["bounds"] = spec.bounds if spec.bounds is not None else np.full((2, 2), np.nan)
         attrs["metric_names"] = list(METRIC_NAMES)
         P, L = spec.param_count, job.autoencoder.latent_dim
         arc = file.create_group("archive")

@@ -1,0 +1,170 @@
+"""The four-legged ant of the paper, in MuJoCo, driven by sinusoidal movement primitives.
+
+The model (``taxons/assets/ant.xml``) is the standard ant (torso sphere of radius 0.25 m, four
+legs of two hinge joints each, motors of gear 150 with controls in [-1, 1]) on a 7 m x 7 m floor,
+simulated with MuJoCo's Euler integrator at 0.01 s per physics step and ``frame_skip`` (5)
+physics steps per control step, as gymnasium's ant.
+
+Controller: a sinusoidal dynamic movement primitive per joint, ``u_j(t) = clip(a_j sin(2 pi t /
+T_j + phi_j), -1, 1)`` with ``t`` the control step. The 24 parameters are three genes per joint,
+all kept in [-5, 5] by the mutation: the amplitudes ``a`` (genes 0-7, used as they are, as in the
+paper's code; the prior is N(0, 1)), the periods ``T = 10 + 4 (g + 5)`` control steps (genes 8-15,
+so T spans the code's 10 to 50 steps) and the phases ``phi = pi g / 5`` (genes 16-23; the
+paper's code had none, so every joint started in phase, which leaves out gaits whose legs
+alternate).
+
+Episode: ``steps`` (500) control steps, or until the torso reaches |x| = 3 m or |y| = 3 m (the
+paper's code's arena; the paper's text calls it 3 m x 3 m). The ground truth is the torso's
+final (x, y), and coverage is measured over [-3.5, 3.5]^2, as in the code. The final observation
+is a 64x64 RGB view from the camera straight above the origin (60 degree field of view, which
+sees the whole floor).
+
+The controls depend only on time, so the whole batch is rolled out with ``mujoco.rollout`` in C
+(one thread per worker process) and the episode's end is found afterwards in the recorded
+states: what happens after the torso leaves the arena never touches what came before it. The
+same episode stepped from Python (``rollout=False``) gives the same states, bit for bit; a test
+checks it, and ``benchmarks/evaluation.py`` measures the difference in speed.
+"""
+
+from __future__ import annotations
+
+import os
+
+# MuJoCo picks its GL back end when first imported; headless workers need EGL.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from importlib import resources  # noqa: E402
+
+import mujoco  # noqa: E402
+import mujoco.rollout  # noqa: E402
+import numpy as np  # noqa: E402
+
+from taxons.environment import FRAME_SHAPE, EnvironmentSpec, Outcome  # noqa: E402
+
+__all__ = ["Ant", "dmp_controls"]
+
+N_JOINTS = 8
+PARAM_COUNT = 3 * N_JOINTS
+ARENA = 3.0
+BOUNDS = np.array([[-3.5, 3.5], [-3.5, 3.5]])
+PERIOD_MIN, PERIOD_MAX = 10.0, 50.0
+GENE_LIMIT = 5.0
+_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+# rollouts are split so that the recorded states of one piece stay small (~20 MB)
+_PIECE = 32
+
+
+def dmp_controls(params: np.ndarray, steps: int) -> np.ndarray:
+    """The controls (B, steps, 8) of each policy in ``params`` (B, 24), one row per control step."""
+    params = np.asarray(params, dtype=np.float64)
+    amplitude = params[:, :N_JOINTS]
+    period = PERIOD_MIN + (PERIOD_MAX - PERIOD_MIN) * (params[:, N_JOINTS : 2 * N_JOINTS] + 5) / 10
+    phase = np.pi * params[:, 2 * N_JOINTS :] / GENE_LIMIT
+    t = np.arange(steps, dtype=np.float64)[None, :, None]
+    wave = np.sin(2 * np.pi * t / period[:, None, :] + phase[:, None, :])
+    return np.clip(amplitude[:, None, :] * wave, -1.0, 1.0)
+
+
+class Ant:
+    """The ant environment (registered as ``"ant"``).
+
+    Args:
+        steps: episode length in control steps (the paper: 500).
+        frame_skip: physics steps of 0.01 s per control step.
+        rollout: roll the batch out with ``mujoco.rollout`` (True) or step it from Python.
+    """
+
+    def __init__(self, *, steps: int = 500, frame_skip: int = 5, rollout: bool = True):
+        for key, value in (("steps", steps), ("frame_skip", frame_skip)):
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"environment.{key} must be a positive integer, got {value!r}")
+        if not isinstance(rollout, bool):
+            raise ValueError(f"environment.rollout must be true or false, got {rollout!r}")
+        self.steps = steps
+        self.frame_skip = frame_skip
+        self.use_rollout = rollout
+        self.spec = EnvironmentSpec(
+            name="ant", param_count=PARAM_COUNT, bounds=BOUNDS.copy(), param_limit=GENE_LIMIT
+        )
+        xml = resources.files("taxons").joinpath("assets/ant.xml").read_text()
+        self.model = mujoco.MjModel.from_xml_string(xml)
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_resetData(self.model, self.data)
+        self.initial_state = np.empty(mujoco.mj_stateSize(self.model, _STATE))
+        mujoco.mj_getState(self.model, self.data, self.initial_state, _STATE)
+        self._renderer: mujoco.Renderer | None = None
+
+    def initial_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        amplitude = np.clip(rng.normal(0.0, 1.0, size=(n, N_JOINTS)), -GENE_LIMIT, GENE_LIMIT)
+        period_phase = rng.uniform(-GENE_LIMIT, GENE_LIMIT, size=(n, 2 * N_JOINTS))
+        return np.concatenate([amplitude, period_phase], axis=1).astype(np.float32)
+
+    def _check(self, params: np.ndarray) -> np.ndarray:
+        params = np.asarray(params, dtype=np.float32)
+        if params.ndim != 2 or params.shape[1] != PARAM_COUNT:
+            raise ValueError(f"ant policies have {PARAM_COUNT} parameters, got {params.shape}")
+        return params
+
+    def _states(self, params: np.ndarray) -> np.ndarray:
+        """Full physics state after every control step, (B, steps, nstate)."""
+        controls = np.repeat(dmp_controls(params, self.steps), self.frame_skip, axis=1)
+        n = len(params)
+        if self.use_rollout:
+            states, _ = mujoco.rollout.rollout(
+                self.model,
+                self.data,
+                np.tile(self.initial_state, (n, 1)),
+                controls,
+                initial_warmstart=np.zeros((n, self.model.nv)),
+            )
+            return states[:, self.frame_skip - 1 :: self.frame_skip]
+        states = np.empty((n, self.steps, len(self.initial_state)))
+        m, d = self.model, self.data
+        for b in range(n):
+            mujoco.mj_resetData(m, d)
+            for k in range(self.steps * self.frame_skip):
+                d.ctrl[:] = controls[b, k]
+                mujoco.mj_step(m, d)
+                if k % self.frame_skip == self.frame_skip - 1:
+                    mujoco.mj_getState(m, d, states[b, k // self.frame_skip], _STATE)
+        return states
+
+    def rollout(self, params: np.ndarray, *, record: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Final states (B, nstate) and, with ``record``, the torso's (x, y) after each control
+        step up to the episode's end (B, steps, 2; the steps after the end repeat the last one).
+        """
+        params = self._check(params)
+        finals, tracks = [], []
+        for i in range(0, len(params), _PIECE):
+            states = self._states(params[i : i + _PIECE])
+            xy = states[:, :, 1:3]  # the state is (time, qpos, qvel, act); qpos starts with x, y
+            out = np.any(np.abs(xy) >= ARENA, axis=2)
+            end = np.where(out.any(axis=1), out.argmax(axis=1), self.steps - 1)
+            finals.append(states[np.arange(len(states)), end])
+            if record:
+                clamp = np.minimum(np.arange(self.steps)[None, :], end[:, None])
+                tracks.append(np.take_along_axis(xy, clamp[:, :, None], axis=1))
+        final = np.concatenate(finals) if finals else np.zeros((0, len(self.initial_state)))
+        track = np.concatenate(tracks) if tracks else np.zeros((len(params), 0, 2))
+        return final, track
+
+    def render(self, states: np.ndarray) -> np.ndarray:
+        """The 64x64 top view of each full physics state in ``states`` (B, nstate)."""
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, FRAME_SHAPE[0], FRAME_SHAPE[1])
+        frames = np.empty((len(states), *FRAME_SHAPE), dtype=np.uint8)
+        for b, state in enumerate(states):
+            mujoco.mj_setState(self.model, self.data, state, _STATE)
+            mujoco.mj_forward(self.model, self.data)
+            self._renderer.update_scene(self.data, camera="top")
+            frames[b] = self._renderer.render()
+        return frames
+
+    def evaluate(self, params: np.ndarray) -> Outcome:
+        final, _ = self.rollout(params)
+        return Outcome(frames=self.render(final), positions=final[:, 1:3].astype(np.float32))
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
