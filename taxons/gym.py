@@ -146,6 +146,7 @@ class GymEnvironment:
             else [(self.n_obs, hidden), (hidden, self.n_act)]
         )
         self.steps, self.reset_seed, self.init_std = steps, reset_seed, float(init_std)
+        self._rendered = False
         self.spec = EnvironmentSpec(
             name=f"gym:{id}",
             param_count=sum((i + 1) * o for i, o in self.layers),
@@ -174,6 +175,13 @@ class GymEnvironment:
     def episode(self, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Runs one episode; returns its final frame and ground-truth (x, y) (NaN without)."""
         params = np.asarray(params, dtype=np.float32).astype(np.float64)
+        if not self._rendered:
+            # gymnasium's MuJoCo renderer sets its camera up during the first render, so the
+            # first frame of a fresh environment differs from every later one: draw one and
+            # drop it, so that a policy's frame does not depend on what its worker ran before
+            self.env.reset(seed=self.reset_seed)
+            self.env.render()
+            self._rendered = True
         observation, _ = self.env.reset(seed=self.reset_seed)
         t = 0
         while True:

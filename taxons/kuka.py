@@ -2,7 +2,8 @@
 
 The scene follows the paper author's later Kuka code: pybullet_data's ``kuka_iiwa/model.urdf``
 with its base at (-0.1, 0, 0.07), ``table/table.urdf`` at (0.5, 0, -0.63) (its top at z = 0),
-and a red 0.1 m cube of 0.1 kg with lateral friction 1 resting at (0.7, 0, 0.05); gravity
+and a red 0.1 m cube of 0.1 kg with lateral friction 1 put at (0.7, 0, 0.05) and let settle
+for one simulated second before the episode's start state is saved; gravity
 -10 m/s^2, 150 solver iterations, pybullet's 1/240 s step, in ``DIRECT`` mode.
 
 Controller: joint-position control (pybullet's ``POSITION_CONTROL``, the URDF's 300 N m
@@ -47,6 +48,7 @@ CUBE_HALF = 0.05
 CUBE_MASS = 0.1
 TABLE_REGION = np.array([[0.1, 1.1], [-0.45, 0.45]])
 MOVE_FRACTION = 0.8
+SETTLE_STEPS = 240
 READY_POSE = np.radians([0.0, 90.0, 0.0, -50.0, 0.0, 90.0, 0.0])
 CAMERA = {"target": (0.6, 0.0, 0.0), "distance": 1.2, "yaw": 90.0, "pitch": -45.0}
 
@@ -159,6 +161,10 @@ class Kuka:
         self._forces = [
             p.getJointInfo(self._arm, j, physicsClientId=client)[10] for j in self._joints
         ]
+        # the cube is let settle on the table (it sinks 5 mm into its contact) before the
+        # start is saved, so an untouched cube ends exactly where it began
+        for _ in range(SETTLE_STEPS):
+            p.stepSimulation(physicsClientId=client)
         self._start = p.saveState(physicsClientId=client)
         self._view = p.computeViewMatrixFromYawPitchRoll(
             cameraTargetPosition=CAMERA["target"],

@@ -1,6 +1,9 @@
 import os
 from pathlib import Path
 
+# MuJoCo picks its GL back end on first import, and test modules import it before taxons does
+os.environ.setdefault("MUJOCO_GL", "egl")
+
 import numpy as np
 import pytest
 
