@@ -2,8 +2,9 @@
 
 The model (``taxons/assets/ant.xml``) is the standard ant (torso sphere of radius 0.25 m, four
 legs of two hinge joints each, motors of gear 150 with controls in [-1, 1]) on a 7 m x 7 m floor,
-simulated with MuJoCo's Euler integrator at 0.01 s per physics step and ``frame_skip`` (5)
-physics steps per control step, as gymnasium's ant.
+simulated as gymnasium's ant: RK4 at 0.01 s per physics step, ``frame_skip`` (5) physics steps
+per control step. ``integrator = "euler"`` steps 3.7x faster, and random gaits then end about
+20% nearer their start (``python -m benchmarks.ant_integrator``).
 
 Controller: a sinusoidal dynamic movement primitive per joint, ``u_j(t) = clip(a_j sin(2 pi t /
 T_j + phi_j), -1, 1)`` with ``t`` the control step. The 24 parameters are three genes per joint,
@@ -50,6 +51,7 @@ BOUNDS = np.array([[-3.5, 3.5], [-3.5, 3.5]])
 PERIOD_MIN, PERIOD_MAX = 10.0, 50.0
 GENE_LIMIT = 5.0
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+INTEGRATORS = {"rk4": mujoco.mjtIntegrator.mjINT_RK4, "euler": mujoco.mjtIntegrator.mjINT_EULER}
 # rollouts are split so that the recorded states of one piece stay small (~20 MB)
 _PIECE = 32
 
@@ -72,14 +74,26 @@ class Ant:
         steps: episode length in control steps (the paper: 500).
         frame_skip: physics steps of 0.01 s per control step.
         rollout: roll the batch out with ``mujoco.rollout`` (True) or step it from Python.
+        integrator: ``"rk4"`` (the standard ant's) or ``"euler"`` (MuJoCo's default).
     """
 
-    def __init__(self, *, steps: int = 500, frame_skip: int = 5, rollout: bool = True):
+    def __init__(
+        self,
+        *,
+        steps: int = 500,
+        frame_skip: int = 5,
+        rollout: bool = True,
+        integrator: str = "rk4",
+    ):
         for key, value in (("steps", steps), ("frame_skip", frame_skip)):
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"environment.{key} must be a positive integer, got {value!r}")
         if not isinstance(rollout, bool):
             raise ValueError(f"environment.rollout must be true or false, got {rollout!r}")
+        if integrator not in INTEGRATORS:
+            raise ValueError(
+                f"environment.integrator must be one of {sorted(INTEGRATORS)}, got {integrator!r}"
+            )
         self.steps = steps
         self.frame_skip = frame_skip
         self.use_rollout = rollout
@@ -88,6 +102,7 @@ class Ant:
         )
         xml = resources.files("taxons").joinpath("assets/ant.xml").read_text()
         self.model = mujoco.MjModel.from_xml_string(xml)
+        self.model.opt.integrator = INTEGRATORS[integrator]
         self.data = mujoco.MjData(self.model)
         mujoco.mj_resetData(self.model, self.data)
         self.initial_state = np.empty(mujoco.mj_stateSize(self.model, _STATE))

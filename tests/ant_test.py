@@ -93,7 +93,12 @@ def test_top_view_shows_the_torso_where_it_is():
 
 @pytest.mark.parametrize(
     "options, message",
-    [({"steps": 0}, "steps"), ({"frame_skip": 1.5}, "frame_skip"), ({"rollout": 1}, "rollout")],
+    [
+        ({"steps": 0}, "steps"),
+        ({"frame_skip": 1.5}, "frame_skip"),
+        ({"rollout": 1}, "rollout"),
+        ({"integrator": "rk45"}, "integrator"),
+    ],
 )
 def test_bad_options_are_named(options, message):
     with pytest.raises(ValueError, match=message):

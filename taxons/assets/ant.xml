@@ -7,7 +7,7 @@
 -->
 <mujoco model="taxons-ant">
   <compiler angle="degree" inertiafromgeom="true"/>
-  <option timestep="0.01" integrator="Euler"/>
+  <option timestep="0.01" integrator="RK4"/>
   <visual>
     <global offwidth="64" offheight="64"/>
     <headlight ambient="0.5 0.5 0.5" diffuse="0.5 0.5 0.5" specular="0 0 0"/>

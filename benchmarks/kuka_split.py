@@ -1,0 +1,63 @@
+"""Where a kuka evaluation's time goes: the episode's physics and control loop, the final
+frame, against the bare scene stepping with the arm still and with the arm moving.
+
+    .venv/bin/python -m benchmarks.kuka_split [--policies 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import pybullet
+
+from taxons.kuka import READY_POSE, Kuka
+
+
+def steps_per_second(env: Kuka, targets, steps: int = 2000) -> float:
+    c = env._client
+    pybullet.restoreState(env._start, physicsClientId=c)
+    if targets is not None:
+        pybullet.setJointMotorControlArray(
+            env._arm,
+            list(range(7)),
+            pybullet.POSITION_CONTROL,
+            targetPositions=targets,
+            forces=env._forces,
+            physicsClientId=c,
+        )
+    start = time.perf_counter()
+    for _ in range(steps):
+        pybullet.stepSimulation(physicsClientId=c)
+    return steps / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--policies", type=int, default=20)
+    args = parser.parse_args()
+    env = Kuka()
+    params = env.initial_params(np.random.default_rng(0), args.policies)
+    env.rollout(params[:1])
+    start = time.perf_counter()
+    env.rollout(params)
+    episode = (time.perf_counter() - start) / len(params)
+    start = time.perf_counter()
+    for _ in range(50):
+        env._frame()
+    frame = (time.perf_counter() - start) / 50
+    still = steps_per_second(env, np.zeros(7))
+    moving = steps_per_second(env, READY_POSE)
+    physics = env.steps * env.frame_skip
+    print(f"episode (physics + control loop): {episode * 1e3:.1f} ms for {physics} steps")
+    print(f"final frame (TinyRenderer 64x64): {frame * 1e3:.1f} ms")
+    print(f"bare scene, arm still:  {still:,.0f} steps/s ({physics / still * 1e3:.1f} ms/episode)")
+    print(
+        f"arm moving to the ready pose: {moving:,.0f} steps/s "
+        f"({physics / moving * 1e3:.1f} ms/episode)"
+    )
+
+
+if __name__ == "__main__":
+    main()
