@@ -32,7 +32,7 @@ from taxons.environment import (
     make_environment,
     resolve_environment,
 )
-from taxons.job import Job, JobError, load_job, parse_job
+from taxons.job import METHODS, Job, JobError, load_job, parse_job
 from taxons.pool import EvaluatorPool, PoolError
 from taxons.search import METRIC_NAMES, GenerationReport, Search
 from taxons.store import ARCHIVE_FILE, Store, StoreError
@@ -72,9 +72,15 @@ def check_environment(job: Job, source: str):
             f"(known: {', '.join(known)})"
         )
     try:
-        return make_environment(env.name, env.options)
+        environment = make_environment(env.name, env.options)
     except (TypeError, ValueError) as exc:
         raise JobError(f"{source}: {exc}") from None
+    if job.method == "ns" and environment.spec.bounds is None:
+        raise JobError(
+            f"{source}: method: 'ns' searches on the ground-truth position, which "
+            f"{env.name!r} does not give (set environment.position)"
+        )
+    return environment
 
 
 workers_option = click.option(
@@ -120,6 +126,12 @@ def main() -> None:
     default=None,
     help="Override the job's number of generations.",
 )
+@click.option(
+    "--method",
+    type=click.Choice(METHODS),
+    default=None,
+    help="Override the job's search method.",
+)
 @click.option("--force", is_flag=True, help="Replace an existing store.")
 @quiet_option
 @worker_timeout_option
@@ -129,13 +141,14 @@ def start(
     workers: int | None,
     seed: int | None,
     generations: int | None,
+    method: str | None,
     force: bool,
     quiet: bool,
     worker_timeout: float,
 ) -> None:
     """Start the search described by JOB_FILE."""
     try:
-        job = load_job(job_file).with_overrides(seed=seed, generations=generations)
+        job = load_job(job_file).with_overrides(seed=seed, generations=generations, method=method)
         environment = check_environment(job, str(job_file))
     except JobError as exc:
         _fail(str(exc))
@@ -274,6 +287,7 @@ def resume(
             store=store,
             checkpoint=checkpoint,
             autoencoder_state=autoencoder_state,
+            initial_params=environment.initial_params,
             faults=lambda: pool.faults,
         )
 

@@ -21,6 +21,8 @@ from typing import Any
 
 import tomli_w
 
+from taxons.methods import METHODS as _METHODS
+
 __all__ = [
     "METHODS",
     "AutoencoderConfig",
@@ -33,8 +35,8 @@ __all__ = [
     "parse_job",
 ]
 
-#: Search methods this version implements.
-METHODS = ("taxons",)
+#: Search methods this version implements (see :mod:`taxons.methods`).
+METHODS = tuple(_METHODS)
 
 
 class JobError(ValueError):

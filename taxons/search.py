@@ -19,10 +19,14 @@ Before the first training the autoencoder is random and its reconstruction error
 about how often an outcome was seen, so selection uses novelty only (as the paper's code did);
 the coin is still drawn so that the random streams do not depend on the training schedule.
 
+The job's ``method`` picks one of the paper's eight variants of this loop (the TAXONS
+ablations and the baselines, :mod:`taxons.methods`): what the descriptor in step 4 is, which
+metric selects, whether step 6 happens, and whether step 1 mutates or draws new policies.
+
 Random state is explicit: a :class:`numpy.random.SeedSequence` from the job's seed spawns one
 generator per purpose (initial population, mutation, metric choice, training order, network
-initialisation). Nothing random happens in the workers, so results do not depend on how many
-there are.
+initialisation, and the random descriptors, scores and policies of ``rns`` and ``rs``).
+Nothing random happens in the workers, so results do not depend on how many there are.
 """
 
 from __future__ import annotations
@@ -46,10 +50,12 @@ from taxons.checkpoint import (
 from taxons.coverage import coverage
 from taxons.environment import EnvironmentSpec, Outcome
 from taxons.job import Job
+from taxons.methods import METHODS, RANDOM_DESCRIPTOR_DIM, descriptor_dim
 from taxons.store import METRIC_NAMES, GenerationRecord, Store
 
 __all__ = [
     "NOVELTY",
+    "RANDOM",
     "SURPRISE",
     "Search",
     "mutate",
@@ -57,7 +63,7 @@ __all__ = [
     "select",
 ]
 
-NOVELTY, SURPRISE = METRIC_NAMES.index("novelty"), METRIC_NAMES.index("surprise")
+NOVELTY, SURPRISE, RANDOM = (METRIC_NAMES.index(n) for n in ("novelty", "surprise", "random"))
 
 Evaluator = Callable[[np.ndarray], Outcome]
 
@@ -175,17 +181,24 @@ class Search:
         self.evaluate = evaluate
         self.store = store
         self.faults = faults
-        seeds = np.random.SeedSequence(job.seed).spawn(5)
-        init_rng, mutation_seed, metric_seed, training_seed, torch_seed = seeds
+        self.method = METHODS[job.method]
+        self.initial_params = initial_params
+        # spawned children depend only on their index, so a stream added at the end leaves
+        # every earlier stream (and every earlier run) unchanged
+        seeds = np.random.SeedSequence(job.seed).spawn(6)
+        init_rng, mutation_seed, metric_seed, training_seed, torch_seed, random_seed = seeds
         self.rngs = {
             "mutation": np.random.default_rng(mutation_seed),
             "metric": np.random.default_rng(metric_seed),
             "training": np.random.default_rng(training_seed),
+            "random": np.random.default_rng(random_seed),
         }
-        a = job.autoencoder
         self.autoencoder = _autoencoder(job, seed=int(torch_seed.generate_state(1)[0]))
         self.population = initial_params(np.random.default_rng(init_rng), job.search.population)
-        self.archive = Archive(latents=np.zeros((0, a.latent_dim), np.float32))
+        width = descriptor_dim(
+            job.method, latent_dim=job.autoencoder.latent_dim, param_count=spec.param_count
+        )
+        self.archive = Archive(latents=np.zeros((0, width), np.float32))
         self.buffer: list[np.ndarray] = []
         self.generation = 0
         self.evaluations = 0
@@ -209,13 +222,17 @@ class Search:
         store: Store,
         checkpoint: Checkpoint,
         autoencoder_state: dict,
+        initial_params: Callable[[np.random.Generator, int], np.ndarray] | None = None,
         faults: Callable[[], int] = lambda: 0,
     ) -> Search:
         """A search continuing from ``checkpoint``, exactly as if it had never stopped.
 
         ``store`` must have been reopened at the checkpoint (:meth:`Store.reopen`).
+        ``initial_params`` is needed by ``rs``, which draws new policies every generation.
         """
         self = cls.__new__(cls)
+        self.method = METHODS[job.method]
+        self.initial_params = initial_params
         self.job, self.spec, self.evaluate, self.store, self.faults = (
             job,
             spec,
@@ -228,6 +245,10 @@ class Search:
             rng = np.random.default_rng()
             rng.bit_generator.state = state
             self.rngs[name] = rng
+        if "random" not in self.rngs:  # a checkpoint of a taxons run before rns and rs existed
+            self.rngs["random"] = np.random.default_rng(
+                np.random.SeedSequence(job.seed).spawn(6)[5]
+            )
         self.autoencoder = _autoencoder(job, seed=0)
         self.autoencoder.load_state_dict(autoencoder_state)
         self.population = checkpoint.population.copy()
@@ -280,29 +301,54 @@ class Search:
 
     def step(self) -> GenerationReport:
         """Runs one generation and writes it to the store."""
-        s, a = self.job.search, self.job.autoencoder
+        s, a, method = self.job.search, self.job.autoencoder, self.method
         t0 = time.perf_counter()
-        self.population = mutate(
-            self.population,
-            self.rngs["mutation"],
-            rate=s.mutation_rate,
-            sigma=s.mutation_sigma,
-            limit=self.spec.param_limit,
-        )
+        if method.random_policies:
+            self.population = self.initial_params(self.rngs["random"], s.population)
+        else:
+            self.population = mutate(
+                self.population,
+                self.rngs["mutation"],
+                rate=s.mutation_rate,
+                sigma=s.mutation_sigma,
+                limit=self.spec.param_limit,
+            )
         faults_before = self.faults()
         outcome = self.evaluate(self.population)
         self.evaluations += len(self.population)
         t1 = time.perf_counter()
 
-        latents, surprise = self.autoencoder.describe(outcome.frames)
-        self.buffer.append(outcome.frames)
+        surprise = None
+        if method.uses_autoencoder:
+            latents, surprise = self.autoencoder.describe(outcome.frames)
+        elif method.descriptor == "position":
+            latents = outcome.positions.astype(np.float32)
+        elif method.descriptor == "params":
+            latents = self.population.copy()
+        elif method.descriptor == "random":
+            latents = self.rngs["random"].random((s.population, RANDOM_DESCRIPTOR_DIM))
+            latents = latents.astype(np.float32)
+        else:
+            latents = np.full((s.population, 1), np.nan, np.float32)
+        if method.trains:
+            self.buffer.append(outcome.frames)
         t2 = time.perf_counter()
 
-        reference = np.concatenate([self.archive.latents, latents])
-        novelty_scores = novelty(latents, reference, s.novelty_k)
-        coin = self.rngs["metric"].random() < 0.5
-        metric = SURPRISE if coin and self.autoencoder.trainings > 0 else NOVELTY
-        scores = surprise if metric == SURPRISE else novelty_scores
+        if method.metric == "random":
+            metric, scores = RANDOM, self.rngs["random"].random(s.population)
+        else:
+            if method.metric == "mixed":
+                coin = self.rngs["metric"].random() < 0.5
+                # a random network's reconstruction error says nothing of how often an
+                # outcome was seen: novelty only until the first training
+                metric = SURPRISE if coin and self.autoencoder.trainings > 0 else NOVELTY
+            else:
+                metric = SURPRISE if method.metric == "surprise" else NOVELTY
+            if metric == SURPRISE:
+                scores = surprise
+            else:
+                reference = np.concatenate([self.archive.latents, latents])
+                scores = novelty(latents, reference, s.novelty_k)
         best, worst = select(scores, s.archive_per_generation)
         self.archive.params.append(self.population[best].copy())
         self.archive.frames.append(outcome.frames[best])
@@ -312,7 +358,7 @@ class Search:
         t3 = time.perf_counter()
 
         loss = float("nan")
-        retrained = (self.generation + 1) % a.train_interval == 0
+        retrained = method.trains and (self.generation + 1) % a.train_interval == 0
         if retrained:
             report = self.autoencoder.train(
                 np.concatenate(self.buffer), epochs=a.epochs, rng=self.rngs["training"]

@@ -3,11 +3,14 @@
 Schema of ``archive.h5`` (format version 1), N archived policies, G generations done:
 
 ``/archive`` (one row per archived policy, in the order they were archived)
-    ``params`` float32 (N, P), ``frames`` uint8 (N, 64, 64, 3), ``latents`` float32 (N, L) (the
-    current autoencoder's code of each frame: rewritten after every training),
-    ``positions`` float32 (N, 2) (ground truth, never seen by the search), ``generation``
-    int32 (N,), ``score`` float32 (N,) (the novelty or surprise the policy was selected with),
-    ``metric`` int8 (N,) (0 novelty, 1 surprise).
+    ``params`` float32 (N, P), ``frames`` uint8 (N, 64, 64, 3), ``latents`` float32 (N, L)
+    (the outcome descriptors: for the autoencoder methods the current autoencoder's code of
+    each frame, rewritten after every training; for ``ns`` the (x, y), L = 2; for ``pns`` the
+    parameters, L = P; for ``rns`` the random 10-D draw; for ``rs`` NaN, L = 1),
+    ``positions`` float32 (N, 2) (ground truth, never seen by the search but ``ns``; NaN for an
+    environment without one), ``generation`` int32 (N,), ``score`` float32 (N,) (the novelty,
+    surprise or random score the policy was selected with), ``metric`` int8 (N,) (0 novelty,
+    1 surprise, 2 random).
 ``/history`` (one row per generation)
     ``generation`` int32, ``coverage`` float64 (percent), ``archive_size`` int64, ``metric``
     int8, ``evaluations`` int64 (so far), ``ae_loss`` float64 (last epoch's mean loss when the
@@ -52,6 +55,7 @@ from taxons import __version__
 from taxons.checkpoint import CHECKPOINT_DIR, fault_point
 from taxons.environment import FRAME_SHAPE, EnvironmentSpec
 from taxons.job import Job
+from taxons.methods import descriptor_dim
 
 __all__ = [
     "ARCHIVE_FIELDS",
@@ -67,7 +71,7 @@ __all__ = [
 
 ARCHIVE_FILE = "archive.h5"
 FORMAT_VERSION = 1
-METRIC_NAMES = ("novelty", "surprise")
+METRIC_NAMES = ("novelty", "surprise", "random")
 
 ARCHIVE_FIELDS = ("params", "frames", "latents", "positions", "generation", "score", "metric")
 
@@ -219,7 +223,8 @@ class Store:
         # NaN bounds: the environment has no ground truth, so there is no coverage
         attrs["bounds"] = spec.bounds if spec.bounds is not None else np.full((2, 2), np.nan)
         attrs["metric_names"] = list(METRIC_NAMES)
-        P, L = spec.param_count, job.autoencoder.latent_dim
+        P = spec.param_count
+        L = descriptor_dim(job.method, latent_dim=job.autoencoder.latent_dim, param_count=P)
         arc = file.create_group("archive")
         for name, shape, dtype in (
             ("params", (P,), "float32"),

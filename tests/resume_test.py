@@ -353,3 +353,17 @@ def test_a_reader_sees_whole_generations_only(tmp_path):
             reads += 1
     assert proc.returncode == 0, proc.stderr.read()
     assert reads >= 10
+
+
+@pytest.mark.parametrize("method", ["rs", "rns", "taxo-s"])
+def test_every_method_resumes_exactly(tmp_path, method):
+    # rs and rns draw from the generator of random policies and descriptors; taxo-s trains
+    reference = tmp_path / "reference"
+    common = ["--method", method, "--quiet", "--workers", 2]
+    assert finish("start", SMOKE_JOB, "--store", reference, *common).returncode == 0
+    store = tmp_path / "store"
+    first = finish("start", SMOKE_JOB, "--store", store, *common, "--generations", 5)
+    assert first.returncode == 0, first.stderr
+    result = finish("resume", store, "--quiet", "--generations", 12)
+    assert result.returncode == 0, result.stderr
+    assert_same_run(store, reference)
