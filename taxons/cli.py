@@ -441,5 +441,78 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
     )
 
 
+@main.command()
+@click.argument("campaign_file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--generations",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Override the campaign's budget (run again without it to extend the same stores).",
+)
+@click.option(
+    "--seeds",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Override the number of seeds (0 to N-1).",
+)
+def campaign(campaign_file: Path, generations: int | None, seeds: int | None) -> None:
+    """Run every method x seed x job of CAMPAIGN_FILE, one store each; run it again to resume.
+
+    Finished runs are skipped and unfinished ones resumed from their checkpoints. Ctrl-C or
+    SIGTERM stop every run after its generation in flight (exit 130 or 143).
+    """
+    from taxons.campaign import load_campaign, run_campaign
+
+    try:
+        plan = load_campaign(campaign_file, generations=generations, seeds=seeds)
+        for job_file in dict.fromkeys(r.job_file for r in plan.runs):
+            check_environment(load_job(job_file), str(job_file))
+    except JobError as exc:
+        _fail(str(exc))
+    finished, failed, stopped = run_campaign(plan, echo=lambda line: click.echo(line, err=True))
+    if stopped is not None:
+        click.echo(f"stopped; continue with: taxons campaign {campaign_file}", err=True)
+        sys.exit(128 + stopped)
+    if failed:
+        _fail(
+            f"{len(failed)} of {len(plan.runs)} runs failed ({', '.join(r.label for r in failed)});"
+            f" their logs are in {plan.store / 'logs'}; 'taxons campaign {campaign_file}' retries",
+            code=1,
+        )
+    click.echo(f"done: {len(finished)} runs in {plan.store}")
+
+
+@main.command()
+@click.argument("paths", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option(
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Directory for the figures and tables.",
+)
+@click.option(
+    "--heatmap",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="The store whose coverage grid is drawn [default: the median taxons run].",
+)
+def report(paths: tuple[Path, ...], out: Path, heatmap: Path | None) -> None:
+    """Figures, tables and statistics of the stores, campaign directories or campaign files
+    in PATHS."""
+    from taxons.report import find_stores, write_report
+
+    try:
+        stores = find_stores(list(paths))
+        written = write_report(stores, out, heatmap=heatmap)
+    except JobError as exc:
+        _fail(str(exc))
+    except (FileNotFoundError, StoreError) as exc:
+        _fail(str(exc))
+    except OSError as exc:
+        _fail(f"{out}: cannot write the report: {exc.strerror or exc}")
+    click.echo(f"report of {len(stores)} runs: {written}")
+
+
 if __name__ == "__main__":
     main()

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["coverage", "coverage_grid"]
+__all__ = ["coverage", "coverage_grid", "uniformity"]
 
 
 def coverage_grid(positions: np.ndarray, bounds: np.ndarray, grid: int = 50) -> np.ndarray:
@@ -39,3 +39,18 @@ def coverage(positions: np.ndarray, bounds: np.ndarray | None, grid: int = 50) -
         return float("nan")
     counts = coverage_grid(positions, bounds, grid)
     return 100.0 * np.count_nonzero(counts) / counts.size
+
+
+def uniformity(positions: np.ndarray, bounds: np.ndarray | None, grid: int = 50) -> float:
+    """How evenly ``positions`` spread over the grid: 1 minus the Jensen-Shannon distance
+    (base 2, so in [0, 1]) between their distribution over the cells and the uniform one.
+
+    1 means every cell holds the same number of outcomes; a repertoire piled in one cell scores
+    near 0. NaN without ground truth or without positions.
+    """
+    if bounds is None or np.isnan(np.asarray(bounds, dtype=np.float64)).any() or not len(positions):
+        return float("nan")
+    from scipy.spatial.distance import jensenshannon
+
+    counts = coverage_grid(positions, bounds, grid).ravel().astype(np.float64)
+    return float(1.0 - jensenshannon(counts, np.ones_like(counts), base=2))

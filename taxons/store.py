@@ -169,6 +169,8 @@ class Store:
         self.path = path
         self.file = file
         self.lock = lock
+        # a reader's view: the complete generations when it first looked (see refresh)
+        self._view: int | None = None
 
     @classmethod
     def create(
@@ -417,18 +419,37 @@ class Store:
 
     @property
     def generations_done(self) -> int:
-        return int(self.file["history/generation"].shape[0])
+        """Complete generations. A reader keeps seeing the count of its first look, so that
+        its reads agree with each other while a run writes; :meth:`refresh` moves it on."""
+        if self.file.mode != "r":
+            return int(self.file["history/generation"].shape[0])
+        if self._view is None:
+            self._view = int(self._dataset("history/generation").shape[0])
+        return self._view
+
+    def refresh(self) -> None:
+        """Lets a reader's next read see the generations written since its last look."""
+        self._view = None
+
+    def _dataset(self, name: str) -> h5py.Dataset:
+        """The dataset ``name``, refreshed when read while a writer appends (SWMR): a reader's
+        view of a dataset's length is otherwise the one it first saw."""
+        ds = self.file[name]
+        if self.file.swmr_mode and self.file.mode == "r":
+            ds.refresh()
+        return ds
 
     def history(self) -> dict[str, np.ndarray]:
         """Every history column, for the complete generations."""
+        # the count first: every other column was on disk before it grew
         g = self.generations_done
-        return {name: self.file[f"history/{name}"][:g] for name in HISTORY_FIELDS}
+        return {name: self._dataset(f"history/{name}")[:g] for name in HISTORY_FIELDS}
 
     def archive(self) -> dict[str, np.ndarray]:
         """Every archive column of the complete generations, read whole."""
         g = self.generations_done
-        n = int(self.file["history/archive_size"][g - 1]) if g else 0
-        return {name: self.file[f"archive/{name}"][:n] for name in ARCHIVE_FIELDS}
+        n = int(self._dataset("history/archive_size")[g - 1]) if g else 0
+        return {name: self._dataset(f"archive/{name}")[:n] for name in ARCHIVE_FIELDS}
 
     def buffer(self, generations: range) -> np.ndarray:
         """The training-buffer frames of ``generations``, concatenated."""
@@ -480,11 +501,17 @@ class Store:
         hist = self.file["history"]
         row = self.generations_done
         history = {"time_store": 0.0, "time_checkpoint": 0.0, **record.history}
-        # "generation" last: its length is the number of complete generations a reader sees
-        for name in (*(n for n in HISTORY_FIELDS if n != "generation"), "generation"):
-            ds = hist[name]
-            ds.resize(row + 1, axis=0)
-            ds[row] = history[name]
+        for name in HISTORY_FIELDS:
+            if name != "generation":
+                ds = hist[name]
+                ds.resize(row + 1, axis=0)
+                ds[row] = history[name]
+        # "generation" last, in a flush of its own: SWMR orders what readers see only between
+        # flushes, and this column's length is the number of complete generations they see
+        self.file.flush()
+        ds = hist["generation"]
+        ds.resize(row + 1, axis=0)
+        ds[row] = history["generation"]
         self.file.flush()
         _fsync(self.file)
         stored = time.perf_counter()
@@ -496,13 +523,16 @@ class Store:
     def summary(self) -> dict[str, float | int]:
         """The run's state: generation, evaluations, archive size and coverage."""
         g = self.generations_done
-        hist = self.file["history"]
+
+        def last(name: str) -> np.generic:
+            return self._dataset(f"history/{name}")[g - 1]
+
         return {
             "generation": g,
-            "evaluations": int(hist["evaluations"][g - 1]) if g else 0,
+            "evaluations": int(last("evaluations")) if g else 0,
             # from the history row, so a reader racing the writer sees one generation's figures
-            "archive_size": int(hist["archive_size"][g - 1]) if g else 0,
-            "coverage": float(hist["coverage"][g - 1]) if g else 0.0,
+            "archive_size": int(last("archive_size")) if g else 0,
+            "coverage": float(last("coverage")) if g else 0.0,
         }
 
     def close(self) -> None:

@@ -331,28 +331,44 @@ def test_disk_full_mid_run_keeps_what_was_written(reference, tmp_path):
     assert_same_run(moved, reference)
 
 
+def check_whole_generations(s: Store) -> int:
+    history, archive = s.history(), s.archive()
+    g = len(history["generation"])
+    assert all(len(v) == g for v in history.values())
+    assert history["generation"].tolist() == list(range(g))
+    assert history["archive_size"].tolist() == [5 * (i + 1) for i in range(g)]
+    assert archive["generation"].tolist() == np.repeat(np.arange(g), 5).tolist()
+    if g:
+        assert (archive["frames"].max(axis=(1, 2, 3)) > 0).all()
+    assert s.summary()["generation"] == g
+    return g
+
+
 def test_a_reader_sees_whole_generations_only(tmp_path):
     store = tmp_path / "store"
     proc = taxons("start", SMOKE_JOB, "--store", store, "--quiet", "--workers", 2)
-    reads = 0
+    reads, held, seen = 0, None, []
     while proc.poll() is None:
         try:
             s = Store.open(store)
         except Exception:
             time.sleep(0.02)
             continue
-        with s:
-            history, archive = s.history(), s.archive()
-            g = len(history["generation"])
-            assert all(len(v) == g for v in history.values())
-            assert history["generation"].tolist() == list(range(g))
-            assert history["archive_size"].tolist() == [5 * (i + 1) for i in range(g)]
-            assert archive["generation"].tolist() == np.repeat(np.arange(g), 5).tolist()
-            if g:
-                assert (archive["frames"].max(axis=(1, 2, 3)) > 0).all()
+        with s:  # a reader that opens anew each time
+            check_whole_generations(s)
             reads += 1
+        if held is None:
+            try:
+                held = Store.open(store)
+            except Exception:
+                continue
+        held.refresh()  # and one that stays open and moves on
+        seen.append(check_whole_generations(held))
+    if held is not None:
+        held.close()
     assert proc.returncode == 0, proc.stderr.read()
     assert reads >= 10
+    assert seen == sorted(seen) and len(set(seen)) >= 3
 
 
 @pytest.mark.parametrize("method", ["rs", "rns", "taxo-s"])

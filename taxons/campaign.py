@@ -1,0 +1,274 @@
+"""Campaigns: every method x seed x job of a comparison, one store each, run as many at once
+as the cores allow, resumable.
+
+A campaign file (TOML):
+
+.. code-block:: toml
+
+    name = "paper-maze"
+    jobs = ["../maze.toml"]          # job files, relative to this file
+    methods = ["taxons", "ns"]       # default: all eight
+    seeds = 20                       # seeds 0..19, or a list such as [0, 3, 7]
+    generations = 1000               # optional: overrides the jobs' budget
+    workers_per_run = 1              # evaluator processes of each run
+    parallel = 0                     # runs at once; 0: cores // workers_per_run
+    store = "store/paper-maze"       # optional; default store/<name>, relative to the cwd
+
+Runs live in ``STORE/<job name>/<method>/seed-<seed>`` with their output in
+``STORE/logs/``. Runs are started seed by seed (every method of seed 0, then of seed 1, ...),
+so a campaign stopped half way holds the same seeds for every method. Started again, a
+campaign skips finished runs and resumes unfinished ones from their checkpoints
+(``taxons resume``), so its results do not depend on how often it was interrupted.
+
+Each run is a ``taxons`` child process; with several at once, each gets
+``cores // parallel`` threads for torch (``OMP_NUM_THREADS``), so they do not fight over cores.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import tomllib
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+from taxons.job import JobError, load_job
+from taxons.methods import METHODS
+
+__all__ = ["Campaign", "CampaignRun", "load_campaign", "run_campaign"]
+
+_KEYS = {"name", "jobs", "methods", "seeds", "generations", "workers_per_run", "parallel", "store"}
+
+
+@dataclass(frozen=True)
+class CampaignRun:
+    """One store of a campaign."""
+
+    job_file: Path
+    job_name: str
+    method: str
+    seed: int
+    generations: int
+    store: Path
+
+    @property
+    def label(self) -> str:
+        return f"{self.job_name} {self.method} seed {self.seed}"
+
+
+@dataclass(frozen=True)
+class Campaign:
+    name: str
+    source: Path
+    runs: tuple[CampaignRun, ...]
+    store: Path
+    workers_per_run: int
+    parallel: int
+
+
+def load_campaign(
+    path: str | Path, *, generations: int | None = None, seeds: int | None = None
+) -> Campaign:
+    """Reads and checks a campaign file, and every job file it names.
+
+    ``generations`` and ``seeds`` (a count: seeds 0 to seeds - 1) override the file's: a
+    campaign run first at a smaller budget, then again at the file's, extends the same stores
+    (``taxons resume --generations``), which gives the same runs as the full budget at once.
+
+    Raises:
+        JobError: the file is missing or malformed, or one of its jobs is (the message names
+            the key or the job file).
+    """
+    path = Path(path)
+    src = str(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise JobError(f"{src}: no such campaign file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise JobError(f"{src}: cannot read the campaign file: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise JobError(f"{src}: not valid TOML: {exc}") from None
+    unknown = sorted(set(raw) - _KEYS)
+    if unknown:
+        raise JobError(f"{src}: {unknown[0]}: unknown key (known: {', '.join(sorted(_KEYS))})")
+    name = raw.get("name")
+    if not isinstance(name, str) or not name or "/" in name:
+        raise JobError(f"{src}: name: expected a non-empty string without '/', got {name!r}")
+    jobs = raw.get("jobs")
+    if not isinstance(jobs, list) or not jobs or not all(isinstance(j, str) for j in jobs):
+        raise JobError(f"{src}: jobs: expected a non-empty list of job file paths")
+    methods = raw.get("methods", list(METHODS))
+    if not isinstance(methods, list) or not methods:
+        raise JobError(f"{src}: methods: expected a non-empty list")
+    for m in methods:
+        if m not in METHODS:
+            raise JobError(f"{src}: methods: unknown method {m!r} (known: {', '.join(METHODS)})")
+    seeds = seeds if seeds is not None else raw.get("seeds", 20)
+    if isinstance(seeds, int) and not isinstance(seeds, bool) and seeds >= 1:
+        seeds = list(range(seeds))
+    elif not (
+        isinstance(seeds, list)
+        and seeds
+        and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)
+        and len(set(seeds)) == len(seeds)
+    ):
+        raise JobError(f"{src}: seeds: expected a positive count or a list of distinct seeds")
+    generations = generations if generations is not None else raw.get("generations")
+    if generations is not None and (not isinstance(generations, int) or generations < 1):
+        raise JobError(f"{src}: generations: expected a positive integer, got {generations!r}")
+    workers = raw.get("workers_per_run", 1)
+    if not isinstance(workers, int) or workers < 1:
+        raise JobError(f"{src}: workers_per_run: expected a positive integer, got {workers!r}")
+    cores = os.cpu_count() or 1
+    parallel = raw.get("parallel", 0)
+    if not isinstance(parallel, int) or parallel < 0:
+        raise JobError(f"{src}: parallel: expected 0 or a positive integer, got {parallel!r}")
+    parallel = parallel or max(1, cores // workers)
+    store = Path(raw.get("store", Path("store") / name))
+    runs = []
+    loaded = []
+    for entry in jobs:
+        job_file = (path.parent / entry).resolve()
+        job = load_job(job_file)  # a JobError names the job file and key
+        loaded.append((job_file, job))
+    for seed in seeds:
+        for job_file, job in loaded:
+            for method in methods:
+                g = generations or job.generations
+                runs.append(
+                    CampaignRun(
+                        job_file=job_file,
+                        job_name=job.name,
+                        method=method,
+                        seed=seed,
+                        generations=g,
+                        store=store / job.name / method / f"seed-{seed}",
+                    )
+                )
+    return Campaign(
+        name=name,
+        source=path,
+        runs=tuple(runs),
+        store=store,
+        workers_per_run=workers,
+        parallel=parallel,
+    )
+
+
+def generations_done(store: Path) -> int | None:
+    """Generations a run's store holds, or None when it has none (or cannot be read as is:
+    ``taxons resume`` then sorts it out)."""
+    from taxons.store import Store, StoreError
+
+    if not (store / "archive.h5").exists():
+        return None
+    try:
+        with Store.open(store) as s:
+            return int(s.summary()["generation"])
+    except (StoreError, OSError):
+        return None
+
+
+def _command(run: CampaignRun, workers: int) -> list[str]:
+    taxons = [sys.executable, "-m", "taxons.cli"]
+    common = ["--workers", str(workers), "--quiet"]
+    if (run.store / "archive.h5").exists():
+        return [*taxons, "resume", str(run.store), "--generations", str(run.generations), *common]
+    return [
+        *taxons,
+        "start",
+        str(run.job_file),
+        "--store",
+        str(run.store),
+        "--method",
+        run.method,
+        "--seed",
+        str(run.seed),
+        "--generations",
+        str(run.generations),
+        *common,
+    ]
+
+
+def run_campaign(
+    campaign: Campaign, *, echo: Callable[[str], None] = print
+) -> tuple[list[CampaignRun], list[CampaignRun], int | None]:
+    """Runs every unfinished run of ``campaign``.
+
+    Returns:
+        (finished, failed, signal): the runs done (now or before), the runs that failed, and
+        the signal that stopped the campaign (None when it was not stopped).
+    """
+    logs = campaign.store / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    todo, finished = [], []
+    for run in campaign.runs:
+        done = generations_done(run.store)
+        if done is not None and done >= run.generations:
+            finished.append(run)
+        else:
+            todo.append(run)
+    echo(
+        f"campaign {campaign.name!r}: {len(campaign.runs)} runs, {len(finished)} finished, "
+        f"{len(todo)} to run, {campaign.parallel} at once, into {campaign.store}"
+    )
+    cores = os.cpu_count() or 1
+    threads = str(max(1, cores // campaign.parallel))
+    env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads}
+    lock = threading.Lock()
+    children: set[subprocess.Popen] = set()
+    stopped: list[int] = []
+    failed: list[CampaignRun] = []
+
+    def handle(signum, _frame):
+        stopped.append(signum)
+        with lock:
+            for child in children:
+                child.send_signal(signum)  # each stops after its generation in flight
+
+    previous = {s: signal.signal(s, handle) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def execute(run: CampaignRun) -> None:
+        if stopped:
+            return
+        log = logs / f"{run.job_name}-{run.method}-seed-{run.seed}.log"
+        start = time.perf_counter()
+        with open(log, "a") as out:
+            with lock:
+                # children ignore the terminal's Ctrl-C: the handler above forwards it once
+                child = subprocess.Popen(
+                    _command(run, campaign.workers_per_run),
+                    stdout=out,
+                    stderr=subprocess.STDOUT,
+                    env=env,
+                    start_new_session=True,
+                )
+                children.add(child)
+            code = child.wait()
+            with lock:
+                children.discard(child)
+        seconds = time.perf_counter() - start
+        with lock:
+            if code == 0:
+                finished.append(run)
+                echo(f"[{len(finished)}/{len(campaign.runs)}] {run.label}: done in {seconds:.0f} s")
+            elif stopped:
+                echo(f"{run.label}: stopped; it resumes when the campaign is run again")
+            else:
+                failed.append(run)
+                echo(f"{run.label}: failed (exit {code}); see {log}")
+
+    try:
+        with ThreadPoolExecutor(max_workers=campaign.parallel) as pool:
+            list(pool.map(execute, todo))
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+    return finished, failed, (stopped[0] if stopped else None)
