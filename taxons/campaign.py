@@ -22,6 +22,9 @@ campaign skips finished runs and resumes unfinished ones from their checkpoints
 
 Each run is a ``taxons`` child process; with several at once, each gets
 ``cores // parallel`` threads for torch (``OMP_NUM_THREADS``), so they do not fight over cores.
+The autoencoder's floating-point sums depend on the thread count, so a campaign's run is
+bit-identical to a ``taxons start`` of the same job and seed run with the same
+``OMP_NUM_THREADS``, not necessarily to one run with all cores.
 """
 
 from __future__ import annotations

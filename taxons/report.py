@@ -191,9 +191,9 @@ def _pfmt(value: float) -> str:
     return "n/a" if math.isnan(value) else f"{value:.3g}"
 
 
-def _write_csv(path: Path, rows: list[dict]) -> None:
+def _write_csv(path: Path, rows: list[dict], fields: list[str]) -> None:
     with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
 
@@ -271,9 +271,15 @@ def _plots(out: Path, group: str, methods, by_method, finals, heatmap_run: RunRe
     fig, ax = plt.subplots(figsize=(5, 4.5))
     (x0, x1), (y0, y1) = r.bounds
     shown = np.where(counts > 0, counts, np.nan).T
+    if r.environment == "maze":
+        from taxons.maze import wall_mask
+
+        # the walls underneath, in the maze image's own frame (y down)
+        walls = wall_mask(200)
+        ax.imshow(walls, extent=(x0, x1, y1, y0), cmap="Greys", alpha=0.35, origin="upper")
     image = ax.imshow(shown, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis")
     if r.environment == "maze":
-        ax.invert_yaxis()  # the maze's y points down, as in its image
+        ax.set_ylim(y1, y0)  # y points down, as in the maze's image
     fig.colorbar(image, ax=ax, label="archived policies per cell")
     final = float(r.coverage[-1])
     ax.set_title(f"{group}: {r.method} seed {r.seed}, coverage {final:.1f}%", fontsize=9)
@@ -302,8 +308,8 @@ def write_report(stores: list[Path], out: Path, heatmap: Path | None = None) -> 
         methods, by_method, finals, table, pairs = _tables(group, with_truth, generations)
         archive = int(with_truth[0].archive_size[generations - 1])
         note = f"after {generations} generations (archive of {archive} policies)"
-        _write_csv(out / f"{group}-table.csv", table)
-        _write_csv(out / f"{group}-tests.csv", pairs)
+        _write_csv(out / f"{group}-table.csv", table, list(table[0]))
+        _write_csv(out / f"{group}-tests.csv", pairs, ["a", "b", "U", "p", "p_holm"])
         table_md, tests_md = _markdown_tables(group, table, pairs, note)
         (out / f"{group}-table.md").write_text(table_md)
         (out / f"{group}-tests.md").write_text(tests_md)

@@ -1,0 +1,201 @@
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from taxons.campaign import load_campaign
+from taxons.job import JobError
+from taxons.store import Store
+from tests.resume_test import assert_same_run
+
+TINY_JOB = """
+name = "tiny"
+generations = 4
+[search]
+population = 20
+[autoencoder]
+train_interval = 2
+epochs = 1
+batch_size = 16
+[environment]
+name = "maze"
+steps = 100
+"""
+
+
+# campaign runs get cores // parallel torch threads (here 1), and the autoencoder's float sums
+# depend on the thread count: reference runs below use the same
+ONE_THREAD = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def taxons(*args, **kwargs):
+    return subprocess.run(
+        [sys.executable, "-m", "taxons.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        **kwargs,
+    )
+
+
+@pytest.fixture
+def tiny(tmp_path):
+    (tmp_path / "tiny.toml").write_text(TINY_JOB)
+    campaign = tmp_path / "campaign.toml"
+    campaign.write_text(
+        'name = "c"\njobs = ["tiny.toml"]\nmethods = ["taxons", "rs"]\nseeds = 2\n'
+        f'parallel = 2\nstore = "{tmp_path / "runs"}"\n'
+    )
+    return campaign
+
+
+def test_plan_is_seed_major_with_one_store_per_run(tiny, tmp_path):
+    plan = load_campaign(tiny)
+    assert [(r.seed, r.method) for r in plan.runs] == [
+        (0, "taxons"),
+        (0, "rs"),
+        (1, "taxons"),
+        (1, "rs"),
+    ]
+    assert plan.runs[3].store == tmp_path / "runs" / "tiny" / "rs" / "seed-1"
+    assert all(r.generations == 4 for r in plan.runs)
+    assert len(load_campaign(tiny, seeds=5, generations=9).runs) == 10
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('name = "c"\njobs = ["tiny.toml"]\ncolour = 1\n', "colour: unknown key"),
+        ('name = "c"\njobs = ["tiny.toml"]\nmethods = ["map-elites"]\n', "unknown method"),
+        ('name = "c"\njobs = ["tiny.toml"]\nseeds = [1, 1]\n', "seeds"),
+        ('name = "c"\njobs = ["nowhere.toml"]\n', "nowhere.toml"),
+        ('name = "c"\njobs = "tiny.toml"\n', "jobs"),
+        ('jobs = ["tiny.toml"]\n', "name"),
+        ("name = ", "not valid TOML"),
+    ],
+)
+def test_bad_campaign_files_are_named_and_write_nothing(tiny, tmp_path, text, message):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text)
+    with pytest.raises(JobError, match=message):
+        load_campaign(bad)
+    result = taxons("campaign", bad)
+    assert result.returncode == 2 and message.split(":")[0] in result.stderr
+    assert result.stderr.count("\n") == 1
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "store").exists()
+
+
+@pytest.mark.slow
+def test_campaign_runs_skips_and_extends(tiny, tmp_path):
+    first = taxons("campaign", tiny, "--generations", 2)
+    assert first.returncode == 0, first.stderr
+    again = taxons("campaign", tiny, "--generations", 2)
+    assert "4 finished, 0 to run" in again.stderr
+    # at the file's budget the same stores are extended, and equal runs made at once
+    full = taxons("campaign", tiny)
+    assert full.returncode == 0, full.stderr
+    for run in load_campaign(tiny).runs:
+        with Store.open(run.store) as s:
+            assert s.summary()["generation"] == 4
+            assert s.file.attrs["method"] == run.method and s.file.attrs["seed"] == run.seed
+    straight = tmp_path / "straight"
+    result = taxons(
+        "start",
+        tmp_path / "tiny.toml",
+        "--store",
+        straight,
+        "--method",
+        "taxons",
+        "--seed",
+        1,
+        "--quiet",
+        "--workers",
+        1,
+        env=ONE_THREAD,
+    )
+    assert result.returncode == 0, result.stderr
+    assert_same_run(tmp_path / "runs" / "tiny" / "taxons" / "seed-1", straight)
+
+
+@pytest.mark.slow
+def test_stopped_campaign_resumes_where_it_stopped(tiny, tmp_path):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "taxons.cli", "campaign", str(tiny)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    first = tmp_path / "runs" / "tiny" / "taxons" / "seed-0"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        try:
+            with Store.open(first) as s:
+                if s.summary()["generation"] >= 1:
+                    break
+        except Exception:
+            pass
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "continue with: taxons campaign" in err
+    result = taxons("campaign", tiny)
+    assert result.returncode == 0, result.stderr
+    straight = tmp_path / "straight"
+    assert (
+        taxons(
+            "start",
+            tmp_path / "tiny.toml",
+            "--store",
+            straight,
+            "--quiet",
+            "--workers",
+            1,
+            env=ONE_THREAD,
+        ).returncode
+        == 0
+    )
+    assert_same_run(first, straight)
+
+
+@pytest.mark.slow
+def test_report_writes_figures_tables_and_tests(tiny, tmp_path):
+    assert taxons("campaign", tiny).returncode == 0
+    out = tmp_path / "report"
+    result = taxons("report", tiny, "--out", out)
+    assert result.returncode == 0, result.stderr
+    for name in (
+        "tiny-coverage.png",
+        "tiny-coverage.svg",
+        "tiny-final.png",
+        "tiny-final.svg",
+        "tiny-heatmap.png",
+        "tiny-table.md",
+        "tiny-table.csv",
+        "tiny-tests.md",
+        "tiny-tests.csv",
+        "report.md",
+    ):
+        assert (out / name).stat().st_size > 50, name
+    with open(out / "tiny-table.csv") as f:
+        rows = {r["method"]: r for r in csv.DictReader(f)}
+    assert set(rows) == {"taxons", "rs"} and rows["rs"]["seeds"] == "2"
+    finals = []
+    for seed in (0, 1):
+        with Store.open(tmp_path / "runs" / "tiny" / "rs" / f"seed-{seed}") as s:
+            finals.append(s.history()["coverage"][-1])
+    assert float(rows["rs"]["mean"]) == pytest.approx(np.mean(finals))
+    with open(out / "tiny-tests.csv") as f:
+        (pair,) = list(csv.DictReader(f))
+    assert float(pair["p_holm"]) >= float(pair["p"])
+    # the same report from one store and from the campaign's directory
+    single = taxons("report", tmp_path / "runs" / "tiny" / "rs" / "seed-0", "--out", out / "one")
+    assert single.returncode == 0, single.stderr
+    missing = taxons("report", tmp_path / "nothing", "--out", out / "x")
+    assert missing.returncode == 2 and "no such store" in missing.stderr
+    assert not (out / "x").exists()
