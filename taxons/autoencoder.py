@@ -182,6 +182,15 @@ class Autoencoder:
         """Outcome descriptors (B, latent) of uint8 frames (B, 64, 64, 3)."""
         return self.describe(frames)[0]
 
+    @torch.no_grad()
+    def reconstruct(self, frames: np.ndarray) -> np.ndarray:
+        """The network's reconstructions of uint8 frames, as uint8 frames (for display)."""
+        self.net.eval()
+        with self._autocast():
+            y = self.net(self._to_input(frames))
+        y = y.float().clamp(0.0, 1.0).mul(255.0).round().to(torch.uint8)
+        return y.permute(0, 2, 3, 1).cpu().numpy()
+
     def train(self, frames: np.ndarray, *, epochs: int, rng: np.random.Generator) -> TrainingReport:
         """Trains on ``frames`` for ``epochs`` epochs; every frame is used once per epoch.
 

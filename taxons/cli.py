@@ -14,6 +14,7 @@ import os
 import signal
 import sys
 import time
+import uuid
 from pathlib import Path
 
 import click
@@ -34,6 +35,7 @@ from taxons.environment import (
 )
 from taxons.job import METHODS, Job, JobError, load_job, parse_job
 from taxons.pool import EvaluatorPool, PoolError
+from taxons.recording import Recorder
 from taxons.search import METRIC_NAMES, GenerationReport, Search
 from taxons.store import ARCHIVE_FILE, Store, StoreError
 
@@ -90,6 +92,17 @@ workers_option = click.option(
     help="Evaluator processes [default: all cores].",
 )
 quiet_option = click.option("--quiet", is_flag=True, help="No progress bar.")
+viewer_option = click.option(
+    "--viewer",
+    is_flag=True,
+    help="Also stream the recording to a rerun viewer spawned for it.",
+)
+viewer_address_option = click.option(
+    "--viewer-address",
+    default=None,
+    metavar="URL",
+    help="Also stream the recording to the rerun viewer at URL (rerun+http://HOST:PORT/proxy).",
+)
 worker_timeout_option = click.option(
     "--worker-timeout",
     type=click.FloatRange(min=0, min_open=True),
@@ -135,6 +148,8 @@ def main() -> None:
 @click.option("--force", is_flag=True, help="Replace an existing store.")
 @quiet_option
 @worker_timeout_option
+@viewer_option
+@viewer_address_option
 def start(
     job_file: Path,
     store_dir: Path | None,
@@ -145,6 +160,8 @@ def start(
     force: bool,
     quiet: bool,
     worker_timeout: float,
+    viewer: bool,
+    viewer_address: str | None,
 ) -> None:
     """Start the search described by JOB_FILE."""
     try:
@@ -153,7 +170,16 @@ def start(
     except JobError as exc:
         _fail(str(exc))
     store_dir = store_dir or DEFAULT_STORE_ROOT / job.name
-    _start_run(job, environment, store_dir, workers, quiet, worker_timeout, force=force)
+    _start_run(
+        job,
+        environment,
+        store_dir,
+        workers,
+        quiet,
+        worker_timeout,
+        force=force,
+        viewer=_viewer(viewer, viewer_address),
+    )
 
 
 def _start_run(
@@ -165,6 +191,7 @@ def _start_run(
     worker_timeout: float,
     *,
     force: bool,
+    viewer: str | None = None,
 ) -> None:
     try:
         store = Store.create(store_dir, job=job, spec=environment.spec, force=force)
@@ -196,7 +223,7 @@ def _start_run(
             faults=lambda: pool.faults,
         )
 
-    _run(job, store, build, workers, quiet, worker_timeout)
+    _run(job, store, build, workers, quiet, worker_timeout, viewer=viewer)
 
 
 @main.command()
@@ -210,12 +237,16 @@ def _start_run(
 )
 @quiet_option
 @worker_timeout_option
+@viewer_option
+@viewer_address_option
 def resume(
     store_dir: Path,
     workers: int | None,
     generations: int | None,
     quiet: bool,
     worker_timeout: float,
+    viewer: bool,
+    viewer_address: str | None,
 ) -> None:
     """Continue the run in STORE_DIR from its last checkpoint, exactly."""
     try:
@@ -235,7 +266,16 @@ def resume(
     except (StoreError, CheckpointError, JobError) as exc:
         _fail(str(exc))
     if checkpoint is None:
-        _start_run(job, environment, store_dir, workers, quiet, worker_timeout, force=True)
+        _start_run(
+            job,
+            environment,
+            store_dir,
+            workers,
+            quiet,
+            worker_timeout,
+            force=True,
+            viewer=_viewer(viewer, viewer_address),
+        )
         return
     try:
         if generations is not None and generations < checkpoint.generation:
@@ -291,7 +331,16 @@ def resume(
             faults=lambda: pool.faults,
         )
 
-    _run(job, store, build, workers, quiet, worker_timeout, done=checkpoint.generation)
+    _run(
+        job,
+        store,
+        build,
+        workers,
+        quiet,
+        worker_timeout,
+        done=checkpoint.generation,
+        viewer=_viewer(viewer, viewer_address),
+    )
 
 
 class _StopRequest:
@@ -328,6 +377,7 @@ def _run(
     quiet: bool,
     worker_timeout: float,
     done: int = 0,
+    viewer: str | None = None,
 ) -> None:
     try:
         with (
@@ -341,12 +391,21 @@ def _run(
             ) as pool,
         ):
             search = build(pool)
+            recorder = Recorder(
+                store=store.path,
+                run_id=_run_id(store),
+                environment=job.environment.name,
+                bounds=search.spec.bounds,
+                grid=job.coverage.grid,
+                viewer=viewer,
+            )
             bar = tqdm(
                 total=job.generations, initial=done, disable=quiet, unit="gen", dynamic_ncols=True
             )
             started, first = time.perf_counter(), search.evaluations
 
             def show(report: GenerationReport) -> None:
+                recorder.log(search, report, last=report.generation + 1 >= job.generations)
                 bar.update(1)
                 rate = (report.evaluations - first) / (time.perf_counter() - started)
                 bar.set_postfix_str(
@@ -358,6 +417,7 @@ def _run(
                 job.generations, on_generation=show, should_stop=lambda: stop.signal is not None
             )
             bar.close()
+            recorder.close()
             summary = store.summary()
     except PoolError as exc:
         _fail(
@@ -383,6 +443,19 @@ def _run(
         f"archive {summary['archive_size']}, coverage {_percent(summary['coverage'])} "
         f"in {store.path}"
     )
+
+
+def _run_id(store: Store) -> str:
+    attrs = store.file.attrs
+    if "run_id" in attrs:
+        return str(attrs["run_id"])
+    # a store made before run ids: one derived from what never changes in it
+    identity = f"taxons:{attrs['seed']}:{attrs['method']}:{store.path.resolve()}"
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, identity))
+
+
+def _viewer(spawn: bool, address: str | None) -> str | None:
+    return "spawn" if spawn else address
 
 
 def _percent(value: float) -> str:

@@ -146,6 +146,11 @@ class GenerationReport:
     coverage: float
     ae_loss: float
     seconds: float
+    #: the generation's population: its final frames, and its novelty and surprise where the
+    #: method computes them (None otherwise); for display, not copied
+    frames: np.ndarray | None = None
+    novelty: np.ndarray | None = None
+    surprise: np.ndarray | None = None
 
 
 class Search:
@@ -334,6 +339,7 @@ class Search:
             self.buffer.append(outcome.frames)
         t2 = time.perf_counter()
 
+        novelty_scores = None
         if method.metric == "random":
             metric, scores = RANDOM, self.rngs["random"].random(s.population)
         else:
@@ -344,11 +350,10 @@ class Search:
                 metric = SURPRISE if coin and self.autoencoder.trainings > 0 else NOVELTY
             else:
                 metric = SURPRISE if method.metric == "surprise" else NOVELTY
-            if metric == SURPRISE:
-                scores = surprise
-            else:
-                reference = np.concatenate([self.archive.latents, latents])
-                scores = novelty(latents, reference, s.novelty_k)
+            # novelty is computed in surprise generations too: the recordings show both
+            reference = np.concatenate([self.archive.latents, latents])
+            novelty_scores = novelty(latents, reference, s.novelty_k)
+            scores = surprise if metric == SURPRISE else novelty_scores
         best, worst = select(scores, s.archive_per_generation)
         self.archive.params.append(self.population[best].copy())
         self.archive.frames.append(outcome.frames[best])
@@ -409,6 +414,9 @@ class Search:
             coverage=cov,
             ae_loss=loss,
             seconds=time.perf_counter() - t0,
+            frames=outcome.frames,
+            novelty=novelty_scores,
+            surprise=surprise,
         )
 
     def run(

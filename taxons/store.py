@@ -24,7 +24,8 @@ Schema of ``archive.h5`` (format version 1), N archived policies, G generations 
     finds the frames of every generation since the last training.
 root attributes
     ``job`` (the job as TOML), ``version`` (the package's), ``format_version``, ``seed``,
-    ``environment``, ``method``, ``param_count``, ``bounds``, ``metric_names``.
+    ``environment``, ``method``, ``param_count``, ``bounds``, ``metric_names``, ``run_id`` (a
+    UUID made at creation; every rerun recording of the run uses it).
 
 Generations are written whole: archive rows and buffer slot first, the history row last
 (its ``generation`` column last of all, so that its length counts complete generations and
@@ -44,6 +45,7 @@ import errno
 import fcntl
 import os
 import time
+import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -225,6 +227,8 @@ class Store:
         # NaN bounds: the environment has no ground truth, so there is no coverage
         attrs["bounds"] = spec.bounds if spec.bounds is not None else np.full((2, 2), np.nan)
         attrs["metric_names"] = list(METRIC_NAMES)
+        # names the run across sessions, for its recordings (taxons.recording)
+        attrs["run_id"] = str(uuid.uuid4())
         P = spec.param_count
         L = descriptor_dim(job.method, latent_dim=job.autoencoder.latent_dim, param_count=P)
         arc = file.create_group("archive")

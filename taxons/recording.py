@@ -1,0 +1,180 @@
+"""rerun recordings of a run: ``STORE/run.rrd``, on a ``generation`` timeline.
+
+Entity paths (and what the default blueprint shows):
+
+- ``metrics/coverage``, ``metrics/archive_size``, ``metrics/evaluations``,
+  ``metrics/ae_loss`` (scalars; the loss at training generations only): a "progress" plot;
+- ``selection/novelty/{mean,max}``, ``selection/surprise/{mean,max}`` (the population's) and
+  ``selection/metric`` (0 novelty, 1 surprise, 2 random): a "selection" plot;
+- ``archive/map`` (the environment's picture, world units; the maze's walls for the maze),
+  ``archive/positions`` (every archived policy's ground-truth (x, y)): the "repertoire" view;
+- ``latent/pca``: the archive's outcome descriptors projected on their first two principal
+  components (re-fitted each time: after a training the space itself changes);
+- ``coverage/grid``: the coverage grid as an image (cells reached in white);
+- ``frames/comparison``: the first few final frames of the generation's population (top row)
+  above the autoencoder's reconstructions of them (bottom row; methods with an autoencoder).
+
+Scalars are logged every generation; the archive, the projection, the grid and the frames every
+``every`` generations (10) and at the last one, which keeps a 1000-generation recording small
+and the cost per generation low (``benchmarks/recording_overhead.py`` measures it).
+
+A resumed run writes ``STORE/run-2.rrd``, ``run-3.rrd``, ... with the same recording id, so
+``rerun STORE/*.rrd`` opens one recording whose timeline runs on from where the first stopped
+(a run killed mid-generation may have logged its last generation twice: the later wins).
+"""
+
+from __future__ import annotations
+
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from taxons.coverage import coverage_grid
+from taxons.search import GenerationReport, Search
+
+__all__ = ["Recorder", "recording_path"]
+
+APPLICATION_ID = "taxons"
+FRAMES_SHOWN = 4
+
+
+def recording_path(store: Path) -> Path:
+    """The next recording file of ``store``: ``run.rrd``, then ``run-2.rrd``, ..."""
+    path, k = store / "run.rrd", 1
+    while path.exists():
+        k += 1
+        path = store / f"run-{k}.rrd"
+    return path
+
+
+def _blueprint():
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="metrics", name="progress"),
+                rrb.TimeSeriesView(origin="selection", name="selection"),
+            ),
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="archive", name="repertoire (ground truth)"),
+                rrb.Spatial2DView(origin="latent", name="outcome space (PCA)"),
+            ),
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="frames", name="final frames | reconstructions"),
+                rrb.Spatial2DView(origin="coverage", name="coverage grid"),
+            ),
+            column_shares=[2, 2, 1],
+        ),
+        collapse_panels=True,
+    )
+
+
+class Recorder:
+    """Logs a run's generations to a rerun recording.
+
+    Args:
+        store: the run's directory; the file is :func:`recording_path` of it.
+        run_id: the store's ``run_id``: every session of one run logs into the recording it
+            names.
+        environment: the environment name (the maze gets its walls under the repertoire).
+        bounds: the ground-truth bounds, or None.
+        grid: the coverage grid's cells per side.
+        viewer: None (file only), ``"spawn"`` (start a viewer), or a ``rerun+http://`` address
+            of a running viewer; the file is written in every case.
+        every: generations between two logs of the archive, projection, grid and frames.
+    """
+
+    def __init__(
+        self,
+        *,
+        store: Path,
+        run_id: str,
+        environment: str,
+        bounds: np.ndarray | None,
+        grid: int,
+        viewer: str | None = None,
+        every: int = 10,
+    ):
+        import rerun as rr
+
+        self.rr = rr
+        self.path = recording_path(store)
+        self.stream = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.UUID(run_id))
+        sinks = [rr.FileSink(str(self.path))]
+        if viewer == "spawn":
+            self.stream.spawn(connect=False)
+            sinks.append(rr.GrpcSink())
+        elif viewer is not None:
+            sinks.append(rr.GrpcSink(viewer))
+        self.stream.set_sinks(*sinks, default_blueprint=_blueprint())
+        self.bounds = None if bounds is None or np.isnan(bounds).any() else np.asarray(bounds)
+        self.grid = grid
+        self.every = every
+        self._log_map(environment)
+
+    def _log_map(self, environment: str) -> None:
+        rr = self.rr
+        if self.bounds is None:
+            return
+        (x0, x1), (y0, y1) = self.bounds
+        if environment == "maze":
+            from taxons.maze import WORLD_SIZE, wall_mask
+
+            # one pixel per world unit, so that positions fall on the picture as they are
+            walls = wall_mask(int(WORLD_SIZE))
+            image = np.where(walls[:, :, None], 40, 245).astype(np.uint8).repeat(3, axis=2)
+            self.stream.log("archive/map", rr.Image(image), static=True)
+        else:
+            self.stream.log(
+                "archive/map",
+                rr.Boxes2D(mins=[[x0, y0]], sizes=[[x1 - x0, y1 - y0]], colors=[[120, 120, 120]]),
+                static=True,
+            )
+
+    def log(self, search: Search, report: GenerationReport, *, last: bool = False) -> None:
+        """Logs generation ``report.generation`` of ``search``."""
+        rr, log = self.rr, self.stream.log
+        self.stream.set_time("generation", sequence=report.generation)
+        log("metrics/coverage", rr.Scalars(report.coverage))
+        log("metrics/archive_size", rr.Scalars(report.archive_size))
+        log("metrics/evaluations", rr.Scalars(report.evaluations))
+        if not np.isnan(report.ae_loss):
+            log("metrics/ae_loss", rr.Scalars(report.ae_loss))
+        log("selection/metric", rr.Scalars(report.metric))
+        for name, values in (("novelty", report.novelty), ("surprise", report.surprise)):
+            if values is not None and len(values):
+                log(f"selection/{name}/mean", rr.Scalars(float(np.mean(values))))
+                log(f"selection/{name}/max", rr.Scalars(float(np.max(values))))
+        if report.generation % self.every == 0 or last:
+            self._log_archive(search, report)
+
+    def _log_archive(self, search: Search, report: GenerationReport) -> None:
+        rr, log = self.rr, self.stream.log
+        positions = search.archive.all_positions()
+        if self.bounds is not None and len(positions):
+            log("archive/positions", rr.Points2D(positions, radii=2.0, colors=[[220, 40, 40]]))
+            cells = coverage_grid(positions, self.bounds, self.grid) > 0
+            # rows are y, as in the maze picture; white where a cell is reached
+            log("coverage/grid", rr.Image((cells.T * 255).astype(np.uint8)))
+        latents = search.archive.latents
+        finite = latents[np.isfinite(latents).all(axis=1)] if len(latents) else latents
+        if len(finite) >= 3 and finite.shape[1] >= 2:
+            centred = finite - finite.mean(axis=0)
+            _, _, vt = np.linalg.svd(centred, full_matrices=False)
+            log("latent/pca", rr.Points2D(centred @ vt[:2].T, radii=0.02 * _spread(centred)))
+        if report.frames is not None:
+            shown = report.frames[:FRAMES_SHOWN]
+            rows = [np.concatenate(list(shown), axis=1)]
+            if search.method.uses_autoencoder:
+                rows.append(np.concatenate(list(search.autoencoder.reconstruct(shown)), axis=1))
+            log("frames/comparison", rr.Image(np.concatenate(rows, axis=0)))
+
+    def close(self) -> None:
+        self.stream.flush()
+        self.stream.disconnect()
+
+
+def _spread(points: np.ndarray) -> float:
+    return float(np.abs(points).max()) if len(points) else 1.0

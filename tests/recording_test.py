@@ -1,0 +1,118 @@
+import re
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("rerun")
+
+RERUN = shutil.which("rerun") or str(__import__("pathlib").Path(sys.executable).parent / "rerun")
+
+TINY_JOB = """
+name = "tiny"
+generations = 4
+[search]
+population = 20
+[autoencoder]
+train_interval = 2
+epochs = 1
+batch_size = 16
+[environment]
+name = "maze"
+steps = 100
+"""
+
+EXPECTED = [
+    "/metrics/coverage",
+    "/metrics/archive_size",
+    "/metrics/evaluations",
+    "/metrics/ae_loss",
+    "/selection/metric",
+    "/selection/novelty/mean",
+    "/selection/surprise/max",
+    "/archive/map",
+    "/archive/positions",
+    "/latent/pca",
+    "/coverage/grid",
+    "/frames/comparison",
+]
+
+
+def taxons(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "taxons.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def rrd(*args) -> subprocess.CompletedProcess:
+    return subprocess.run([RERUN, "rrd", *map(str, args)], capture_output=True, text=True)
+
+
+def recording_id(path) -> str:
+    out = rrd("print", path).stdout
+    return re.search(r'Recording,\s*"taxons",\s*"([^"]+)"', out).group(1)
+
+
+@pytest.mark.slow
+def test_runs_write_a_verified_recording_that_resume_continues(tmp_path):
+    job = tmp_path / "tiny.toml"
+    job.write_text(TINY_JOB)
+    store = tmp_path / "store"
+    first = taxons("start", job, "--store", store, "--quiet", "--workers", 1, "--generations", 2)
+    assert first.returncode == 0, first.stderr
+    assert (store / "run.rrd").exists()
+    verify = rrd("verify", store / "run.rrd")
+    assert verify.returncode == 0, verify.stderr
+    printed = rrd("print", store / "run.rrd").stdout
+    for entity in EXPECTED:
+        assert entity in printed, entity
+    again = taxons("resume", store, "--quiet", "--workers", 1, "--generations", 4)
+    assert again.returncode == 0, again.stderr
+    second = store / "run-2.rrd"
+    assert rrd("verify", second).returncode == 0
+    # one recording across both files: the viewer opens them as one timeline
+    assert recording_id(store / "run.rrd") == recording_id(second)
+    verbose = rrd("print", "-vv", second).stdout
+    assert "generation" in verbose
+
+
+def test_recorder_logs_each_generation(tmp_path):
+    import numpy as np
+
+    from taxons.job import parse_job
+    from taxons.maze import HardMaze
+    from taxons.recording import Recorder, recording_path
+    from taxons.search import Search
+    from taxons.store import Store
+
+    job = parse_job(TINY_JOB)
+    env = HardMaze(steps=100)
+    with Store.create(tmp_path / "s", job=job, spec=env.spec) as store:
+        search = Search(
+            job=job,
+            spec=env.spec,
+            evaluate=env.evaluate,
+            store=store,
+            initial_params=env.initial_params,
+        )
+        recorder = Recorder(
+            store=store.path,
+            run_id=str(store.file.attrs["run_id"]),
+            environment="maze",
+            bounds=env.spec.bounds,
+            grid=50,
+            every=2,
+        )
+        for _ in range(3):
+            report = search.step()
+            assert report.novelty is not None and report.surprise is not None
+            assert np.isfinite(report.novelty).all()
+            recorder.log(search, report)
+        recorder.close()
+    assert recorder.path == tmp_path / "s" / "run.rrd"
+    assert recording_path(tmp_path / "s") == tmp_path / "s" / "run-2.rrd"
+    assert rrd("verify", recorder.path).returncode == 0
