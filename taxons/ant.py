@@ -175,6 +175,13 @@ class Ant:
             frames[b] = self._renderer.render()
         return frames
 
+    def render_goal(self, position: np.ndarray) -> np.ndarray:
+        """The top view with the ant, in its initial pose, standing at ``position`` (x, y)."""
+        state = self.initial_state.copy()
+        state[1:3] = position  # the state is (time, qpos, ...): qpos starts with x, y, z
+        state[3] = 0.55  # about the torso's height when the ant stands
+        return self.render(state[None])[0]
+
     def evaluate(self, params: np.ndarray) -> Outcome:
         final, _ = self.rollout(params)
         return Outcome(frames=self.render(final), positions=final[:, 1:3].astype(np.float32))

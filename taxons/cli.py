@@ -18,6 +18,7 @@ import uuid
 from pathlib import Path
 
 import click
+import numpy as np
 from tqdm import tqdm
 
 from taxons import __version__
@@ -585,6 +586,183 @@ def report(paths: tuple[Path, ...], out: Path, heatmap: Path | None) -> None:
     except OSError as exc:
         _fail(f"{out}: cannot write the report: {exc.strerror or exc}")
     click.echo(f"report of {len(stores)} runs: {written}")
+
+
+def _repertoire(store_dir: Path):
+    from taxons.repertoire import Repertoire
+
+    try:
+        return Repertoire(store_dir)
+    except StoreError as exc:
+        _fail(str(exc))
+
+
+def _parse_range(text: str) -> tuple[int, int]:
+    lo, sep, hi = text.partition(":")
+    try:
+        if not sep:
+            return int(lo), int(lo) + 1
+        return int(lo or 0), int(hi) if hi else 2**31
+    except ValueError:
+        raise click.BadParameter(f"expected G, A:B, A: or :B, got {text!r}") from None
+
+
+@main.command()
+@click.argument("store_dir", type=click.Path(path_type=Path))
+@click.option(
+    "--to",
+    "out",
+    required=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Directory to write into.",
+)
+@click.option(
+    "--generations",
+    default=None,
+    metavar="A:B",
+    help="Only policies archived in generations A (included) to B (excluded).",
+)
+@click.option("--indices", default=None, metavar="I,J,...", help="Only these archive indices.")
+def export(store_dir: Path, out: Path, generations: str | None, indices: str | None) -> None:
+    """Write the archive of STORE_DIR as CSV, .npy, PNG frames, a contact sheet and a coverage
+    heatmap, with a README saying what each file is."""
+    rep = _repertoire(store_dir)
+    try:
+        span = _parse_range(generations) if generations else None
+        chosen = [int(i) for i in indices.split(",")] if indices else None
+    except (click.BadParameter, ValueError) as exc:
+        _fail(f"--generations/--indices: {exc}")
+    try:
+        written = rep.export(out, generations=span, indices=chosen)
+    except IndexError as exc:
+        _fail(str(exc.args[0]))
+    except OSError as exc:
+        _fail(f"{out}: cannot write the export: {exc.strerror or exc}")
+    click.echo(f"exported {written['policies']} policies to {out} (see {out / 'README'})")
+
+
+@main.command()
+@click.argument("store_dir", type=click.Path(path_type=Path))
+@click.argument("index", type=click.IntRange(min=0))
+@click.option(
+    "--recording",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="rerun recording to write [default: STORE_DIR/replay-INDEX.rrd].",
+)
+def replay(store_dir: Path, index: int, recording: Path | None) -> None:
+    """Re-run archived policy INDEX, print its final position, and log its trajectory and
+    final frame to a rerun recording."""
+    rep = _repertoire(store_dir)
+    try:
+        position, frame, trajectory = rep.replay(index)
+    except IndexError as exc:
+        _fail(str(exc.args[0]))
+    stored = rep.archive["positions"][index]
+    same = np.array_equal(frame, rep.archive["frames"][index]) and np.array_equal(
+        position, stored, equal_nan=True
+    )
+    import rerun as rr
+
+    path = recording or store_dir / f"replay-{index}.rrd"
+    stream = rr.RecordingStream("taxons-replay")
+    stream.save(str(path))
+    stream.log("replay/final_frame", rr.Image(frame), static=True)
+    stream.log("replay/stored_frame", rr.Image(rep.archive["frames"][index]), static=True)
+    if trajectory is not None and len(trajectory):
+        stream.log("replay/trajectory", rr.LineStrips2D([trajectory]), static=True)
+        for t, point in enumerate(trajectory):
+            stream.set_time("step", sequence=t)
+            stream.log("replay/position", rr.Points2D([point], radii=3.0))
+    stream.flush()
+    stream.disconnect()
+    click.echo(
+        f"policy {index}: final position ({position[0]:.4g}, {position[1]:.4g}); "
+        f"{'the same frame and position as stored' if same else 'DIFFERS from the stored outcome'}"
+        f"; recording {path}"
+    )
+    if not same:
+        sys.exit(1)
+
+
+@main.command()
+@click.argument("store_dir", type=click.Path(path_type=Path))
+@click.option(
+    "--goal",
+    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    default=None,
+    help="Goal observation image (resized to 64x64).",
+)
+@click.option(
+    "--goal-position",
+    type=float,
+    nargs=2,
+    default=None,
+    metavar="X Y",
+    help="Render the goal observation for this position first.",
+)
+@click.option(
+    "--evaluate",
+    "grid_eval",
+    is_flag=True,
+    help="Reach a grid of goal positions over the bounds and report the errors.",
+)
+@click.option(
+    "--cells",
+    type=click.IntRange(min=1),
+    default=10,
+    show_default=True,
+    help="Goals per side of the --evaluate grid.",
+)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Where frames and figures go [default: STORE_DIR/reach].",
+)
+def reach(
+    store_dir: Path, goal: Path | None, goal_position, grid_eval: bool, cells: int, out: Path | None
+) -> None:
+    """Goal reaching (the paper's Section VI): pick the archived policy whose outcome
+    descriptor is nearest the goal observation's, and replay it."""
+    from taxons.repertoire import _save_png, load_goal_image
+
+    if sum(x is not None and x is not False for x in (goal, goal_position, grid_eval)) != 1:
+        _fail("give exactly one of --goal IMAGE, --goal-position X Y, --evaluate")
+    rep = _repertoire(store_dir)
+    out = out or store_dir / "reach"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        if grid_eval:
+            result = rep.evaluate_reaching(cells)
+            errors = result["errors"]
+            from taxons.report import heatmap_figure
+
+            heatmap_figure(
+                positions=result["goals"],
+                bounds=rep.bounds,
+                grid=cells,
+                environment=rep.job.environment.name,
+                values=errors,
+                title=f"{rep.job.name}: goal-reaching error, {len(errors)} goals",
+                label="distance goal - reached",
+                path=out / "reach-error.png",
+            )
+            click.echo(
+                f"{len(errors)} goals: mean distance {errors.mean():.4g}, median "
+                f"{np.median(errors):.4g} (bounds {rep.bounds.tolist()}); "
+                f"heatmap {out / 'reach-error.png'}"
+            )
+            return
+        frame = load_goal_image(goal) if goal is not None else rep.goal_frame(goal_position)
+        result = rep.reach(frame, goal_position)
+    except (ValueError, OSError) as exc:
+        _fail(str(exc))
+    saved = out / f"reached-{result.index}.png"
+    _save_png(saved, result.frame)
+    _save_png(out / "goal.png", frame)
+    x, y = result.reached
+    click.echo(f"policy {result.index}: reached ({x:.4g}, {y:.4g}); final frame {saved}")
 
 
 if __name__ == "__main__":

@@ -241,6 +241,20 @@ class Kuka:
         )
         return np.asarray(rgba, dtype=np.uint8).reshape(FRAME_SHAPE[0], FRAME_SHAPE[1], 4)[..., :3]
 
+    def render_goal(self, position: np.ndarray) -> np.ndarray:
+        """The side view with the arm upright and the cube resting at ``position`` (x, y)."""
+        p = pybullet
+        self._connect()
+        p.restoreState(self._start, physicsClientId=self._client)
+        (_, _, z), orientation = p.getBasePositionAndOrientation(
+            self._cube, physicsClientId=self._client
+        )
+        x, y = (float(v) for v in position)
+        p.resetBasePositionAndOrientation(
+            self._cube, (x, y, z), orientation, physicsClientId=self._client
+        )
+        return self._frame()
+
     def evaluate(self, params: np.ndarray) -> Outcome:
         params = np.asarray(params, dtype=np.float32)
         frames = np.empty((len(params), *FRAME_SHAPE), dtype=np.uint8)

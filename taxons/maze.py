@@ -339,6 +339,10 @@ class HardMaze:
         positions = np.ascontiguousarray(positions, dtype=np.float64)
         return _draw_robots(self.background, positions, self.draw_radius, ROBOT_COLOUR, 4)
 
+    def render_goal(self, position: np.ndarray) -> np.ndarray:
+        """The final frame of an episode ending at ``position`` (x, y), for goal reaching."""
+        return self.render(np.asarray(position, dtype=np.float64).reshape(1, 2))[0]
+
     def evaluate(self, params: np.ndarray) -> Outcome:
         final, _ = self.rollout(params)
         positions = final[:, :2]

@@ -267,24 +267,58 @@ def _plots(out: Path, group: str, methods, by_method, finals, heatmap_run: RunRe
     plt.close(fig)
 
     r = heatmap_run
-    counts = coverage_grid(r.positions, r.bounds, r.grid)
+    heatmap_figure(
+        positions=r.positions,
+        bounds=r.bounds,
+        grid=r.grid,
+        environment=r.environment,
+        title=f"{group}: {r.method} seed {r.seed}, coverage {float(r.coverage[-1]):.1f}%",
+        path=out / f"{group}-heatmap.png",
+    )
+
+
+def heatmap_figure(
+    *,
+    positions: np.ndarray,
+    bounds: np.ndarray,
+    grid: int,
+    environment: str,
+    title: str,
+    path: Path,
+    values: np.ndarray | None = None,
+    label: str = "archived policies per cell",
+) -> None:
+    """Draws the coverage grid of ``positions`` (or the mean of ``values`` per cell) to
+    ``path``; the maze's walls are drawn underneath."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    counts = coverage_grid(positions, bounds, grid).astype(np.float64)
+    if values is not None:
+        sums = np.zeros_like(counts)
+        lo, hi = bounds[:, 0], bounds[:, 1]
+        cells = np.clip(np.floor((positions - lo) / (hi - lo) * grid).astype(int), 0, grid - 1)
+        np.add.at(sums, (cells[:, 0], cells[:, 1]), values)
+        counts = np.divide(sums, counts, out=np.full_like(sums, np.nan), where=counts > 0)
     fig, ax = plt.subplots(figsize=(5, 4.5))
-    (x0, x1), (y0, y1) = r.bounds
-    shown = np.where(counts > 0, counts, np.nan).T
-    if r.environment == "maze":
+    (x0, x1), (y0, y1) = bounds
+    shown = np.where(
+        np.isnan(counts) | (counts == 0) if values is None else np.isnan(counts), np.nan, counts
+    ).T
+    if environment == "maze":
         from taxons.maze import wall_mask
 
         # the walls underneath, in the maze image's own frame (y down)
-        walls = wall_mask(200)
-        ax.imshow(walls, extent=(x0, x1, y1, y0), cmap="Greys", alpha=0.35, origin="upper")
+        ax.imshow(wall_mask(200), extent=(x0, x1, y1, y0), cmap="Greys", alpha=0.35)
     image = ax.imshow(shown, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis")
-    if r.environment == "maze":
+    if environment == "maze":
         ax.set_ylim(y1, y0)  # y points down, as in the maze's image
-    fig.colorbar(image, ax=ax, label="archived policies per cell")
-    final = float(r.coverage[-1])
-    ax.set_title(f"{group}: {r.method} seed {r.seed}, coverage {final:.1f}%", fontsize=9)
+    fig.colorbar(image, ax=ax, label=label)
+    ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / f"{group}-heatmap.png", dpi=120)
+    fig.savefig(path, dpi=120)
     plt.close(fig)
 
 

@@ -1,0 +1,265 @@
+"""Using a repertoire: export it, replay a policy, reach a goal (the paper's Section VI).
+
+:class:`Repertoire` opens a store with what these need: the job, a fresh copy of its
+environment, the archive and, for the methods that have one, the autoencoder of the last
+checkpoint, whose codes are the archived latents.
+
+Goal reaching: the goal observation (an image, or one the environment renders for a target
+position) is encoded by the run's autoencoder, and the archived policy whose outcome descriptor
+is nearest (Euclidean) is picked and replayed. Replays are exact (``tests/replay_test.py``), so
+the evaluation over a grid of goals reads the reached positions from the archive instead of
+re-running every pick.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from taxons.checkpoint import CHECKPOINT_DIR, load_autoencoder, load_checkpoint
+from taxons.environment import FRAME_SHAPE, make_environment
+from taxons.job import Job, parse_job
+from taxons.methods import METHODS
+from taxons.store import METRIC_NAMES, Store
+
+__all__ = ["ReachResult", "Repertoire", "load_goal_image"]
+
+
+@dataclass(frozen=True)
+class ReachResult:
+    index: int
+    goal: np.ndarray | None
+    reached: np.ndarray
+    frame: np.ndarray
+    distance_in_code: float
+
+
+def load_goal_image(path: Path) -> np.ndarray:
+    """An image file as a 64x64 RGB uint8 frame (resized with a box filter if need be)."""
+    from PIL import Image
+
+    with Image.open(path) as image:
+        image = image.convert("RGB")
+        if image.size != (FRAME_SHAPE[1], FRAME_SHAPE[0]):
+            image = image.resize((FRAME_SHAPE[1], FRAME_SHAPE[0]), Image.Resampling.BOX)
+        return np.array(image, dtype=np.uint8)  # a writable copy: torch reads it
+
+
+def _save_png(path: Path, image: np.ndarray) -> None:
+    from PIL import Image
+
+    Image.fromarray(image).save(path)
+
+
+class Repertoire:
+    """A finished (or checkpointed) run, read for use.
+
+    Raises:
+        StoreError: the store cannot be opened.
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        with Store.open(self.path) as store:
+            self.archive = store.archive()
+            self.job: Job = parse_job(str(store.file.attrs["job"]))
+            self.bounds = np.asarray(store.file.attrs["bounds"], dtype=np.float64)
+        self.method = METHODS[self.job.method]
+        self._environment = None
+        self._autoencoder = None
+
+    def __len__(self) -> int:
+        return len(self.archive["params"])
+
+    @property
+    def environment(self):
+        if self._environment is None:
+            self._environment = make_environment(
+                self.job.environment.name, self.job.environment.options
+            )
+        return self._environment
+
+    @property
+    def autoencoder(self):
+        """The autoencoder of the last checkpoint (None for methods without one)."""
+        if self._autoencoder is None and self.method.uses_autoencoder:
+            from taxons.search import _autoencoder
+
+            directory = self.path / CHECKPOINT_DIR
+            checkpoint = load_checkpoint(directory)
+            self._autoencoder = _autoencoder(self.job, seed=0)
+            self._autoencoder.load_state_dict(
+                load_autoencoder(directory, checkpoint.autoencoder_file)
+            )
+        return self._autoencoder
+
+    def check_index(self, index: int) -> None:
+        if not 0 <= index < len(self):
+            raise IndexError(
+                f"{self.path}: no archived policy {index} (the archive has {len(self)})"
+            )
+
+    def replay(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Re-runs archived policy ``index``: its final (x, y), frame and, where the
+        environment records one, its trajectory (T, 2)."""
+        self.check_index(index)
+        params = self.archive["params"][index : index + 1]
+        env = self.environment
+        outcome = env.evaluate(params)
+        trajectory = None
+        if hasattr(env, "rollout"):
+            try:
+                _, track = env.rollout(params, record=True)
+                trajectory = np.asarray(track[0], dtype=np.float64)
+            except TypeError:
+                trajectory = None
+        return outcome.positions[0], outcome.frames[0], trajectory
+
+    def goal_frame(self, position: np.ndarray) -> np.ndarray:
+        env = self.environment
+        if not hasattr(env, "render_goal"):
+            raise ValueError(
+                f"environment {self.job.environment.name!r} cannot render a goal for a position"
+            )
+        return env.render_goal(np.asarray(position, dtype=np.float64))
+
+    def nearest(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Index of the archived policy nearest each goal frame in outcome space, and the
+        distances."""
+        if self.autoencoder is None:
+            raise ValueError(
+                f"goal reaching needs the run's autoencoder; method {self.job.method!r} has none"
+            )
+        from scipy.spatial import cKDTree
+
+        codes = self.autoencoder.encode(np.asarray(frames, dtype=np.uint8))
+        distances, indices = cKDTree(self.archive["latents"]).query(codes, k=1)
+        return np.atleast_1d(indices), np.atleast_1d(distances)
+
+    def reach(self, goal: np.ndarray, position: np.ndarray | None = None) -> ReachResult:
+        """Picks and replays the archived policy whose outcome is nearest the goal frame."""
+        index, distance = self.nearest(goal[None])
+        reached, frame, _ = self.replay(int(index[0]))
+        return ReachResult(
+            index=int(index[0]),
+            goal=None if position is None else np.asarray(position, dtype=np.float64),
+            reached=reached,
+            frame=frame,
+            distance_in_code=float(distance[0]),
+        )
+
+    def evaluate_reaching(self, cells: int = 10) -> dict:
+        """Goal reaching over a cells x cells grid of goal positions over the bounds: the
+        distance between each goal and the position its pick reached.
+
+        Goals the environment cannot reach by construction (inside the maze's walls) are
+        left out.
+        """
+        (x0, x1), (y0, y1) = self.bounds
+        xs = x0 + (np.arange(cells) + 0.5) * (x1 - x0) / cells
+        ys = y0 + (np.arange(cells) + 0.5) * (y1 - y0) / cells
+        goals = np.array([(x, y) for y in ys for x in xs])
+        if self.job.environment.name == "maze":
+            from taxons.maze import ROBOT_RADIUS, distance_to_walls
+
+            goals = goals[distance_to_walls(goals) > ROBOT_RADIUS]
+        frames = np.stack([self.goal_frame(g) for g in goals])
+        indices, _ = self.nearest(frames)
+        reached = self.archive["positions"][indices].astype(np.float64)
+        errors = np.linalg.norm(reached - goals, axis=1)
+        return {"goals": goals, "indices": indices, "reached": reached, "errors": errors}
+
+    def export(
+        self, out: Path, *, generations: tuple[int, int] | None = None, indices=None
+    ) -> dict[str, int]:
+        """Writes the archive (or the chosen part of it) into ``out``; see its README."""
+        out.mkdir(parents=True, exist_ok=True)
+        arc = self.archive
+        chosen = np.arange(len(self))
+        if generations is not None:
+            lo, hi = generations
+            chosen = chosen[(arc["generation"] >= lo) & (arc["generation"] < hi)]
+        if indices is not None:
+            wanted = np.asarray(sorted(set(indices)), dtype=np.int64)
+            for i in wanted:
+                self.check_index(int(i))
+            chosen = np.intersect1d(chosen, wanted)
+        latents = arc["latents"][chosen]
+        with open(out / "archive.csv", "w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(
+                ["index", "generation", "x", "y", "metric", "score"]
+                + [f"latent_{k}" for k in range(latents.shape[1])]
+            )
+            for row, i in enumerate(chosen):
+                x, y = arc["positions"][i]
+                writer.writerow(
+                    [
+                        int(i),
+                        int(arc["generation"][i]),
+                        float(x),
+                        float(y),
+                        METRIC_NAMES[int(arc["metric"][i])],
+                        float(arc["score"][i]),
+                    ]
+                    + [float(v) for v in latents[row]]
+                )
+        np.save(out / "params.npy", arc["params"][chosen])
+        np.save(out / "indices.npy", chosen)
+        frames_dir = out / "frames"
+        frames_dir.mkdir(exist_ok=True)
+        for i in chosen:
+            _save_png(frames_dir / f"{int(i):06d}.png", arc["frames"][i])
+        if len(chosen):
+            _save_png(out / "contact_sheet.png", _contact_sheet(arc["frames"][chosen]))
+        wrote_heatmap = False
+        if not np.isnan(self.bounds).any() and len(chosen):
+            from taxons.report import heatmap_figure
+
+            heatmap_figure(
+                positions=arc["positions"][chosen],
+                bounds=self.bounds,
+                grid=self.job.coverage.grid,
+                environment=self.job.environment.name,
+                title=f"{self.job.name}: {len(chosen)} archived policies",
+                path=out / "coverage.png",
+            )
+            wrote_heatmap = True
+        (out / "README").write_text(_export_readme(self, chosen, latents.shape[1], wrote_heatmap))
+        return {"policies": len(chosen)}
+
+
+def _contact_sheet(frames: np.ndarray, gap: int = 2) -> np.ndarray:
+    n = len(frames)
+    cols = int(np.ceil(np.sqrt(n)))
+    rows = int(np.ceil(n / cols))
+    h, w = FRAME_SHAPE[:2]
+    sheet = np.full((rows * (h + gap) - gap, cols * (w + gap) - gap, 3), 255, np.uint8)
+    for k, frame in enumerate(frames):
+        r, c = divmod(k, cols)
+        sheet[r * (h + gap) : r * (h + gap) + h, c * (w + gap) : c * (w + gap) + w] = frame
+    return sheet
+
+
+def _export_readme(rep: Repertoire, chosen: np.ndarray, width: int, heatmap: bool) -> str:
+    job = rep.job
+    return f"""Export of the taxons store {rep.path}
+job {job.name!r}: method {job.method}, environment {job.environment.name}, seed {job.seed};
+{len(chosen)} of its {len(rep)} archived policies.
+
+archive.csv       one row per policy: index (its row in the store's archive), generation it
+                  was archived in, x and y (its ground-truth final position), metric and
+                  score (the novelty, surprise or random score it was selected with), and
+                  latent_0..latent_{width - 1} (its outcome descriptor).
+params.npy        float32 ({len(chosen)}, {rep.environment.spec.param_count}): the policies'
+                  parameters, in the rows of archive.csv; numpy.load reads it.
+indices.npy       the store indices of those rows.
+frames/NNNNNN.png each policy's final 64x64 frame, named by its index.
+contact_sheet.png all those frames in one picture, row by row in index order.
+{"coverage.png      the coverage heatmap of these policies' positions." if heatmap else ""}
+
+Replay one with: taxons replay {rep.path} INDEX
+"""
