@@ -116,3 +116,36 @@ def test_recorder_logs_each_generation(tmp_path):
     assert recorder.path == tmp_path / "s" / "run.rrd"
     assert recording_path(tmp_path / "s") == tmp_path / "s" / "run-2.rrd"
     assert rrd("verify", recorder.path).returncode == 0
+
+
+@pytest.mark.slow
+def test_viewer_address_streams_as_well_as_writing_the_file(tmp_path):
+    import socket
+
+    import rerun as rr
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    # a gRPC server standing in for a viewer, as `rerun` itself runs one
+    server = rr.RecordingStream("viewer-stand-in")
+    url = server.serve_grpc(grpc_port=port)
+    job = tmp_path / "tiny.toml"
+    job.write_text(TINY_JOB)
+    store = tmp_path / "store"
+    result = taxons(
+        "start",
+        job,
+        "--store",
+        store,
+        "--quiet",
+        "--workers",
+        1,
+        "--generations",
+        2,
+        "--viewer-address",
+        url,
+    )
+    assert result.returncode == 0, result.stderr
+    assert rrd("verify", store / "run.rrd").returncode == 0
+    server.disconnect()
