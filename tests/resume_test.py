@@ -371,9 +371,10 @@ def test_a_reader_sees_whole_generations_only(tmp_path):
     assert seen == sorted(seen) and len(set(seen)) >= 3
 
 
-@pytest.mark.parametrize("method", ["rs", "rns", "taxo-s"])
+@pytest.mark.parametrize("method", ["rs"])
 def test_every_method_resumes_exactly(tmp_path, method):
-    # rs and rns draw from the generator of random policies and descriptors; taxo-s trains
+    # rs draws from the generator of random policies and descriptors (as rns does); the
+    # methods that train resume as taxons does, tested above
     reference = tmp_path / "reference"
     common = ["--method", method, "--quiet", "--workers", 2]
     assert finish("start", SMOKE_JOB, "--store", reference, *common).returncode == 0
