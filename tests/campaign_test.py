@@ -11,22 +11,8 @@ import pytest
 from taxons.campaign import load_campaign
 from taxons.job import JobError
 from taxons.store import Store
+from tests.conftest import TINY_JOB
 from tests.resume_test import assert_same_run
-
-TINY_JOB = """
-name = "tiny"
-generations = 4
-[search]
-population = 20
-[autoencoder]
-train_interval = 2
-epochs = 1
-batch_size = 16
-[environment]
-name = "maze"
-steps = 100
-"""
-
 
 # campaign runs get cores // parallel torch threads (here 1), and the autoencoder's float sums
 # depend on the thread count: reference runs below use the same

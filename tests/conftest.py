@@ -37,3 +37,32 @@ def maze_bitmap() -> np.ndarray:
     if not path.exists():
         pytest.skip(f"reference maze bitmap not found at {path} (set TAXONS_MAZE_PBM)")
     return read_pbm(path)
+
+
+#: A maze job small enough for subprocess tests: 20 robots of 100 steps, trainings every 2.
+TINY_JOB = """
+name = "tiny"
+generations = 4
+[search]
+population = 20
+[autoencoder]
+train_interval = 2
+epochs = 1
+batch_size = 16
+[environment]
+name = "maze"
+steps = 100
+"""
+
+
+def make_search(job, env, store):
+    """A search evaluating in this process."""
+    from taxons.search import Search
+
+    return Search(
+        job=job,
+        spec=env.spec,
+        evaluate=env.evaluate,
+        store=store,
+        initial_params=env.initial_params,
+    )

@@ -8,8 +8,9 @@ import taxons.search as search_module
 from taxons.job import parse_job
 from taxons.maze import HardMaze
 from taxons.methods import METHODS, descriptor_dim
-from taxons.search import NOVELTY, RANDOM, SURPRISE, Search, novelty
+from taxons.search import NOVELTY, RANDOM, SURPRISE, novelty
 from taxons.store import Store
+from tests.conftest import make_search
 from tests.search_test import SMALL_JOB
 
 GENERATIONS = 6  # three trainings at train_interval = 2
@@ -19,13 +20,7 @@ def run(tmp_path, method, monkeypatch=None, generations=GENERATIONS):
     job = parse_job(SMALL_JOB).with_overrides(method=method)
     env = HardMaze(**job.environment.options)
     store = Store.create(tmp_path / method, job=job, spec=env.spec)
-    search = Search(
-        job=job,
-        spec=env.spec,
-        evaluate=env.evaluate,
-        store=store,
-        initial_params=env.initial_params,
-    )
+    search = make_search(job, env, store)
     initial_state = {k: v.clone() for k, v in search.autoencoder.net.state_dict().items()}
     search.run(generations)
     history, archive = store.history(), store.archive()

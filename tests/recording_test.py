@@ -5,23 +5,12 @@ import sys
 
 import pytest
 
+from tests.conftest import TINY_JOB, make_search
+
 pytest.importorskip("rerun")
 
 RERUN = shutil.which("rerun") or str(__import__("pathlib").Path(sys.executable).parent / "rerun")
 
-TINY_JOB = """
-name = "tiny"
-generations = 4
-[search]
-population = 20
-[autoencoder]
-train_interval = 2
-epochs = 1
-batch_size = 16
-[environment]
-name = "maze"
-steps = 100
-"""
 
 EXPECTED = [
     "/metrics/coverage",
@@ -86,19 +75,12 @@ def test_recorder_logs_each_generation(tmp_path):
     from taxons.job import parse_job
     from taxons.maze import HardMaze
     from taxons.recording import Recorder, recording_path
-    from taxons.search import Search
     from taxons.store import Store
 
     job = parse_job(TINY_JOB)
     env = HardMaze(steps=100)
     with Store.create(tmp_path / "s", job=job, spec=env.spec) as store:
-        search = Search(
-            job=job,
-            spec=env.spec,
-            evaluate=env.evaluate,
-            store=store,
-            initial_params=env.initial_params,
-        )
+        search = make_search(job, env, store)
         recorder = Recorder(
             store=store.path,
             run_id=str(store.file.attrs["run_id"]),

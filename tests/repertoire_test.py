@@ -7,7 +7,8 @@ import pytest
 from PIL import Image
 
 from taxons.repertoire import Repertoire
-from tests.recording_test import TINY_JOB, rrd
+from tests.conftest import TINY_JOB
+from tests.recording_test import rrd
 
 
 def taxons(*args):
