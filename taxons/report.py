@@ -210,6 +210,8 @@ def _markdown_tables(
             f"| {row['method']} | {row['seeds']} | {_fmt(row['mean'])} | {_fmt(row['std'])} | "
             f"{_fmt(row['median'])} | {_fmt(row['uniformity_mean'], 3)} | {_fmt(row['paper'])} |\n"
         )
+    ranked = sorted(table, key=lambda row: -row["mean"])
+    out.write("\nOrder by mean final coverage: " + " > ".join(r["method"] for r in ranked) + "\n")
     coverage_table = out.getvalue()
     out = io.StringIO()
     out.write(
