@@ -55,16 +55,18 @@ CAMERA = {"target": (0.6, 0.0, 0.0), "distance": 1.2, "yaw": 90.0, "pitch": -45.
 
 @contextlib.contextmanager
 def _quiet_stdout():
-    """pybullet's C code prints its build time and URDF warnings straight to file descriptor
-    1, which would garble the progress bar and any JSON the CLI writes."""
-    fd = os.dup(1)
+    """pybullet's C code prints its build time and URDF warnings straight to file descriptors
+    1 and 2, which would garble the progress bar and any JSON the CLI writes."""
+    saved = [os.dup(1), os.dup(2)]
     try:
         with open(os.devnull, "w") as devnull:
             os.dup2(devnull.fileno(), 1)
+            os.dup2(devnull.fileno(), 2)
             yield
     finally:
-        os.dup2(fd, 1)
-        os.close(fd)
+        for fd, target in zip(saved, (1, 2), strict=True):
+            os.dup2(fd, target)
+            os.close(fd)
 
 
 with _quiet_stdout():
