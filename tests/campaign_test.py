@@ -11,7 +11,7 @@ import pytest
 from taxons.campaign import load_campaign
 from taxons.job import JobError
 from taxons.store import Store
-from tests.conftest import TINY_JOB
+from tests.conftest import TINY_JOB, run_taxons
 from tests.resume_test import assert_same_run
 
 # campaign runs get cores // parallel torch threads (here 1), and the autoencoder's float sums
@@ -20,13 +20,7 @@ ONE_THREAD = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 def taxons(*args, **kwargs):
-    return subprocess.run(
-        [sys.executable, "-m", "taxons.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        **kwargs,
-    )
+    return run_taxons(*args, timeout=600, **kwargs)
 
 
 @pytest.fixture

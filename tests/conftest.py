@@ -55,6 +55,20 @@ steps = 100
 """
 
 
+def run_taxons(*args, timeout: float = 300, **kwargs):
+    """Runs the ``taxons`` command in a child process; its output is captured as text."""
+    import subprocess
+    import sys
+
+    return subprocess.run(
+        [sys.executable, "-m", "taxons.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        **kwargs,
+    )
+
+
 def make_search(job, env, store):
     """A search evaluating in this process."""
     from taxons.search import Search

@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from tests.conftest import TINY_JOB, make_search
+from tests.conftest import TINY_JOB, make_search, run_taxons
 
 pytest.importorskip("rerun")
 
@@ -28,13 +28,7 @@ EXPECTED = [
 ]
 
 
-def taxons(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "taxons.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+taxons = run_taxons
 
 
 def rrd(*args) -> subprocess.CompletedProcess:

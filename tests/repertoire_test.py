@@ -1,23 +1,14 @@
 import csv
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 from PIL import Image
 
 from taxons.repertoire import Repertoire
-from tests.conftest import TINY_JOB
+from tests.conftest import TINY_JOB, run_taxons
 from tests.recording_test import rrd
 
-
-def taxons(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "taxons.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+taxons = run_taxons
 
 
 @pytest.fixture(scope="module")
