@@ -1,11 +1,16 @@
-"""The paper's autoencoder: training and inference images/s in fp32 and with bf16 autocast,
-and the loss each reaches after the same training, in the same run.
+"""The paper's autoencoder: training and inference images/s of plain fp32 (NCHW), fp32 in
+channels_last (what taxons uses) and bf16 autocast in channels_last, and the loss each reaches
+after the same training, in the same run.
 
-    .venv/bin/python -m benchmarks.autoencoder_speed [--frames 1536] [--epochs 3]
+    .venv/bin/python -m benchmarks.autoencoder_speed [--frames 3000] [--epochs 5]
 
-Frames are maze frames of the robot at random free positions. Both precisions start from the
-same weights and see the same minibatch order. Inputs are channels_last in both (the
-autoencoder always uses that layout).
+The training is one of TAXONS's at the paper's settings: a buffer of 3000 maze frames (30
+generations of 100; here the robot at random free positions), 5 epochs, minibatches of 128.
+Every variant starts from the same weights and sees the same minibatch order. The loss is the
+mean squared error on 512 held-out frames after the training. fp32 is trained a second time
+with another minibatch order to show how much one training's loss moves for no reason of
+precision. A fast path is acceptable only where its loss is within 5% of fp32's, or within
+that order-to-order spread where it is larger (the tolerance stated in docs/performance.md).
 """
 
 from __future__ import annotations
@@ -19,6 +24,8 @@ import torch
 from taxons.autoencoder import Autoencoder, resolve_precision
 from taxons.maze import ROBOT_RADIUS, HardMaze, distance_to_walls
 
+TOLERANCE = 0.05
+
 
 def maze_frames(n: int, rng: np.random.Generator) -> np.ndarray:
     points = rng.uniform(0, 600, (4 * n, 2))
@@ -26,37 +33,63 @@ def maze_frames(n: int, rng: np.random.Generator) -> np.ndarray:
     return HardMaze().render(free)
 
 
+def held_out_loss(ae: Autoencoder, frames: np.ndarray) -> float:
+    _, errors = ae.describe(frames)
+    return float(errors.mean())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=1536)
-    parser.add_argument("--epochs", type=int, default=3)
+    parser.add_argument("--frames", type=int, default=3000)
+    parser.add_argument("--epochs", type=int, default=5)
     args = parser.parse_args()
-    frames = maze_frames(args.frames, np.random.default_rng(0))
+    rng = np.random.default_rng(0)
+    frames, test = maze_frames(args.frames, rng), maze_frames(512, rng)
+    variants = [
+        ("fp32, NCHW", "fp32", torch.contiguous_format),
+        ("fp32, channels_last (taxons)", "fp32", torch.channels_last),
+        ("bf16 autocast, channels_last", "bf16", torch.channels_last),
+        ("fp32, channels_last, other order", "fp32", torch.channels_last),
+    ]
     rows = []
-    for precision in ("fp32", "bf16"):
+    for i, (label, precision, memory_format) in enumerate(variants):
         ae = Autoencoder(seed=0, precision=precision, device="cpu")
-        ae.describe(frames[:256])  # warm-up: kernels, allocations
+        # the precision as asked, even where "bf16" would fall back: this measures it
+        ae.precision = precision
+        ae.memory_format = memory_format
+        ae.net.to(memory_format=memory_format)
+        ae.describe(test[:256])  # warm-up: kernels, allocations
         start = time.perf_counter()
-        ae.describe(frames)
-        infer = len(frames) / (time.perf_counter() - start)
+        ae.describe(test)
+        infer = len(test) / (time.perf_counter() - start)
         start = time.perf_counter()
-        report = ae.train(frames, epochs=args.epochs, rng=np.random.default_rng(1))
+        order = np.random.default_rng(2 if i == 3 else 1)
+        ae.train(frames, epochs=args.epochs, rng=order)
         train = args.epochs * len(frames) / (time.perf_counter() - start)
-        rows.append((precision, ae.precision, train, infer, report.epoch_losses[-1]))
-    base_train, base_infer, base_loss = rows[0][2], rows[0][3], rows[0][4]
+        ae.precision = "fp32"  # every variant's loss measured the same way
+        rows.append((label, train, infer, held_out_loss(ae, test)))
+    base_train, base_infer, base_loss = rows[0][1], rows[0][2], rows[1][3]
+    cpu = torch.device("cpu")
     print(
-        f"{len(frames)} frames, {args.epochs} epochs, torch {torch.__version__}, "
-        f"{torch.get_num_threads()} threads; 'auto' resolves to "
-        f"{resolve_precision('auto', torch.device('cpu'))} here"
+        f"{len(frames)} frames x {args.epochs} epochs, torch {torch.__version__}, "
+        f"{torch.get_num_threads()} threads, CPU capability "
+        f"{torch.backends.cpu.get_cpu_capability()}, AVX512-BF16 "
+        f"{torch.cpu._is_avx512_bf16_supported()}, AMX {torch.cpu._is_amx_tile_supported()}; "
+        f"precision 'auto' runs as {resolve_precision('auto', cpu)} here"
     )
-    print(
-        f"{'precision':10} {'runs as':8} {'train img/s':>12} {'infer img/s':>12} {'last loss':>10}"
-    )
-    for asked, ran, train, infer, loss in rows:
+    print(f"{'variant':30} {'train img/s':>16} {'infer img/s':>16} {'held-out loss':>24}")
+    for label, train, infer, loss in rows:
         print(
-            f"{asked:10} {ran:8} {train:8.0f} {train / base_train:4.2f}x "
-            f"{infer:8.0f} {infer / base_infer:4.2f}x {loss:10.5f} ({loss / base_loss - 1:+.1%})"
+            f"{label:30} {train:9.0f} {train / base_train:5.2f}x {infer:9.0f} "
+            f"{infer / base_infer:5.2f}x {loss:12.5f} ({loss / base_loss - 1:+6.1%} of fp32)"
         )
+    spread = abs(rows[3][3] / base_loss - 1)
+    tolerance = max(TOLERANCE, spread)
+    verdict = "within" if abs(rows[2][3] / base_loss - 1) <= tolerance else "outside"
+    print(
+        f"tolerance: {tolerance:.1%} (5%, or fp32's order-to-order spread of {spread:.1%}); "
+        f"bf16's held-out loss is {verdict} it"
+    )
 
 
 if __name__ == "__main__":

@@ -1,16 +1,18 @@
 """Evaluation throughput of each environment: in this process and through the evaluator pool
-with 1 and 2 workers, beside the simulator's raw stepping rate measured in the same run.
+with 1 and 2 workers, against the bare simulator stepping the same episodes in the same run.
 
     .venv/bin/python -m benchmarks.evaluation [--env maze ant kuka reacher] [--repeats N]
 
-The raw rate is the bare simulator stepping the same scene with nothing else: no controller,
-no rendering, no pool (the maze: its numba kernel with constant wheel speeds; the ant: MuJoCo's
-C rollout with zero controls; the kuka: ``stepSimulation`` with the arm holding still; the
-reacher: ``mj_step`` on gymnasium's model). It is turned into the evaluations/s it would allow,
-physics steps/s divided by the physics steps of a full episode, and every evaluator is given as
-a ratio to it, so a ratio of 0.5 means half of the evaluation's time is spent outside the
-simulator's stepping (controller, rendering, transfers). Episodes that end early (an ant at the
-arena's border, a cube off the table) make ratios above 1 possible.
+The raw rate is the simulator alone running the same policies' episodes, with their controls
+computed beforehand and nothing else timed: no rendering, no end-of-episode checks, no pool.
+The maze: the numba kernel on the same parameters (its controller is part of the kernel); the
+ant: MuJoCo's C rollout of the same DMP controls; the kuka: ``restoreState``, then
+``setJointMotorControlArray`` with the same targets and ``stepSimulation`` for exactly as
+many physics steps as each episode ran; the Reacher: ``mj_step`` on gymnasium's model for a
+full episode's physics steps (its policy reads observations, so only the stepping is
+replayed). Every evaluator is a ratio to that rate: 0.9 means a tenth of the evaluation's time
+is spent outside the simulator (controller, rendering, checks, transfers). Per core, the
+2-worker pool's ratio is halved.
 
 For the ant the C rollout (the default) is also compared with stepping from Python.
 """
@@ -55,72 +57,98 @@ def rate(evaluate: Callable, params: np.ndarray, repeats: int) -> float:
     return repeats * len(params) / (time.perf_counter() - start)
 
 
-def raw_steps_per_second(name: str, env, seconds: float = 2.0) -> tuple[float, int]:
-    """(physics steps/s of the bare simulator, physics steps of a full episode)."""
+def raw_evaluations_per_second(name: str, env, params: np.ndarray, repeats: int) -> float:
+    """Evaluations/s of the bare simulator stepping the episodes of ``params``."""
     if name == "maze":
         from taxons.maze import BOXES, START, simulate
 
-        n, steps = 100, env.steps
-        params = np.zeros((n, env.spec.param_count), np.float32)
-        params[:, -2:] = 1.0  # output biases: both wheels forward, no input dependence
-        starts = np.tile(np.array(START), (n, 1))
-        simulate(params, starts, BOXES, 10, np.zeros((n, 0, 2)))  # compile
-        t = time.perf_counter()
-        simulate(params, starts, BOXES, steps, np.zeros((n, 0, 2)))
-        return n * steps / (time.perf_counter() - t), steps
-    if name == "ant":
+        starts = np.tile(np.array(START), (len(params), 1))
+        nothing = np.zeros((len(params), 0, 2))
+        run = lambda: simulate(params, starts, BOXES, env.steps, nothing)  # noqa: E731
+    elif name == "ant":
         import mujoco.rollout
 
-        n, steps = 20, env.steps * env.frame_skip
-        control = np.zeros((n, steps, env.model.nu))
-        state = np.tile(env.initial_state, (n, 1))
-        mujoco.rollout.rollout(env.model, env.data, state, control[:, :10])
-        t = time.perf_counter()
-        mujoco.rollout.rollout(env.model, env.data, state, control)
-        return n * steps / (time.perf_counter() - t), steps
-    if name == "kuka":
-        import pybullet
+        from taxons.ant import dmp_controls
 
-        env._connect()
-        c = env._client
-        pybullet.restoreState(env._start, physicsClientId=c)
-        # the motors keep their last targets across restoreState: hold the arm upright
-        pybullet.setJointMotorControlArray(
-            env._arm,
-            list(range(7)),
-            pybullet.POSITION_CONTROL,
-            targetPositions=[0.0] * 7,
-            forces=env._forces,
-            physicsClientId=c,
-        )
-        count, t = 0, time.perf_counter()
-        while time.perf_counter() - t < seconds:
-            for _ in range(1000):
-                pybullet.stepSimulation(physicsClientId=c)
-            count += 1000
-        return count / (time.perf_counter() - t), env.steps * env.frame_skip
-    if name == "reacher":
+        controls = np.repeat(dmp_controls(params, env.steps), env.frame_skip, axis=1)
+        state = np.tile(env.initial_state, (len(params), 1))
+        warm = np.zeros((len(params), env.model.nv))
+
+        def run():
+            mujoco.rollout.rollout(env.model, env.data, state, controls, initial_warmstart=warm)
+    elif name == "kuka":
+        run = _kuka_replay(env, params)
+    elif name == "reacher":
         import mujoco
 
         inner = env.env.unwrapped
         m, d = inner.model, inner.data
-        count, t = 0, time.perf_counter()
-        while time.perf_counter() - t < seconds:
-            for _ in range(1000):
-                mujoco.mj_step(m, d)
-            count += 1000
-        # gymnasium steps the model frame_skip times per environment step
-        return count / (time.perf_counter() - t), env.env.spec.max_episode_steps * inner.frame_skip
-    raise ValueError(name)
+        steps = env.env.spec.max_episode_steps * inner.frame_skip
+
+        def run():
+            for _ in range(len(params)):
+                mujoco.mj_resetData(m, d)
+                for _ in range(steps):
+                    mujoco.mj_step(m, d)
+    else:
+        raise ValueError(name)
+    run()  # warm-up
+    start = time.perf_counter()
+    for _ in range(repeats):
+        run()
+    return repeats * len(params) / (time.perf_counter() - start)
+
+
+def _kuka_replay(env, params: np.ndarray) -> Callable[[], None]:
+    """The kuka's episodes as motor targets and physics steps only: each episode's length (it
+    ends when the cube leaves the table) is counted in one evaluation beforehand."""
+    import pybullet
+
+    from taxons.kuka import joint_targets
+
+    env._connect()
+    c, lengths = env._client, []
+    step = pybullet.stepSimulation
+    for row in params:
+        count = [0]
+
+        def counting(*args, count=count, **kwargs):
+            count[0] += 1
+            return step(*args, **kwargs)
+
+        pybullet.stepSimulation = counting
+        try:
+            env.rollout(row[None])
+        finally:
+            pybullet.stepSimulation = step
+        lengths.append(count[0] // env.frame_skip)
+    targets = joint_targets(params, env.limits, env.steps, env.spread)
+    joints = list(range(len(env.limits)))
+
+    def run():
+        for b, length in enumerate(lengths):
+            pybullet.restoreState(env._start, physicsClientId=c)
+            for t in range(length):
+                pybullet.setJointMotorControlArray(
+                    env._arm,
+                    joints,
+                    pybullet.POSITION_CONTROL,
+                    targetPositions=targets[b, t],
+                    forces=env._forces,
+                    physicsClientId=c,
+                )
+                for _ in range(env.frame_skip):
+                    step(physicsClientId=c)
+
+    return run
 
 
 def bench(name: str, repeats: int, ant_python: bool) -> None:
     env_name, options, n = SETUPS[name]
     env = make_environment(env_name, options)
     params = env.initial_params(np.random.default_rng(0), n)
-    raw, episode = raw_steps_per_second(name, env)
-    ceiling = raw / episode
-    rows = [(f"raw stepping, 1 core ({raw:,.0f} steps/s)", ceiling)]
+    ceiling = raw_evaluations_per_second(name, env, params, repeats)
+    rows = [("raw: the simulator stepping the same episodes", ceiling)]
     rows.append(("in-process, 1 core", rate(env.evaluate, params, repeats)))
     if name == "ant" and ant_python:
         stepped = make_environment("ant", {**options, "rollout": False})
@@ -133,13 +161,10 @@ def bench(name: str, repeats: int, ant_python: bool) -> None:
                     rate(pool.evaluate, params, repeats),
                 )
             )
-    print(
-        f"\n{name}: {n} policies per call, {episode} physics steps per full episode, "
-        f"{repeats} repeats"
-    )
-    print(f"{'evaluator':42} {'evals/s':>10} {'ratio to raw':>13}")
+    print(f"\n{name}: {n} policies per call, {repeats} repeats after a warm-up")
+    print(f"{'evaluator':48} {'evals/s':>10} {'ratio to raw':>13}")
     for label, value in rows:
-        print(f"{label:42} {value:10.1f} {value / ceiling:13.2f}")
+        print(f"{label:48} {value:10.1f} {value / ceiling:13.2f}")
 
 
 def main() -> None:

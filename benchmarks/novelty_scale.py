@@ -1,7 +1,8 @@
 """Novelty at scale: 100 queries, k = 15, against archives of 1e4, 1e5 and 1e6 10-D
-descriptors, with ``taxons.search.novelty`` (a scipy cKDTree built per call, as the search
-does each generation), the tree's query alone (built once), and a plain NumPy brute force,
-all in the same run and checked to agree.
+descriptors, with ``taxons.novelty.novelty`` (a scipy cKDTree built per call), the cKDTree's
+query alone (built once, one thread), :class:`taxons.novelty.NoveltyIndex` as the search uses
+it (the archive's tree kept; the archive grows by Q = 5 rows a call, as in a generation) and a
+plain NumPy brute force, all in the same run and checked to agree.
 
     .venv/bin/python -m benchmarks.novelty_scale [--sizes 10000 100000 1000000]
 """
@@ -9,14 +10,16 @@ all in the same run and checked to agree.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from taxons.search import novelty
+from taxons.novelty import NoveltyIndex, novelty
 
-K, QUERIES, DIM = 15, 100, 10
+K, QUERIES, DIM, Q = 15, 100, 10, 5
+GENERATIONS = 30
 
 
 def brute_force(queries: np.ndarray, reference: np.ndarray, k: int) -> np.ndarray:
@@ -46,19 +49,41 @@ def main() -> None:
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     print(f"{QUERIES} queries, k={K}, {DIM}-D; best of 3; ms (ratio to brute force)")
-    print(f"{'archive':>9} {'brute force':>12} {'novelty()':>18} {'tree query only':>18}")
+    print(
+        f"{'archive':>9} {'brute force':>12} {'novelty()':>18} {'cKDTree query':>18} "
+        f"{'NoveltyIndex':>18} {'its first call':>15}"
+    )
     for n in args.sizes:
-        reference = rng.normal(size=(n + QUERIES, DIM))
-        queries = reference[-QUERIES:]  # the population is part of the reference set
-        t_brute, brute = timed(brute_force, queries, reference, K)
+        archive = rng.normal(size=(n, DIM)).astype(np.float32)
+        queries = rng.normal(size=(QUERIES, DIM)).astype(np.float32)
+        reference = np.concatenate([archive, queries]).astype(np.float64)
+        t_brute, brute = timed(brute_force, queries.astype(np.float64), reference, K)
         t_ours, ours = timed(novelty, queries, reference, K)
         tree = cKDTree(reference)
         t_query, _ = timed(tree.query, queries, k=K + 1)
         np.testing.assert_allclose(ours, brute, rtol=1e-6)
+        # the search's use: the first call builds the tree, then each generation adds Q rows
+        index = NoveltyIndex(k=K)
+        start = time.perf_counter()
+        first = index.novelty(queries, archive)
+        t_first = time.perf_counter() - start
+        assert np.array_equal(first, ours)
+        calls = []
+        for _ in range(GENERATIONS):
+            archive = np.concatenate([archive, queries[:Q]])
+            queries = rng.normal(size=(QUERIES, DIM)).astype(np.float32)
+            start = time.perf_counter()
+            index.novelty(queries, archive)
+            calls.append(time.perf_counter() - start)
+        t_index = float(np.median(calls))
+        last = novelty(queries, np.concatenate([archive, queries]), K)
+        assert np.array_equal(index.novelty(queries, archive), last)
         print(
             f"{n:>9,} {t_brute * 1e3:>12.1f} {t_ours * 1e3:>10.1f} ({t_ours / t_brute:4.2f})"
             f" {t_query * 1e3:>10.2f} ({t_query / t_brute:5.3f})"
+            f" {t_index * 1e3:>10.2f} ({t_index / t_brute:5.3f}) {t_first * 1e3:>12.1f}"
         )
+    print(f"NoveltyIndex: median of {GENERATIONS} calls, {os.cpu_count()} query threads")
 
 
 if __name__ == "__main__":

@@ -90,15 +90,22 @@ class TrainingReport:
 
 
 def _cpu_has_bf16() -> bool:
-    capability = torch.backends.cpu.get_cpu_capability()
-    return "AVX512" in capability and torch.ops.mkldnn._is_mkldnn_bf16_supported()
+    """Whether this CPU computes in bf16 natively (AVX512-BF16 or AMX tiles).
+
+    oneDNN also "supports" bf16 on any AVX-512 CPU by emulating it, which
+    ``torch.ops.mkldnn._is_mkldnn_bf16_supported()`` reports as support: on such a CPU (the
+    development machine: AVX-512 with VNNI, no AVX512-BF16, no AMX) the paper's autoencoder
+    trains 3x slower in bf16 than in fp32 (docs/performance.md). Only the instructions count.
+    """
+    probes = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
+    return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
 
 
 def resolve_precision(precision: str, device: torch.device) -> str:
     """Turns the job's ``precision`` ("auto", "fp32" or "bf16") into "fp32" or "bf16".
 
     "auto" picks bf16 autocast where the hardware runs it natively (CUDA with bf16, or a CPU
-    with AVX-512 BF16 / AMX) and fp32 elsewhere; "bf16" on hardware without it falls back to
+    with AVX512-BF16 or AMX) and fp32 elsewhere; "bf16" on hardware without it falls back to
     fp32 as well, since emulated bf16 is slower than fp32.
     """
     if precision == "fp32":
@@ -146,7 +153,10 @@ class Autoencoder:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             self.net = AutoencoderNet(latent_dim=latent_dim, code_activation=code_activation)
-        self.net.to(self.device, memory_format=torch.channels_last)
+        # channels_last: oneDNN's convolutions run 1.1-2.2x faster in it on CPU (NHWC frames
+        # also arrive in it for free); benchmarks/autoencoder_speed.py measures the whole net
+        self.memory_format = torch.channels_last
+        self.net.to(self.device, memory_format=self.memory_format)
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=learning_rate)
         self.trainings = 0
 
@@ -160,7 +170,7 @@ class Autoencoder:
     def _to_input(self, frames: np.ndarray) -> torch.Tensor:
         x = torch.from_numpy(np.ascontiguousarray(frames)).to(self.device)
         x = x.permute(0, 3, 1, 2).float().div_(255.0)
-        return x.contiguous(memory_format=torch.channels_last)
+        return x.contiguous(memory_format=self.memory_format)
 
     @torch.no_grad()
     def describe(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -178,9 +188,20 @@ class Autoencoder:
             return np.zeros((0, self.latent_dim), np.float32), np.zeros(0, np.float32)
         return torch.cat(latents).numpy(), torch.cat(errors).numpy()
 
+    @torch.no_grad()
     def encode(self, frames: np.ndarray) -> np.ndarray:
-        """Outcome descriptors (B, latent) of uint8 frames (B, 64, 64, 3)."""
-        return self.describe(frames)[0]
+        """Outcome descriptors (B, latent) of uint8 frames (B, 64, 64, 3).
+
+        The encoder alone, in the same minibatches as :meth:`describe`, so the codes are the
+        same to the bit; re-encoding the archive after a training needs no reconstruction.
+        """
+        self.net.eval()
+        latents = [np.zeros((0, self.latent_dim), np.float32)]
+        for start in range(0, len(frames), self.batch_size):
+            x = self._to_input(frames[start : start + self.batch_size])
+            with self._autocast():
+                latents.append(self.net.encode(x).float().cpu().numpy())
+        return np.concatenate(latents)
 
     @torch.no_grad()
     def reconstruct(self, frames: np.ndarray) -> np.ndarray:

@@ -36,7 +36,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from taxons.autoencoder import Autoencoder
 from taxons.checkpoint import (
@@ -51,6 +50,7 @@ from taxons.coverage import coverage
 from taxons.environment import EnvironmentSpec, Outcome
 from taxons.job import Job
 from taxons.methods import METHODS, RANDOM_DESCRIPTOR_DIM, descriptor_dim
+from taxons.novelty import NoveltyIndex, novelty
 from taxons.store import METRIC_NAMES, GenerationRecord, Store
 
 __all__ = [
@@ -77,24 +77,6 @@ def mutate(
     noise = rng.normal(0.0, sigma, size=params.shape)
     out = params.astype(np.float64) + np.where(mask, noise, 0.0)
     return np.clip(out, -limit, limit).astype(np.float32)
-
-
-def novelty(descriptors: np.ndarray, reference: np.ndarray, k: int) -> np.ndarray:
-    """Novelty of each row of ``descriptors``: mean Euclidean distance to its ``k`` nearest rows
-    of ``reference``, itself excluded.
-
-    Every descriptor must also be a row of ``reference`` (the paper's reference set is the
-    archive plus the current population). Its own row is at distance 0, so the k + 1 nearest
-    are taken and the nearest dropped; when another row is identical, dropping either gives the
-    same distances. With fewer than k other rows, the mean is over all of them.
-    """
-    descriptors = np.asarray(descriptors, dtype=np.float64)
-    reference = np.asarray(reference, dtype=np.float64)
-    neighbours = min(k + 1, len(reference))
-    if neighbours < 2:
-        return np.zeros(len(descriptors))
-    distances, _ = cKDTree(reference).query(descriptors, k=neighbours)
-    return distances[:, 1:].mean(axis=1)
 
 
 def select(scores: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
@@ -204,6 +186,8 @@ class Search:
             job.method, latent_dim=job.autoencoder.latent_dim, param_count=spec.param_count
         )
         self.archive = Archive(latents=np.zeros((0, width), np.float32))
+        # the archive's k-d tree, kept between generations (rebuilt after a re-encoding)
+        self.novelty_index = NoveltyIndex(k=job.search.novelty_k)
         self.buffer: list[np.ndarray] = []
         self.generation = 0
         self.evaluations = 0
@@ -351,8 +335,7 @@ class Search:
             else:
                 metric = SURPRISE if method.metric == "surprise" else NOVELTY
             # novelty is computed in surprise generations too: the recordings show both
-            reference = np.concatenate([self.archive.latents, latents])
-            novelty_scores = novelty(latents, reference, s.novelty_k)
+            novelty_scores = self.novelty_index.novelty(latents, self.archive.latents)
             scores = surprise if metric == SURPRISE else novelty_scores
         best, worst = select(scores, s.archive_per_generation)
         self.archive.params.append(self.population[best].copy())
@@ -372,6 +355,7 @@ class Search:
             self.buffer.clear()
             self.last_training = self.generation
             self.archive.latents = self.autoencoder.encode(self.archive.all_frames())
+            self.novelty_index.invalidate()
             # a new name, written before the checkpoint that points at it
             self.autoencoder_file = save_autoencoder(
                 self.checkpoint_dir, self.autoencoder.trainings, self.autoencoder.state_dict()
