@@ -33,6 +33,27 @@ def maze_frames(n: int, rng: np.random.Generator) -> np.ndarray:
     return HardMaze().render(free)
 
 
+def training_flops_per_image(frames: np.ndarray) -> float:
+    """Floating-point operations of one training step per image (forward, loss, backward)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    ae = Autoencoder(seed=0, precision="fp32", device="cpu")
+    x = ae._to_input(frames[:16])
+    with FlopCounterMode(display=False) as counter:
+        (ae.net(x) - x).pow(2).mean().backward()
+    return counter.get_total_flops() / len(x)
+
+
+def matmul_flops_per_second() -> float:
+    """fp32 rate of a large matrix product on the same threads: what the CPU can reach."""
+    a, b = torch.randn(2048, 2048), torch.randn(2048, 2048)
+    a @ b
+    start = time.perf_counter()
+    for _ in range(10):
+        a @ b
+    return 10 * 2 * 2048**3 / (time.perf_counter() - start)
+
+
 def held_out_loss(ae: Autoencoder, frames: np.ndarray) -> float:
     _, errors = ae.describe(frames)
     return float(errors.mean())
@@ -83,6 +104,13 @@ def main() -> None:
             f"{label:30} {train:9.0f} {train / base_train:5.2f}x {infer:9.0f} "
             f"{infer / base_infer:5.2f}x {loss:12.5f} ({loss / base_loss - 1:+6.1%} of fp32)"
         )
+    flops, peak = training_flops_per_image(frames), matmul_flops_per_second()
+    ours = rows[1][1] * flops
+    print(
+        f"one training image costs {flops / 1e9:.3f} GFLOP; fp32 channels_last trains at "
+        f"{ours / 1e9:.0f} GFLOP/s, {ours / peak:.0%} of a 2048x2048 fp32 matmul's "
+        f"{peak / 1e9:.0f} GFLOP/s on the same threads"
+    )
     spread = abs(rows[3][3] / base_loss - 1)
     tolerance = max(TOLERANCE, spread)
     verdict = "within" if abs(rows[2][3] / base_loss - 1) <= tolerance else "outside"

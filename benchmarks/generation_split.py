@@ -1,10 +1,18 @@
-"""Where a generation's time goes, read from a finished store's history.
+"""Where a generation's time goes, and how it grows with the archive, from a store's history.
 
     .venv/bin/python -m benchmarks.generation_split store/maze
 
-Prints, for each part of a generation (evaluation, autoencoder, novelty and selection, store
-writes, the rest), the total seconds and its share of the run's wall time, and the same for
-the generations without an autoencoder training.
+Prints, for each part of a generation, the total seconds and its share of the run's wall time,
+and its median over the generations without an autoencoder training. The autoencoder's time is
+split into describing the population (every generation) and training with the re-encoding of
+the archive (the generations that train; their describing is taken as the median of the
+others'). The overhead is everything that is neither simulation nor autoencoder: novelty and
+selection, mutation, store writes, checkpoints, the rerun recording and progress output
+("other": the wall time no part accounts for). The pool's inter-process transfers are inside
+"evaluation"; ``benchmarks.evaluation`` measures them (pool against in-process).
+
+Then the growth table: the median of each part over the generations without training, in
+blocks of a tenth of the run, against the archive's size.
 """
 
 from __future__ import annotations
@@ -15,7 +23,7 @@ import numpy as np
 
 from taxons.store import Store
 
-PARTS = ("time_evaluate", "time_autoencoder", "time_novelty", "time_store", "time_checkpoint")
+PARTS = ("time_evaluate", "time_novelty", "time_store", "time_checkpoint")
 
 
 def main() -> None:
@@ -23,20 +31,58 @@ def main() -> None:
         h = store.history()
     wall = np.diff(np.concatenate([[0.0], h["wall_time"]]))
     trained = ~np.isnan(h["ae_loss"])
-    print(f"{len(wall)} generations, {trained.sum()} trainings, wall {h['wall_time'][-1]:.1f} s")
-    print(f"{'part':18} {'all gens (s)':>12} {'share':>7} {'no-train gens: median ms':>26}")
-    for name in PARTS:
-        part = h[name]
-        print(
-            f"{name[5:]:18} {part.sum():12.1f} {part.sum() / wall.sum():7.1%} "
-            f"{1000 * np.median(part[~trained]):26.2f}"
-        )
-    rest = wall - sum(h[n] for n in PARTS)
+    plain = ~trained
+    describe = np.where(trained, np.median(h["time_autoencoder"][plain]), h["time_autoencoder"])
+    parts = {
+        "evaluation": h["time_evaluate"],
+        "describe": describe,
+        "training": h["time_autoencoder"] - describe,
+        "novelty+select": h["time_novelty"],
+        "store": h["time_store"],
+        "checkpoint": h["time_checkpoint"],
+    }
+    parts["other"] = wall - sum(parts.values())
+    overhead = ("novelty+select", "store", "checkpoint", "other")
+    total = wall.sum()
     print(
-        f"{'other':18} {rest.sum():12.1f} {rest.sum() / wall.sum():7.1%} "
-        f"{1000 * np.median(rest[~trained]):26.2f}"
+        f"{len(wall)} generations, {trained.sum()} trainings, wall {h['wall_time'][-1]:.1f} s "
+        f"({h['wall_time'][-1] / 60:.1f} min), final archive {int(h['archive_size'][-1])}"
     )
-    print(f"{'generation':18} {wall.sum():12.1f} {1:7.1%} {1000 * np.median(wall[~trained]):26.2f}")
+    print(
+        f"{'part':16} {'whole run (s)':>13} {'share':>7} {'median ms, gens without training':>34}"
+    )
+    for name, part in parts.items():
+        print(
+            f"{name:16} {part.sum():13.1f} {part.sum() / total:7.1%} "
+            f"{1000 * np.median(part[plain]):34.2f}"
+        )
+    print(f"{'generation':16} {total:13.1f} {1:7.1%} {1000 * np.median(wall[plain]):34.2f}")
+    over = sum(parts[n] for n in overhead)
+    share = np.median(over[plain]) / np.median(wall[plain])
+    print(
+        f"overhead (novelty, selection, store, checkpoint, recording, rest): {over.sum():.1f} s, "
+        f"{over.sum() / total:.2%} of the run, {share:.2%} of a median generation without training"
+    )
+    print("\ngrowth: medians (ms) over the generations without training, per tenth of the run")
+    header = f"{'generations':>13} {'archive':>8}" + "".join(f" {n[:10]:>10}" for n in parts)
+    print(header + f" {'generation':>10}")
+    blocks = np.array_split(np.arange(len(wall)), 10)
+    for idx in blocks:
+        sel = idx[plain[idx]]
+        if not len(sel):
+            continue
+        cells = "".join(f" {1000 * np.median(p[sel]):10.2f}" for p in parts.values())
+        print(
+            f"{idx[0]:>6}-{idx[-1]:<6} {int(h['archive_size'][idx[-1]]):>8}{cells}"
+            f" {1000 * np.median(wall[sel]):10.2f}"
+        )
+    seconds = parts["training"][trained]
+    if len(seconds):
+        print(
+            f"trainings: {len(seconds)}, first {seconds[0]:.1f} s, "
+            f"median {np.median(seconds):.1f} s, last {seconds[-1]:.1f} s "
+            "(with the re-encoding of the archive)"
+        )
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-from taxons.novelty import NoveltyIndex, novelty
+from taxons.novelty import THREADS_FROM, NoveltyIndex, novelty
 
 K, QUERIES, DIM, Q = 15, 100, 10, 5
 GENERATIONS = 30
@@ -83,7 +83,10 @@ def main() -> None:
             f" {t_query * 1e3:>10.2f} ({t_query / t_brute:5.3f})"
             f" {t_index * 1e3:>10.2f} ({t_index / t_brute:5.3f}) {t_first * 1e3:>12.1f}"
         )
-    print(f"NoveltyIndex: median of {GENERATIONS} calls, {os.cpu_count()} query threads")
+    print(
+        f"NoveltyIndex: median of {GENERATIONS} calls; its queries use one thread below "
+        f"{THREADS_FROM:,} archived rows, {os.cpu_count()} from there"
+    )
 
 
 if __name__ == "__main__":

@@ -34,8 +34,9 @@ from taxons.environment import (
     make_environment,
     resolve_environment,
 )
-from taxons.job import METHODS, Job, JobError, load_job, parse_job
+from taxons.job import BACKENDS, METHODS, Job, JobError, load_job, parse_job
 from taxons.pool import EvaluatorPool, PoolError
+from taxons.ray_pool import RayMissingError, require_ray
 from taxons.recording import Recorder
 from taxons.search import METRIC_NAMES, GenerationReport, Search
 from taxons.store import ARCHIVE_FILE, Store, StoreError
@@ -48,6 +49,21 @@ DEFAULT_STORE_ROOT = Path("store")
 def _fail(message: str, code: int = 2) -> None:
     click.echo(f"taxons: error: {message}", err=True)
     sys.exit(code)
+
+
+def _check_backend(job: Job, address: str | None = None) -> None:
+    """Fails before anything is written when the job's backend cannot run here."""
+    if address and job.backend != "ray":
+        raise JobError("--address: a Ray cluster's address, only with --backend ray")
+    if job.backend == "ray":
+        require_ray()
+
+
+def _workers_text(job: Job, workers: int | None) -> str:
+    if job.backend == "ray":
+        where = job.ray_address or "a Ray instance on this machine"
+        return f"Ray actors ({workers or 'one per CPU'}) on {where}"
+    return f"{workers or os.cpu_count() or 1} workers"
 
 
 def check_environment(job: Job, source: str):
@@ -91,6 +107,20 @@ workers_option = click.option(
     type=click.IntRange(min=1),
     default=None,
     help="Evaluator processes [default: all cores].",
+)
+backend_option = click.option(
+    "--backend",
+    type=click.Choice(BACKENDS),
+    default=None,
+    help="Where evaluations run: this machine's processes, or the actors of a Ray cluster "
+    "(pip install 'taxons[ray]') [default: the job's backend, local].",
+)
+address_option = click.option(
+    "--address",
+    default=None,
+    metavar="ADDR",
+    help="With --backend ray, the Ray cluster to join: auto, HOST:PORT or ray://HOST:10001 "
+    "[default: the job's ray_address; none starts Ray on this machine].",
 )
 quiet_option = click.option("--quiet", is_flag=True, help="No progress bar.")
 viewer_option = click.option(
@@ -147,6 +177,8 @@ def main() -> None:
     help="Override the job's search method.",
 )
 @click.option("--force", is_flag=True, help="Replace an existing store.")
+@backend_option
+@address_option
 @quiet_option
 @worker_timeout_option
 @viewer_option
@@ -159,6 +191,8 @@ def start(
     generations: int | None,
     method: str | None,
     force: bool,
+    backend: str | None,
+    address: str | None,
     quiet: bool,
     worker_timeout: float,
     viewer: bool,
@@ -166,9 +200,12 @@ def start(
 ) -> None:
     """Start the search described by JOB_FILE."""
     try:
-        job = load_job(job_file).with_overrides(seed=seed, generations=generations, method=method)
+        job = load_job(job_file).with_overrides(
+            seed=seed, generations=generations, method=method, backend=backend, ray_address=address
+        )
         environment = check_environment(job, str(job_file))
-    except JobError as exc:
+        _check_backend(job, address)
+    except (JobError, RayMissingError) as exc:
         _fail(str(exc))
     store_dir = store_dir or DEFAULT_STORE_ROOT / job.name
     _start_run(
@@ -200,11 +237,10 @@ def _start_run(
         _fail(str(exc))
     except OSError as exc:
         _fail(f"{store_dir}: cannot create the store: {exc.strerror or exc}")
-    workers = workers or os.cpu_count() or 1
     click.echo(
         f"taxons {__version__}: job {job.name!r} ({job.method} on {job.environment.name}, "
         f"seed {job.seed}, {job.generations} generations) into {store_dir}, "
-        f"{workers} workers",
+        f"{_workers_text(job, workers)}",
         err=True,
     )
     if environment.spec.bounds is None:
@@ -230,6 +266,8 @@ def _start_run(
 @main.command()
 @click.argument("store_dir", type=click.Path(path_type=Path))
 @workers_option
+@backend_option
+@address_option
 @click.option(
     "--generations",
     type=click.IntRange(min=1),
@@ -243,6 +281,8 @@ def _start_run(
 def resume(
     store_dir: Path,
     workers: int | None,
+    backend: str | None,
+    address: str | None,
     generations: int | None,
     quiet: bool,
     worker_timeout: float,
@@ -255,6 +295,9 @@ def resume(
             job_text = str(existing.file.attrs["job"])
             empty = existing.generations_done == 0
         job = parse_job(job_text, f"{store_dir}/{ARCHIVE_FILE} (job attribute)")
+        # where evaluations run does not change what they give: any backend resumes any run
+        job = job.with_overrides(backend=backend, ray_address=address)
+        _check_backend(job, address)
         try:
             checkpoint = load_checkpoint(store_dir / CHECKPOINT_DIR)
         except MissingCheckpointError:
@@ -264,7 +307,7 @@ def resume(
             job = job.with_overrides(generations=generations)
             environment = check_environment(job, str(store_dir))
             checkpoint = None
-    except (StoreError, CheckpointError, JobError) as exc:
+    except (StoreError, CheckpointError, JobError, RayMissingError) as exc:
         _fail(str(exc))
     if checkpoint is None:
         _start_run(
@@ -312,10 +355,9 @@ def resume(
         _fail(str(exc))
     except OSError as exc:
         _fail(f"{store_dir}: cannot open the store for writing: {exc.strerror or exc}")
-    workers = workers or os.cpu_count() or 1
     click.echo(
         f"taxons {__version__}: resuming {store_dir} at generation {checkpoint.generation} "
-        f"of {job.generations}, {workers} workers",
+        f"of {job.generations}, {_workers_text(job, workers)}",
         err=True,
     )
 
@@ -370,11 +412,25 @@ class _StopRequest:
             signal.signal(s, handler)
 
 
+def _pool(job: Job, workers: int | None, timeout: float):
+    """The evaluator pool of the job's backend."""
+    options = {"environment": job.environment.name, "options": job.environment.options}
+    if job.backend == "ray":
+        from taxons.ray_pool import RayEvaluatorPool
+
+        pool = RayEvaluatorPool(
+            **options, address=job.ray_address or None, workers=workers, timeout=timeout
+        )
+        click.echo(f"taxons: Ray: {pool.workers} actors", err=True)
+        return pool
+    return EvaluatorPool(**options, workers=workers, timeout=timeout)
+
+
 def _run(
     job: Job,
     store: Store,
     build,
-    workers: int,
+    workers: int | None,
     quiet: bool,
     worker_timeout: float,
     done: int = 0,
@@ -383,13 +439,9 @@ def _run(
     try:
         with (
             store,
+            # the pool first: ray.init installs signal handlers of its own, which ours replace
+            _pool(job, workers, worker_timeout) as pool,
             _StopRequest() as stop,
-            EvaluatorPool(
-                environment=job.environment.name,
-                options=job.environment.options,
-                workers=workers,
-                timeout=worker_timeout,
-            ) as pool,
         ):
             search = build(pool)
             recorder = Recorder(

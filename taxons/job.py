@@ -1,7 +1,9 @@
 """Job specifications: a TOML file, validated completely before anything is written.
 
 A job file has top-level keys ``name``, ``seed``, ``method``, ``generations``,
-``checkpoint_interval`` (generations between checkpoints, 1 by default) and the tables
+``checkpoint_interval`` (generations between checkpoints, 1 by default), ``backend`` (where
+the evaluations run: ``"local"``, this machine's processes, or ``"ray"``, a Ray cluster),
+``ray_address`` (the cluster to join; empty: a Ray instance on this machine) and the tables
 ``[search]``, ``[autoencoder]``, ``[environment]`` and ``[coverage]``. Every key has a default
 (the paper's settings, see ``jobs/maze.toml``) except ``name``. ``[environment]`` holds ``name``
 and the environment's own options, which the environment itself validates.
@@ -24,6 +26,7 @@ import tomli_w
 from taxons.methods import METHODS as _METHODS
 
 __all__ = [
+    "BACKENDS",
     "METHODS",
     "AutoencoderConfig",
     "CoverageConfig",
@@ -84,6 +87,8 @@ class Job:
     method: str = "taxons"
     generations: int = 1000
     checkpoint_interval: int = 1
+    backend: str = "local"
+    ray_address: str = ""
     search: SearchConfig = SearchConfig()
     autoencoder: AutoencoderConfig = AutoencoderConfig()
     environment: EnvironmentConfig = EnvironmentConfig()
@@ -126,6 +131,9 @@ def _coerce(value: Any, kind: type, where: str) -> Any:
         return value
     raise AssertionError(kind)
 
+
+#: where evaluations run: this machine's worker processes, or the actors of a Ray cluster
+BACKENDS = ("local", "ray")
 
 _KINDS = {"int": int, "float": float, "str": str, "bool": bool}
 
@@ -223,6 +231,11 @@ def _check_values(job: Job, source: str) -> None:
         f"got {job.checkpoint_interval}",
     )
     _require(c.grid >= 1, at + "coverage.grid", f"must be at least 1, got {c.grid}")
+    _require(
+        job.backend in BACKENDS,
+        at + "backend",
+        f"must be one of {', '.join(map(repr, BACKENDS))}, got {job.backend!r}",
+    )
 
 
 def parse_job(text: str, source: str = "job") -> Job:
@@ -244,7 +257,15 @@ def parse_job(text: str, source: str = "job") -> Job:
     if "name" not in raw:
         raise JobError(f"{source}: name: missing (every job needs a name; it names the store)")
     top = {}
-    for key in ("name", "seed", "method", "generations", "checkpoint_interval"):
+    for key in (
+        "name",
+        "seed",
+        "method",
+        "generations",
+        "checkpoint_interval",
+        "backend",
+        "ray_address",
+    ):
         if key in raw:
             top[key] = _coerce(
                 raw[key],

@@ -20,6 +20,9 @@ from scipy.spatial import cKDTree
 
 __all__ = ["NoveltyIndex", "novelty"]
 
+#: archive rows from which the default is to query with every core
+THREADS_FROM = 100_000
+
 
 def novelty(descriptors: np.ndarray, reference: np.ndarray, k: int) -> np.ndarray:
     """Novelty of each row of ``descriptors``: mean Euclidean distance to its ``k`` nearest rows
@@ -47,14 +50,17 @@ class NoveltyIndex:
         rebuild_after: rows added to the archive since the big tree's build that make the
             next call rebuild it (they are searched in the per-call tree until then).
         workers: threads for the tree queries (``-1``: all cores); the answers do not depend
-            on it.
+            on it. By default one thread below 100,000 archived rows and all cores above:
+            for small archives the threads cost more than they save, the more so right
+            after the autoencoder's inference, whose OpenMP threads still spin for a while
+            (measured in a full maze run: 4.8 ms a generation with all cores, 1.3 with one).
 
     The archive passed to :meth:`novelty` must keep the rows the tree was built from
     unchanged; after anything rewrites them (a training re-encodes the archive) call
     :meth:`invalidate`. Only the row count is checked, not the values.
     """
 
-    def __init__(self, *, k: int, rebuild_after: int = 16_384, workers: int = -1):
+    def __init__(self, *, k: int, rebuild_after: int = 16_384, workers: int | None = None):
         self.k = k
         self.rebuild_after = rebuild_after
         self.workers = workers
@@ -95,5 +101,8 @@ class NoveltyIndex:
         return distances[:, 1:].mean(axis=1)
 
     def _query(self, tree: cKDTree, queries: np.ndarray, k: int) -> np.ndarray:
-        distances, _ = tree.query(queries, k=k, workers=self.workers)
+        workers = self.workers
+        if workers is None:
+            workers = -1 if self._indexed >= THREADS_FROM else 1
+        distances, _ = tree.query(queries, k=k, workers=workers)
         return distances.reshape(len(queries), k)

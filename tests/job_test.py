@@ -47,6 +47,8 @@ def test_round_trip_through_toml():
         ('name = "x"\n[search]\nmutation_rate = true', "search.mutation_rate: expected a number"),
         ('name = "x"\nseed = 1.5', "seed: expected an integer"),
         ('name = "x"\ngenerations = 0', "generations: must be at least 1"),
+        ('name = "x"\nbackend = "slurm"', "backend: must be one of 'local', 'ray'"),
+        ('name = "x"\nray_address = 6379', "ray_address: expected a string"),
         (
             'name = "x"\n[search]\nmutation_rate = 1.5',
             "search.mutation_rate: must be a probability",
@@ -80,3 +82,10 @@ def test_overrides_are_validated():
     assert job.with_overrides(seed=4, generations=None).seed == 4
     with pytest.raises(JobError, match="generations"):
         job.with_overrides(generations=0)
+
+
+def test_backend_keys_round_trip():
+    job = parse_job('name = "x"\nbackend = "ray"\nray_address = "10.0.0.1:6379"')
+    assert (job.backend, job.ray_address) == ("ray", "10.0.0.1:6379")
+    assert parse_job(job.to_toml()) == job
+    assert parse_job('name = "x"').backend == "local"
