@@ -105,12 +105,16 @@ class RayEvaluatorPool:
                 configure_logging=False,
             )
         self.address = address or "local"
-        self.workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        self.workers = workers or cpus
         self.chunks_per_worker = chunks_per_worker
         self.timeout = timeout
         self.max_retries = max_retries
         self.faults = 0
-        self._remote = ray.remote(num_cpus=1, max_restarts=0, max_task_retries=0)(Evaluator)
+        # more actors than CPUs share them: an actor asking for a whole CPU that no node has
+        # free would wait for ever, and its chunks with it
+        share = min(1.0, cpus / self.workers)
+        self._remote = ray.remote(num_cpus=share, max_restarts=0, max_task_retries=0)(Evaluator)
         self._args = (environment, dict(options or {}))
         self._actors = [self._new_actor() for _ in range(self.workers)]
 

@@ -249,6 +249,7 @@ class Search:
             positions=[rows["positions"][i : i + q] for i in range(0, len(rows["positions"]), q)],
             latents=checkpoint.latents.copy(),
         )
+        self.novelty_index = NoveltyIndex(k=job.search.novelty_k)
         self.generation = checkpoint.generation
         self.evaluations = checkpoint.evaluations
         self.last_training = checkpoint.last_training
