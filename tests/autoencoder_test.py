@@ -93,23 +93,24 @@ def test_same_seed_same_network_and_global_torch_state_untouched():
 def test_precision_resolution():
     cpu = torch.device("cpu")
     assert resolve_precision("fp32", cpu) == "fp32"
-    assert resolve_precision("auto", cpu) in ("fp32", "bf16")
-    assert resolve_precision("bf16", cpu) == resolve_precision("auto", cpu)
+    # bf16's loss is outside the stated tolerance (docs/performance.md): never picked by itself
+    assert resolve_precision("auto", cpu) == "fp32"
+    assert resolve_precision("bf16", cpu) in ("fp32", "bf16")
 
 
 @pytest.mark.parametrize(
     ("avx512_bf16", "amx", "expected"),
     [(False, False, "fp32"), (True, False, "bf16"), (False, True, "bf16")],
 )
-def test_auto_precision_asks_for_native_bf16_instructions(monkeypatch, avx512_bf16, amx, expected):
+def test_bf16_needs_native_bf16_instructions(monkeypatch, avx512_bf16, amx, expected):
     # oneDNN emulates bf16 on any AVX-512 CPU and reports it as supported; that must not count
     monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: True, raising=False)
     monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)
     monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx)
     cpu = torch.device("cpu")
-    assert resolve_precision("auto", cpu) == expected
     assert resolve_precision("bf16", cpu) == expected
-    assert Autoencoder(seed=0, precision="auto", device="cpu").precision == expected
+    assert resolve_precision("auto", cpu) == "fp32"
+    assert Autoencoder(seed=0, precision="bf16", device="cpu").precision == expected
 
 
 def test_encode_gives_describes_codes_to_the_bit():
