@@ -39,7 +39,7 @@ from taxons.pool import EvaluatorPool, PoolError
 from taxons.ray_pool import RayMissingError, require_ray
 from taxons.recording import Recorder
 from taxons.search import METRIC_NAMES, GenerationReport, Search
-from taxons.store import ARCHIVE_FILE, Store, StoreError
+from taxons.store import ARCHIVE_FILE, Store, StoreError, StoreLock
 
 __all__ = ["main"]
 
@@ -291,6 +291,8 @@ def resume(
 ) -> None:
     """Continue the run in STORE_DIR from its last checkpoint, exactly."""
     try:
+        # before reading its checkpoint: a live run moves it on (and removes old files)
+        StoreLock.check_free(store_dir)
         with Store.open(store_dir) as existing:
             job_text = str(existing.file.attrs["job"])
             empty = existing.generations_done == 0

@@ -162,6 +162,27 @@ class StoreLock:
             os.close(self._fd)
             self._fd = None
 
+    @staticmethod
+    def check_free(path: Path) -> None:
+        """Raises :class:`StoreError` when a live process holds the lock of the store at
+        ``path``; does nothing where there is no lock file (and creates none)."""
+        lock = Path(path) / LOCK_FILE
+        try:
+            fd = os.open(lock, os.O_RDONLY)
+        except OSError:
+            return
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError as exc:
+            if exc.errno not in (errno.EAGAIN, errno.EACCES):
+                raise
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "another process"
+            raise StoreError(
+                f"{path}: in use by a running taxons (pid {holder}); wait for it or stop it first"
+            ) from None
+        finally:
+            os.close(fd)
+
 
 class Store:
     """A run directory and its ``archive.h5``. Use :meth:`create`, :meth:`open` or
@@ -173,6 +194,16 @@ class Store:
         self.lock = lock
         # a reader's view: the complete generations when it first looked (see refresh)
         self._view: int | None = None
+        # the writer's datasets, looked up once: h5py's path lookups were a tenth of a
+        # generation's store write
+        self._writing: dict[str, h5py.Dataset] | None = None
+
+    def _datasets(self) -> dict[str, h5py.Dataset]:
+        if self._writing is None:
+            names = [f"archive/{n}" for n in self.file["archive"]]
+            names += [f"history/{n}" for n in HISTORY_FIELDS] + ["buffer/frames"]
+            self._writing = {n: self.file[n] for n in names if n in self.file}
+        return self._writing
 
     @classmethod
     def create(
@@ -475,15 +506,15 @@ class Store:
         """
         start = time.perf_counter()
         g = int(record.history["generation"])
-        arc = self.file["archive"]
+        ds_ = self._datasets()
         n, q = self.archive_size, len(record.params)
         if record.relabelled is not None:
-            if record.relabelled.shape != (n, arc["latents"].shape[1]):
+            if record.relabelled.shape != (n, ds_["archive/latents"].shape[1]):
                 raise ValueError(
                     f"relabelled latents {record.relabelled.shape} do not match the archive's "
                     f"{n} rows"
                 )
-            arc["latents"][:n] = record.relabelled
+            ds_["archive/latents"][:n] = record.relabelled
             fault_point("store-latents", g)
         rows = {
             "params": record.params,
@@ -495,25 +526,24 @@ class Store:
             "metric": np.full(q, record.metric, dtype=np.int8),
         }
         for name, values in rows.items():
-            ds = arc[name]
+            ds = ds_[f"archive/{name}"]
             ds.resize(n + q, axis=0)
             ds[n:] = values
         if record.buffer_frames is not None:
-            ds = self.file["buffer/frames"]
+            ds = ds_["buffer/frames"]
             ds[g % ds.shape[0]] = record.buffer_frames
         fault_point("store-rows", g)
-        hist = self.file["history"]
         row = self.generations_done
         history = {"time_store": 0.0, "time_checkpoint": 0.0, **record.history}
         for name in HISTORY_FIELDS:
             if name != "generation":
-                ds = hist[name]
+                ds = ds_[f"history/{name}"]
                 ds.resize(row + 1, axis=0)
                 ds[row] = history[name]
         # "generation" last, in a flush of its own: SWMR orders what readers see only between
         # flushes, and this column's length is the number of complete generations they see
         self.file.flush()
-        ds = hist["generation"]
+        ds = ds_["history/generation"]
         ds.resize(row + 1, axis=0)
         ds[row] = history["generation"]
         self.file.flush()
@@ -521,8 +551,8 @@ class Store:
         stored = time.perf_counter()
         if checkpoint is not None:
             checkpoint()
-        hist["time_store"][row] = stored - start
-        hist["time_checkpoint"][row] = time.perf_counter() - stored
+        ds_["history/time_store"][row] = stored - start
+        ds_["history/time_checkpoint"][row] = time.perf_counter() - stored
 
     def summary(self) -> dict[str, float | int]:
         """The run's state: generation, evaluations, archive size and coverage."""
