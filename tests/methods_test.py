@@ -8,6 +8,7 @@ import taxons.search as search_module
 from taxons.job import parse_job
 from taxons.maze import HardMaze
 from taxons.methods import METHODS, descriptor_dim
+from taxons.novelty import NoveltyIndex
 from taxons.search import NOVELTY, RANDOM, SURPRISE, novelty
 from taxons.store import Store
 from tests.conftest import make_search
@@ -91,13 +92,13 @@ def test_pns_describes_by_parameters(tmp_path):
 
 def test_rns_descriptors_are_random_and_blind_to_the_outcome(tmp_path, monkeypatch):
     seen = []
-    real = search_module.novelty
+    real = NoveltyIndex.novelty
 
-    def spy(descriptors, reference, k):
+    def spy(self, descriptors, archive):
         seen.append(descriptors.copy())
-        return real(descriptors, reference, k)
+        return real(self, descriptors, archive)
 
-    monkeypatch.setattr(search_module, "novelty", spy)
+    monkeypatch.setattr(NoveltyIndex, "novelty", spy)
     _, _, _, archive, _ = run(tmp_path, "rns")
     latents = archive["latents"]
     assert latents.shape[1] == 10 and latents.min() >= 0 and latents.max() < 1
@@ -114,6 +115,7 @@ def test_rs_ignores_every_score_and_draws_new_policies(tmp_path, monkeypatch):
         raise AssertionError("rs must not compute novelty or describe frames")
 
     monkeypatch.setattr(search_module, "novelty", forbidden)
+    monkeypatch.setattr(NoveltyIndex, "novelty", forbidden)
     monkeypatch.setattr(search_module.Autoencoder, "describe", forbidden)
     _, _, history, archive, _ = run(tmp_path, "rs")
     assert (history["metric"] == RANDOM).all()
