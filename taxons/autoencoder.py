@@ -104,10 +104,11 @@ def _cpu_has_bf16() -> bool:
 def resolve_precision(precision: str, device: torch.device) -> str:
     """Turns the job's ``precision`` ("auto", "fp32" or "bf16") into "fp32" or "bf16".
 
-    "auto" is fp32: after one of TAXONS's trainings bf16 autocast leaves a held-out loss 10%
-    above fp32's, where two fp32 trainings with different minibatch orders differ by 0.5%
-    (``benchmarks/autoencoder_speed.py``, docs/performance.md), outside the 5% that would let
-    it count as the same training. "bf16" asks for it anyway, and gets it where the hardware
+    "auto" is fp32: after one of TAXONS's trainings, one of two bf16 autocast trainings ended
+    with a held-out loss 8.2% above the fp32 trainings' mean, where four fp32 trainings (two
+    layouts, two minibatch orders) stayed within 4.4% of it (``benchmarks/autoencoder_speed.py``,
+    docs/performance.md): outside the 5% that would let it count as the same training. "bf16"
+    asks for it anyway, and gets it where the hardware
     computes in bf16 (CUDA with bf16, a CPU with AVX512-BF16 or AMX); elsewhere it falls back
     to fp32, since emulated bf16 is slower than fp32.
     """
