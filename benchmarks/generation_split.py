@@ -23,8 +23,6 @@ import numpy as np
 
 from taxons.store import Store
 
-PARTS = ("time_evaluate", "time_novelty", "time_store", "time_checkpoint")
-
 
 def main() -> None:
     with Store.open(sys.argv[1]) as store:

@@ -26,6 +26,7 @@ import time
 import numpy as np
 
 from taxons.autoencoder import Autoencoder
+from taxons.maze import HardMaze
 from taxons.novelty import NoveltyIndex
 from taxons.pool import EvaluatorPool
 from taxons.search import mutate
@@ -51,12 +52,10 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args()
     with EvaluatorPool(environment="maze", options={"steps": 2000}, workers=args.workers) as pool:
-        from taxons.maze import HardMaze
-
-        rng = np.random.default_rng(0)
-        population = HardMaze().initial_params(rng, M)
+        rng, maze = np.random.default_rng(0), HardMaze()
+        population = maze.initial_params(rng, M)
         buffer = np.concatenate(
-            [pool.evaluate(HardMaze().initial_params(rng, M)).frames for _ in range(BUFFER // M)]
+            [pool.evaluate(maze.initial_params(rng, M)).frames for _ in range(BUFFER // M)]
         )
         base = Autoencoder(seed=0, device="cpu", precision="fp32")
         base.train(buffer[:256], epochs=1, rng=np.random.default_rng(0))  # warm-up

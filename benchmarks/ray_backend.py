@@ -19,11 +19,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
+from benchmarks.evaluation import SETUPS  # noqa: E402
 from taxons.environment import make_environment  # noqa: E402
 from taxons.pool import EvaluatorPool  # noqa: E402
 from taxons.ray_pool import RayEvaluatorPool  # noqa: E402
-
-SETUPS = {"maze": ({"steps": 2000}, 100), "kuka": ({"steps": 400}, 20), "ant": ({"steps": 500}, 40)}
 
 
 def rate(pool, params: np.ndarray, repeats: int) -> tuple[float, object]:
@@ -47,11 +46,11 @@ def main() -> None:
     print(f"{'environment':12} {'policies':>8} {'local pool':>11} {'Ray':>9} {'Ray / local':>12}")
     try:
         for name in args.env:
-            options, n = SETUPS[name]
-            params = make_environment(name, options).initial_params(np.random.default_rng(0), n)
-            with EvaluatorPool(environment=name, options=options, workers=workers) as pool:
+            env_name, options, n = SETUPS[name]
+            params = make_environment(env_name, options).initial_params(np.random.default_rng(0), n)
+            with EvaluatorPool(environment=env_name, options=options, workers=workers) as pool:
                 local, expected = rate(pool, params, args.repeats)
-            with RayEvaluatorPool(environment=name, options=options, workers=workers) as pool:
+            with RayEvaluatorPool(environment=env_name, options=options, workers=workers) as pool:
                 on_ray, got = rate(pool, params, args.repeats)
             assert np.array_equal(got.frames, expected.frames)
             assert np.array_equal(got.positions, expected.positions)

@@ -176,13 +176,17 @@ class Autoencoder:
         x = x.permute(0, 3, 1, 2).float().div_(255.0)
         return x.contiguous(memory_format=self.memory_format)
 
+    def _inputs(self, frames: np.ndarray):
+        """The frames as network inputs, one minibatch at a time."""
+        for start in range(0, len(frames), self.batch_size):
+            yield self._to_input(frames[start : start + self.batch_size])
+
     @torch.no_grad()
     def describe(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Outcome descriptors (B, latent) and surprise (B,) of uint8 frames (B, 64, 64, 3)."""
         self.net.eval()
         latents, errors = [], []
-        for start in range(0, len(frames), self.batch_size):
-            x = self._to_input(frames[start : start + self.batch_size])
+        for x in self._inputs(frames):
             with self._autocast():
                 z = self.net.encode(x)
                 y = self.net.decode(z)
@@ -201,8 +205,7 @@ class Autoencoder:
         """
         self.net.eval()
         latents = [np.zeros((0, self.latent_dim), np.float32)]
-        for start in range(0, len(frames), self.batch_size):
-            x = self._to_input(frames[start : start + self.batch_size])
+        for x in self._inputs(frames):
             with self._autocast():
                 latents.append(self.net.encode(x).float().cpu().numpy())
         return np.concatenate(latents)

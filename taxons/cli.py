@@ -36,7 +36,7 @@ from taxons.environment import (
 )
 from taxons.job import BACKENDS, METHODS, Job, JobError, load_job, parse_job
 from taxons.pool import EvaluatorPool, PoolError
-from taxons.ray_pool import RayMissingError, require_ray
+from taxons.ray_pool import RayEvaluatorPool, RayMissingError, require_ray
 from taxons.recording import Recorder
 from taxons.search import METRIC_NAMES, GenerationReport, Search
 from taxons.store import ARCHIVE_FILE, Store, StoreError, StoreLock
@@ -418,8 +418,6 @@ def _pool(job: Job, workers: int | None, timeout: float):
     """The evaluator pool of the job's backend."""
     options = {"environment": job.environment.name, "options": job.environment.options}
     if job.backend == "ray":
-        from taxons.ray_pool import RayEvaluatorPool
-
         pool = RayEvaluatorPool(
             **options, address=job.ray_address or None, workers=workers, timeout=timeout
         )

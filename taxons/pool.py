@@ -30,7 +30,7 @@ import numpy as np
 
 from taxons.environment import Environment, Outcome, make_environment
 
-__all__ = ["EvaluatorPool", "PoolError", "split"]
+__all__ = ["EvaluatorPool", "PoolError", "gather", "split", "worker_environment"]
 
 
 class PoolError(RuntimeError):
@@ -55,14 +55,29 @@ def _die_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="taxons-parent-watch", daemon=True).start()
 
 
+def worker_environment(name: str, options: dict[str, Any]) -> Environment:
+    """The environment a worker (a process here or a Ray actor) builds once."""
+    # MuJoCo reads MUJOCO_GL when it is first imported; set it before any environment loads.
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    return make_environment(name, options)
+
+
+def gather(results: dict[int, tuple[np.ndarray, np.ndarray]]) -> Outcome:
+    """One outcome from chunk results (frames, positions) keyed by chunk index, in that
+    order."""
+    ordered = [results[i] for i in range(len(results))]
+    return Outcome(
+        frames=np.concatenate([r[0] for r in ordered]),
+        positions=np.concatenate([r[1] for r in ordered]),
+    )
+
+
 def _init_worker(parent: int, name: str, options: dict[str, Any]) -> None:
     _die_with_parent(parent)
     # Ctrl-C reaches the whole process group; only the main process decides what to do.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    # MuJoCo reads MUJOCO_GL when it is first imported; set it before any environment loads.
-    os.environ.setdefault("MUJOCO_GL", "egl")
     global _ENV
-    _ENV = make_environment(name, options)
+    _ENV = worker_environment(name, options)
 
 
 def _evaluate_chunk(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -156,11 +171,7 @@ class EvaluatorPool:
                 f"evaluation failed {self.max_retries + 1} times in a row "
                 f"(workers died or hung past {self.timeout} s)"
             )
-        ordered = [results[i] for i in range(len(slices))]
-        return Outcome(
-            frames=np.concatenate([r[0] for r in ordered]),
-            positions=np.concatenate([r[1] for r in ordered]),
-        )
+        return gather(results)
 
     def close(self) -> None:
         self._executor.shutdown(wait=True, cancel_futures=True)

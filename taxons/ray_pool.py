@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from taxons.environment import Environment, Outcome, make_environment
-from taxons.pool import PoolError, split
+from taxons.environment import Environment, Outcome
+from taxons.pool import PoolError, gather, split, worker_environment
 
 __all__ = ["RayEvaluatorPool", "RayMissingError", "require_ray"]
 
@@ -52,9 +52,7 @@ class Evaluator:
     """The actor's body: builds the environment once, then evaluates chunks."""
 
     def __init__(self, name: str, options: dict[str, Any]):
-        # MuJoCo reads MUJOCO_GL when it is first imported: before any environment loads
-        os.environ.setdefault("MUJOCO_GL", "egl")
-        self.env: Environment = make_environment(name, options)
+        self.env: Environment = worker_environment(name, options)
 
     def evaluate(self, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         outcome = self.env.evaluate(params)
@@ -104,7 +102,6 @@ class RayEvaluatorPool:
                 log_to_driver=False,
                 configure_logging=False,
             )
-        self.address = address or "local"
         cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
         self.workers = workers or cpus
         self.chunks_per_worker = chunks_per_worker
@@ -147,11 +144,7 @@ class RayEvaluatorPool:
                 )
             for slot in sorted(failed):
                 self._replace(slot)
-        ordered = [results[i] for i in range(len(slices))]
-        return Outcome(
-            frames=np.concatenate([r[0] for r in ordered]),
-            positions=np.concatenate([r[1] for r in ordered]),
-        )
+        return gather(results)
 
     def _round(self, params: np.ndarray, slices: list[slice], results: dict) -> set[int]:
         """Runs the chunks not in ``results`` yet, each on the next idle actor; returns the
