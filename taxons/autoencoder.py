@@ -29,44 +29,53 @@ __all__ = ["Autoencoder", "AutoencoderNet", "TrainingReport", "resolve_precision
 
 
 class AutoencoderNet(nn.Module):
-    """The network alone: ``encode`` (B, 3, 64, 64) -> (B, latent) and ``decode`` back."""
+    """The network alone: ``encode`` (B, 3, 64, 64) -> (B, latent) and ``decode`` back.
 
-    def __init__(self, *, latent_dim: int = 10, code_activation: str = "selu"):
+    Args:
+        latent_dim: size of the code.
+        code_activation: "selu" (the paper's text and code) or "linear" (no activation after
+            the code layer; with SELU, training drives every code unit into its negative
+            saturation, see docs/results.md).
+        batch_norm: a BatchNorm after every convolution's activation, encoder and decoder
+            (not after the output layer), with the convolutions' biases dropped, as in the
+            paper's code (its text does not mention it). Descriptors are always taken in
+            eval mode, so with BatchNorm they use the running statistics of the trainings.
+    """
+
+    def __init__(
+        self, *, latent_dim: int = 10, code_activation: str = "selu", batch_norm: bool = False
+    ):
         super().__init__()
-        act = nn.SELU
         if code_activation not in ("selu", "linear"):
             raise ValueError(f"code_activation must be 'selu' or 'linear', got {code_activation!r}")
-        # "selu" is the paper's; "linear" leaves the 10-unit code unsquashed (see docs/results.md)
-        code_act = act() if code_activation == "selu" else nn.Identity()
+        code_act = nn.SELU() if code_activation == "selu" else nn.Identity()
+
+        def conv(cls: type, c_in: int, c_out: int) -> list[nn.Module]:
+            layers = [cls(c_in, c_out, 4, 2, 1, bias=not batch_norm), nn.SELU()]
+            return layers + [nn.BatchNorm2d(c_out)] if batch_norm else layers
+
         self.encoder = nn.Sequential(
-            nn.Conv2d(3, 32, 4, 2, 1),
-            act(),
-            nn.Conv2d(32, 128, 4, 2, 1),
-            act(),
-            nn.Conv2d(128, 128, 4, 2, 1),
-            act(),
-            nn.Conv2d(128, 64, 4, 2, 1),
-            act(),
+            *conv(nn.Conv2d, 3, 32),
+            *conv(nn.Conv2d, 32, 128),
+            *conv(nn.Conv2d, 128, 128),
+            *conv(nn.Conv2d, 128, 64),
             nn.Flatten(),
             nn.Linear(1024, 1024),
-            act(),
+            nn.SELU(),
             nn.Linear(1024, 256),
-            act(),
+            nn.SELU(),
             nn.Linear(256, latent_dim),
             code_act,
         )
         self.decoder = nn.Sequential(
             nn.Linear(latent_dim, 256),
-            act(),
+            nn.SELU(),
             nn.Linear(256, 512),
-            act(),
+            nn.SELU(),
             nn.Unflatten(1, (32, 4, 4)),
-            nn.ConvTranspose2d(32, 64, 4, 2, 1),
-            act(),
-            nn.ConvTranspose2d(64, 32, 4, 2, 1),
-            act(),
-            nn.ConvTranspose2d(32, 32, 4, 2, 1),
-            act(),
+            *conv(nn.ConvTranspose2d, 32, 64),
+            *conv(nn.ConvTranspose2d, 64, 32),
+            *conv(nn.ConvTranspose2d, 32, 32),
             nn.ConvTranspose2d(32, 3, 4, 2, 1),
             nn.ReLU(),
         )
@@ -131,6 +140,8 @@ class Autoencoder:
         precision: "fp32", "bf16" or "auto" (see :func:`resolve_precision`).
         device: "auto" (CUDA when present, else CPU), or a torch device string.
         code_activation: "selu" (the paper: SELU after the code layer too) or "linear".
+        batch_norm: BatchNorm after every convolution, as in the paper's code
+            (:class:`AutoencoderNet`).
     """
 
     def __init__(
@@ -143,6 +154,7 @@ class Autoencoder:
         precision: str = "fp32",
         device: str = "auto",
         code_activation: str = "selu",
+        batch_norm: bool = False,
     ):
         # Without this, CPU training slows down tenfold once weights and Adam's moments drift
         # into denormal floats (seen in a full maze run: 28 s per training at first, 300 s
@@ -156,7 +168,9 @@ class Autoencoder:
         self.latent_dim = latent_dim
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            self.net = AutoencoderNet(latent_dim=latent_dim, code_activation=code_activation)
+            self.net = AutoencoderNet(
+                latent_dim=latent_dim, code_activation=code_activation, batch_norm=batch_norm
+            )
         # channels_last: oneDNN's convolutions run 1.1-2.2x faster in it on CPU (NHWC frames
         # also arrive in it for free); benchmarks/autoencoder_speed.py measures the whole net
         self.memory_format = torch.channels_last

@@ -28,6 +28,7 @@ from taxons.methods import METHODS as _METHODS
 __all__ = [
     "BACKENDS",
     "METHODS",
+    "TRAINING_SETS",
     "AutoencoderConfig",
     "CoverageConfig",
     "EnvironmentConfig",
@@ -67,6 +68,8 @@ class AutoencoderConfig:
     precision: str = "fp32"
     device: str = "auto"
     code_activation: str = "selu"
+    batch_norm: bool = False
+    training_set: str = "buffer"
 
 
 @dataclass(frozen=True)
@@ -131,6 +134,11 @@ def _coerce(value: Any, kind: type, where: str) -> Any:
         return value
     raise AssertionError(kind)
 
+
+#: what the autoencoder trains on every I generations: the buffer of the last I generations'
+#: final frames (the paper's text), the buffer and every archived frame (the paper's code), or
+#: the archive alone (see docs/results.md)
+TRAINING_SETS = ("buffer", "buffer+archive", "archive")
 
 #: where evaluations run: this machine's worker processes, or the actors of a Ray cluster
 BACKENDS = ("local", "ray")
@@ -223,6 +231,11 @@ def _check_values(job: Job, source: str) -> None:
         a.code_activation in ("selu", "linear"),
         at + "autoencoder.code_activation",
         f"must be 'selu' (the paper's) or 'linear', got {a.code_activation!r}",
+    )
+    _require(
+        a.training_set in TRAINING_SETS,
+        at + "autoencoder.training_set",
+        f"must be one of {', '.join(map(repr, TRAINING_SETS))}, got {a.training_set!r}",
     )
     _require(
         1 <= job.checkpoint_interval <= a.train_interval,

@@ -95,6 +95,7 @@ def _autoencoder(job: Job, *, seed: int) -> Autoencoder:
         precision=a.precision,
         device=a.device,
         code_activation=a.code_activation,
+        batch_norm=a.batch_norm,
     )
 
 
@@ -349,8 +350,15 @@ class Search:
         loss = float("nan")
         retrained = method.trains and (self.generation + 1) % a.train_interval == 0
         if retrained:
+            # the buffer is the population's last I generations, bunched where it is now;
+            # the archive is spread over every place the search has been (docs/results.md)
+            training_frames = {
+                "buffer": self.buffer,
+                "buffer+archive": self.buffer + self.archive.frames,
+                "archive": self.archive.frames,
+            }[a.training_set]
             report = self.autoencoder.train(
-                np.concatenate(self.buffer), epochs=a.epochs, rng=self.rngs["training"]
+                np.concatenate(training_frames), epochs=a.epochs, rng=self.rngs["training"]
             )
             loss = report.epoch_losses[-1]
             self.buffer.clear()

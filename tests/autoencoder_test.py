@@ -32,6 +32,32 @@ def test_linear_code_option_changes_only_the_code_layer():
         AutoencoderNet(code_activation="tanh")
 
 
+def test_batch_norm_option_follows_the_papers_code():
+    plain, bn = AutoencoderNet(), AutoencoderNet(batch_norm=True)
+    for part in ("encoder", "decoder"):
+        layers = list(getattr(bn, part))
+        convs = [i for i, m in enumerate(layers) if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d))]
+        # every convolution but the output one: SELU, then BatchNorm, and no bias
+        for i in convs[:-1] if part == "decoder" else convs:
+            assert isinstance(layers[i + 1], nn.SELU)
+            assert isinstance(layers[i + 2], nn.BatchNorm2d)
+            assert layers[i].bias is None
+    assert bn.decoder[-2].bias is not None and isinstance(bn.decoder[-1], nn.ReLU)
+    # without the option the network is the one of every earlier run, parameter for parameter
+    assert [k for k in plain.state_dict()] == [k for k in AutoencoderNet().state_dict()]
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in plain.modules())
+
+
+def test_batch_norm_descriptors_do_not_depend_on_the_batch():
+    # descriptors are taken in eval mode: a frame's code is the same alone or among others
+    frames = np.random.default_rng(0).integers(0, 256, (20, 64, 64, 3), dtype=np.uint8)
+    ae = Autoencoder(seed=0, batch_norm=True, batch_size=8)
+    ae.train(frames, epochs=1, rng=np.random.default_rng(0))
+    together = ae.encode(frames)
+    alone = np.concatenate([ae.encode(frames[i : i + 1]) for i in range(len(frames))])
+    np.testing.assert_allclose(together, alone, rtol=1e-4, atol=1e-5)
+
+
 def indexed_frames(n: int) -> np.ndarray:
     """Frames that carry their own index in their first pixel."""
     frames = np.zeros((n, 64, 64, 3), np.uint8)

@@ -60,6 +60,11 @@ def test_round_trip_through_toml():
         ('name = "x"\n[autoencoder]\nlearning_rate = -1.0', "autoencoder.learning_rate"),
         ('name = "x"\n[autoencoder]\nprecision = "fp8"', "autoencoder.precision"),
         ('name = "x"\n[autoencoder]\ncode_activation = "tanh"', "autoencoder.code_activation"),
+        ('name = "x"\n[autoencoder]\nbatch_norm = 1', "autoencoder.batch_norm: expected true"),
+        (
+            'name = "x"\n[autoencoder]\ntraining_set = "everything"',
+            "autoencoder.training_set: must be one of 'buffer'",
+        ),
         ('name = "x"\nmethod = "taxonz"', "method: unknown method 'taxonz'"),
         ('name = "x"\nsearch = 3', "search: expected a table"),
         ('name = "a b"', "name: must be letters"),

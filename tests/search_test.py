@@ -6,6 +6,7 @@ from taxons.job import parse_job
 from taxons.maze import HardMaze
 from taxons.search import NOVELTY, SURPRISE, Search, mutate, novelty, select
 from taxons.store import Store
+from tests.conftest import make_search
 
 
 def brute_force_novelty(descriptors, reference, k):
@@ -138,6 +139,35 @@ def test_latents_always_match_the_current_autoencoder(small_search):
     assert search.autoencoder.trainings == 3
     history = search.store.history()
     assert np.isnan(history["ae_loss"]).tolist() == [True, False] * 3
+
+
+@pytest.mark.parametrize("training_set", ["buffer", "buffer+archive", "archive"])
+def test_training_set_is_the_buffer_the_archive_or_both(tmp_path, training_set):
+    option = f'training_set = "{training_set}"'
+    job = parse_job(SMALL_JOB.replace("epochs = 1", f"epochs = 1\n{option}"))
+    env = HardMaze(**job.environment.options)
+    with Store.create(tmp_path / "run", job=job, spec=env.spec) as store:
+        search = make_search(job, env, store)
+        trained_on = []
+        original = search.autoencoder.train
+
+        def spy(frames, **kwargs):
+            trained_on.append(frames.copy())
+            return original(frames, **kwargs)
+
+        search.autoencoder.train = spy
+        for _ in range(4):
+            search.step()
+            if search.last_training == search.generation - 1:
+                buffer = store.buffer(range(search.generation - 2, search.generation))
+                archive = search.archive.all_frames()  # the frames just archived included
+                expected = {
+                    "buffer": [buffer],
+                    "buffer+archive": [buffer, archive],
+                    "archive": [archive],
+                }[training_set]
+                assert np.array_equal(trained_on[-1], np.concatenate(expected))
+        assert len(trained_on) == 2
 
 
 def test_surprise_is_reconstruction_error():

@@ -1,0 +1,72 @@
+"""How well a learned outcome space carries the ground truth: diagnostics of an archive.
+
+Novelty search needs one thing of its descriptors: that what is far apart in the outcome
+space is far apart in the world, and what is near is near. These measures compare the
+archive's outcome descriptors with its ground-truth positions (which the search never sees;
+they are for judging the space, as coverage is):
+
+- :func:`code_spread`: each code dimension's standard deviation across the archive. A
+  collapsed code (every frame mapped to almost the same point, as with a saturated SELU code
+  layer) shows as spreads near zero, however diverse a PCA of it may look.
+- :func:`distance_rank_correlation`: Spearman's rank correlation between code distances and
+  position distances over random pairs of archived outcomes.
+- :func:`neighbour_agreement`: for each archived outcome, the fraction of its k nearest
+  neighbours in code space that are also among its k nearest in position space; novelty is a
+  mean distance to the k nearest, so this is the local agreement it relies on.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.stats import spearmanr
+
+__all__ = ["code_spread", "distance_rank_correlation", "neighbour_agreement", "summarise"]
+
+
+def code_spread(latents: np.ndarray) -> np.ndarray:
+    """Standard deviation of each code dimension across the archive, shape (latent,)."""
+    return np.asarray(latents, dtype=np.float64).std(axis=0)
+
+
+def distance_rank_correlation(
+    latents: np.ndarray, positions: np.ndarray, *, rng: np.random.Generator, pairs: int = 5000
+) -> float:
+    """Spearman's rho between code and position distances over ``pairs`` random pairs."""
+    latents = np.asarray(latents, dtype=np.float64)
+    positions = np.asarray(positions, dtype=np.float64)
+    i = rng.integers(0, len(latents), pairs)
+    j = rng.integers(0, len(latents), pairs)
+    keep = i != j
+    dz = np.linalg.norm(latents[i[keep]] - latents[j[keep]], axis=1)
+    dp = np.linalg.norm(positions[i[keep]] - positions[j[keep]], axis=1)
+    return float(spearmanr(dz, dp).statistic)
+
+
+def neighbour_agreement(latents: np.ndarray, positions: np.ndarray, *, k: int = 15) -> float:
+    """Mean fraction of each point's k code-space neighbours that are position neighbours.
+
+    A random code gives about k / N; a code that preserves neighbourhoods gives 1.
+    """
+    latents = np.asarray(latents, dtype=np.float64)
+    positions = np.asarray(positions, dtype=np.float64)
+    k = min(k, len(latents) - 1)
+    _, near_code = cKDTree(latents).query(latents, k + 1)
+    _, near_world = cKDTree(positions).query(positions, k + 1)
+    shared = [len(set(a[1:]) & set(b[1:])) for a, b in zip(near_code, near_world, strict=True)]
+    return float(np.mean(shared) / k)
+
+
+def summarise(
+    latents: np.ndarray, positions: np.ndarray, *, seed: int = 0, k: int = 15
+) -> dict[str, float]:
+    """The three measures in one dict (spread as its minimum and median over dimensions)."""
+    spread = code_spread(latents)
+    return {
+        "spread_min": float(spread.min()),
+        "spread_median": float(np.median(spread)),
+        "rank_correlation": distance_rank_correlation(
+            latents, positions, rng=np.random.default_rng(seed)
+        ),
+        "neighbour_agreement": neighbour_agreement(latents, positions, k=k),
+    }
