@@ -150,11 +150,13 @@ class EvaluatorPool:
         results: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         for _ in range(self.max_retries + 1):
             pending = [i for i in range(len(slices)) if i not in results]
-            futures = {
-                i: self._executor.submit(_evaluate_chunk, params[slices[i]]) for i in pending
-            }
+            futures = {}
             deadline = None if self.timeout is None else time.monotonic() + self.timeout
             try:
+                # inside the try: a worker that died while idle (between populations) has
+                # already marked the executor broken, and submit itself raises
+                for i in pending:
+                    futures[i] = self._executor.submit(_evaluate_chunk, params[slices[i]])
                 for i, future in futures.items():
                     left = None if deadline is None else max(0.0, deadline - time.monotonic())
                     results[i] = future.result(timeout=left)

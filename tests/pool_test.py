@@ -54,6 +54,25 @@ def test_a_killed_worker_is_replaced_and_its_chunk_rerun(population):
         assert np.array_equal(pool.evaluate(params).positions, expected.positions)
 
 
+def test_a_worker_killed_while_idle_is_replaced(population):
+    # the workers idle while the autoencoder trains; one killed then has already broken the
+    # executor when the next population is submitted
+    params, expected = population
+    with EvaluatorPool(environment="maze", options={"steps": 300}, workers=2) as pool:
+        pool.evaluate(params[:2])  # workers up
+        victim = pool.worker_pids()[0]
+        os.kill(victim, signal.SIGKILL)
+        deadline = time.monotonic() + 30
+        while victim in pool.worker_pids() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.5)  # the executor's manager thread notices the death
+        out = pool.evaluate(params)
+        assert pool.faults == 1
+        assert np.array_equal(out.positions, expected.positions)
+        assert np.array_equal(out.frames, expected.frames)
+        assert np.array_equal(pool.evaluate(params).positions, expected.positions)
+
+
 def test_a_worker_dying_inside_evaluate(population, tmp_path):
     params, expected = population
     marker = tmp_path / "kill"

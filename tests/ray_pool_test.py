@@ -4,7 +4,10 @@ Marked ``ray`` and skipped where Ray is not installed, so the rest of the suite 
 it; except the last test, which checks what a user without Ray is told.
 """
 
+import os
+import signal
 import sys
+import time
 
 import h5py
 import numpy as np
@@ -73,6 +76,20 @@ def test_a_dying_actor_is_replaced_and_its_chunk_run_again(ray_local, population
     for outcome in (got, again):
         assert np.array_equal(outcome.frames, expected.frames)
         assert np.array_equal(outcome.positions, expected.positions)
+
+
+@pytest.mark.ray
+def test_an_actor_killed_while_idle_is_replaced(ray_local, population):
+    # the actors idle while the autoencoder trains; a call on a dead actor fails at get time
+    params, expected = population
+    with pool(workers=2) as p:
+        p.evaluate(params[:2])
+        os.kill(p.actor_pids()[0], signal.SIGKILL)
+        time.sleep(1.0)
+        got = p.evaluate(params)
+        assert p.faults == 1
+    assert np.array_equal(got.frames, expected.frames)
+    assert np.array_equal(got.positions, expected.positions)
 
 
 @pytest.mark.ray
