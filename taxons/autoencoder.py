@@ -142,6 +142,8 @@ class Autoencoder:
         code_activation: "selu" (the paper: SELU after the code layer too) or "linear".
         batch_norm: BatchNorm after every convolution, as in the paper's code
             (:class:`AutoencoderNet`).
+        output_bias: "default" (PyTorch's initialisation) or "frame-mean": at the first
+            training, the output layer's bias is set to the training frames' mean colour.
     """
 
     def __init__(
@@ -155,7 +157,11 @@ class Autoencoder:
         device: str = "auto",
         code_activation: str = "selu",
         batch_norm: bool = False,
+        output_bias: str = "default",
     ):
+        if output_bias not in ("default", "frame-mean"):
+            raise ValueError(f"output_bias must be 'default' or 'frame-mean', got {output_bias!r}")
+        self.output_bias = output_bias
         # Without this, CPU training slows down tenfold once weights and Adam's moments drift
         # into denormal floats (seen in a full maze run: 28 s per training at first, 300 s
         # after 600 generations). It is process-wide and flushes them to zero.
@@ -244,6 +250,8 @@ class Autoencoder:
         Returns:
             The mean loss of each epoch and each epoch's order.
         """
+        if self.trainings == 0 and self.output_bias == "frame-mean":
+            self._set_output_bias(frames)
         self.net.train()
         losses, orders = [], []
         for _ in range(epochs):
@@ -266,6 +274,19 @@ class Autoencoder:
             orders.append(order)
         self.trainings += 1
         return TrainingReport(epoch_losses=losses, orders=orders)
+
+    @torch.no_grad()
+    def _set_output_bias(self, frames: np.ndarray) -> None:
+        """Sets the output layer's bias to the mean colour of ``frames``.
+
+        Adam moves a parameter by about one learning rate a step, so a bias started near 0
+        needs ~800 steps to reach a mostly white frame's 0.8; with BatchNorm the output's mean
+        level comes from that bias alone (the normalised features have zero mean), and with
+        the paper's 5 epochs on 3000 frames (118 steps a training) the network spends its
+        first seven trainings learning the background (docs/results.md).
+        """
+        mean = frames.reshape(-1, frames.shape[-1]).mean(axis=0, dtype=np.float64) / 255.0
+        self.net.decoder[-2].bias.copy_(torch.as_tensor(mean, dtype=torch.float32))
 
     def state_dict(self) -> dict:
         return {

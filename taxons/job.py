@@ -70,6 +70,7 @@ class AutoencoderConfig:
     code_activation: str = "selu"
     batch_norm: bool = False
     training_set: str = "buffer"
+    output_bias: str = "default"
 
 
 @dataclass(frozen=True)
@@ -231,6 +232,11 @@ def _check_values(job: Job, source: str) -> None:
         a.code_activation in ("selu", "linear"),
         at + "autoencoder.code_activation",
         f"must be 'selu' (the paper's) or 'linear', got {a.code_activation!r}",
+    )
+    _require(
+        a.output_bias in ("default", "frame-mean"),
+        at + "autoencoder.output_bias",
+        f"must be 'default' or 'frame-mean', got {a.output_bias!r}",
     )
     _require(
         a.training_set in TRAINING_SETS,

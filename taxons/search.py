@@ -96,6 +96,7 @@ def _autoencoder(job: Job, *, seed: int) -> Autoencoder:
         device=a.device,
         code_activation=a.code_activation,
         batch_norm=a.batch_norm,
+        output_bias=a.output_bias,
     )
 
 

@@ -58,6 +58,24 @@ def test_batch_norm_descriptors_do_not_depend_on_the_batch():
     np.testing.assert_allclose(together, alone, rtol=1e-4, atol=1e-5)
 
 
+def test_frame_mean_output_bias_is_set_once_at_the_first_training():
+    frames = np.empty((16, 64, 64, 3), np.uint8)
+    frames[...] = (200, 100, 50)
+    # a learning rate this small leaves the bias where the first training put it
+    ae = Autoencoder(seed=0, batch_size=8, learning_rate=1e-12, output_bias="frame-mean")
+    default = Autoencoder(seed=0, batch_size=8, learning_rate=1e-12)
+    bias = ae.net.decoder[-2].bias
+    before = bias.detach().clone()
+    for a in (ae, default):
+        a.train(frames, epochs=1, rng=np.random.default_rng(0))
+    np.testing.assert_allclose(bias.detach().numpy(), [200 / 255, 100 / 255, 50 / 255], rtol=1e-5)
+    assert torch.allclose(default.net.decoder[-2].bias, before)
+    ae.train(np.zeros_like(frames), epochs=1, rng=np.random.default_rng(0))  # not set again
+    np.testing.assert_allclose(bias.detach().numpy(), [200 / 255, 100 / 255, 50 / 255], rtol=1e-5)
+    with pytest.raises(ValueError, match="output_bias"):
+        Autoencoder(seed=0, output_bias="zero")
+
+
 def indexed_frames(n: int) -> np.ndarray:
     """Frames that carry their own index in their first pixel."""
     frames = np.zeros((n, 64, 64, 3), np.uint8)

@@ -65,6 +65,7 @@ def test_round_trip_through_toml():
             'name = "x"\n[autoencoder]\ntraining_set = "everything"',
             "autoencoder.training_set: must be one of 'buffer'",
         ),
+        ('name = "x"\n[autoencoder]\noutput_bias = "zero"', "autoencoder.output_bias: must be"),
         ('name = "x"\nmethod = "taxonz"', "method: unknown method 'taxonz'"),
         ('name = "x"\nsearch = 3', "search: expected a table"),
         ('name = "a b"', "name: must be letters"),
