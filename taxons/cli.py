@@ -405,13 +405,13 @@ class _StopRequest:
             err=True,
         )
 
-    def __enter__(self) -> _StopRequest:
+    def install(self) -> None:
         self._saved = {s: signal.signal(s, self) for s in (signal.SIGINT, signal.SIGTERM)}
-        return self
 
-    def __exit__(self, *exc: object) -> None:
-        for s, handler in self._saved.items():
+    def restore(self) -> None:
+        for s, handler in getattr(self, "_saved", {}).items():
             signal.signal(s, handler)
+        self._saved = {}
 
 
 def _pool(job: Job, workers: int | None, timeout: float):
@@ -436,13 +436,13 @@ def _run(
     done: int = 0,
     viewer: str | None = None,
 ) -> None:
+    stop = _StopRequest()
     try:
-        with (
-            store,
-            # the pool first: ray.init installs signal handlers of its own, which ours replace
-            _pool(job, workers, worker_timeout) as pool,
-            _StopRequest() as stop,
-        ):
+        with store, _pool(job, workers, worker_timeout) as pool:
+            # after the pool: ray.init installs signal handlers of its own, which ours
+            # replace; restored only once the pool and the store are closed, so that a second
+            # Ctrl-C during their shutdown still stops at once with 130, not "Aborted!"
+            stop.install()
             search = build(pool)
             recorder = Recorder(
                 store=store.path,
@@ -484,6 +484,8 @@ def _run(
             f"generation: free space or fix the cause, then 'taxons resume {store.path}'",
             code=1,
         )
+    finally:
+        stop.restore()
     if not finished:
         click.echo(
             f"stopped after generation {summary['generation']}; continue with: "

@@ -14,7 +14,7 @@ from taxons.coverage import coverage
 from taxons.job import load_job, parse_job
 from taxons.store import HISTORY_FIELDS
 
-from .conftest import SMOKE_JOB
+from .conftest import SMOKE_JOB, TINY_JOB
 
 pytestmark = pytest.mark.slow
 
@@ -195,3 +195,32 @@ def test_status_of_bad_stores(tmp_path, setup, message):
 def test_missing_job_file(tmp_path):
     result = CliRunner().invoke(main, ["start", str(tmp_path / "none.toml")])
     assert result.exit_code == 2 and "job file not found" in result.output
+
+
+def test_a_second_signal_during_shutdown_still_stops_with_the_signals_code(tmp_path, monkeypatch):
+    # the pool and the store close after the search loop; a Ctrl-C then must meet the run's
+    # own handler (exit 128 + signal at once), not Python's default ("Aborted!", exit 1)
+    import signal
+
+    from taxons.pool import EvaluatorPool
+    from taxons.store import Store
+
+    seen = {}
+    for cls, name in ((EvaluatorPool, "pool"), (Store, "store")):
+        original = cls.close
+
+        def close(self, *args, _original=original, _name=name, **kwargs):
+            seen.setdefault(_name, signal.getsignal(signal.SIGINT))
+            return _original(self, *args, **kwargs)
+
+        monkeypatch.setattr(cls, "close", close)
+    before = signal.getsignal(signal.SIGINT)
+    job = tmp_path / "job.toml"
+    job.write_text(TINY_JOB)
+    result = CliRunner().invoke(
+        main, ["start", str(job), "--store", str(tmp_path / "s"), "--quiet", "--workers", "1"]
+    )
+    assert result.exit_code == 0, result.output
+    assert type(seen["pool"]).__name__ == "_StopRequest"
+    assert type(seen["store"]).__name__ == "_StopRequest"
+    assert signal.getsignal(signal.SIGINT) is before  # and put back afterwards

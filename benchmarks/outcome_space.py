@@ -1,0 +1,105 @@
+"""A diagnostic: what the learned outcome space of finished runs carries (issue 13).
+
+    .venv/bin/python -m benchmarks.outcome_space store/screen-300/*/taxons/seed-0
+    .venv/bin/python -m benchmarks.outcome_space STORE... --figure out.png
+
+For each store: generations done, final coverage, the autoencoder's last training losses
+against the loss of predicting the training frames' mean frame (a network below that line
+reconstructs the robot; one at it has learned only the background), and
+:func:`taxons.outcome_space.summarise` of the archive's codes against its ground-truth
+positions (code spread, distance rank correlation, neighbour agreement). With ``--figure``,
+one row per store: the archive's positions coloured by the code's first two principal
+components, and archived frames above their reconstructions.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from taxons.outcome_space import summarise
+from taxons.repertoire import Repertoire
+from taxons.store import Store
+
+
+def mean_frame_loss(frames: np.ndarray) -> float:
+    x = frames.astype(np.float64) / 255.0
+    return float(((x - x.mean(axis=0)) ** 2).mean())
+
+
+def describe(path: Path) -> dict:
+    with Store.open(path) as store:
+        history = store.history()
+        buffer = store.file["buffer/frames"][()]
+    repertoire = Repertoire(path)
+    archive = repertoire.archive
+    losses = history["ae_loss"][~np.isnan(history["ae_loss"])]
+    row = {
+        "store": str(path),
+        "generations": len(history["coverage"]),
+        "coverage": float(history["coverage"][-1]),
+        "last_losses": losses[-3:].round(4).tolist(),
+        "mean_frame_loss": mean_frame_loss(buffer.reshape(-1, *buffer.shape[-3:])),
+    }
+    if repertoire.method.uses_autoencoder:
+        row.update(summarise(archive["latents"], archive["positions"]))
+    return row
+
+
+def figure(paths: list[Path], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(paths), 3, figsize=(14, 3.6 * len(paths)), squeeze=False)
+    for row, path in zip(axes, paths, strict=True):
+        rep = Repertoire(path)
+        codes, positions, frames = (rep.archive[k] for k in ("latents", "positions", "frames"))
+        centred = codes - codes.mean(axis=0)
+        components = centred @ np.linalg.svd(centred, full_matrices=False)[2][:2].T
+        (x0, x1), (y0, y1) = rep.bounds
+        for k in range(2):
+            row[k].scatter(positions[:, 0], positions[:, 1], c=components[:, k], s=3)
+            row[k].set(xlim=(x0, x1), ylim=(y1, y0), aspect="equal")
+            row[k].set_title(f"{path}: positions coloured by code PC{k + 1}", fontsize=7)
+        picks = np.linspace(0, len(frames) - 1, 6).astype(int)
+        shown = np.concatenate(
+            [
+                np.concatenate(list(frames[picks]), 1),
+                np.concatenate(list(rep.autoencoder.reconstruct(frames[picks])), 1),
+            ]
+        )
+        row[2].imshow(shown)
+        row[2].set_title("archived frames (top) and their reconstructions", fontsize=7)
+        row[2].axis("off")
+    fig.tight_layout()
+    fig.savefig(out, dpi=80)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("stores", nargs="+", type=Path)
+    parser.add_argument("--figure", type=Path)
+    args = parser.parse_args()
+    print(
+        f"{'store':<44} {'gens':>5} {'cov %':>6} {'last losses':>24} {'mean-frame':>10} "
+        f"{'spread min/med':>15} {'rank corr':>9} {'nbr agree':>9}"
+    )
+    for path in args.stores:
+        r = describe(path)
+        spread = f"{r.get('spread_min', np.nan):.3f}/{r.get('spread_median', np.nan):.3f}"
+        print(
+            f"{r['store']:<44} {r['generations']:>5} {r['coverage']:>6.2f} "
+            f"{str(r['last_losses']):>24} {r['mean_frame_loss']:>10.4f} {spread:>15} "
+            f"{r.get('rank_correlation', np.nan):>9.3f} "
+            f"{r.get('neighbour_agreement', np.nan):>9.3f}"
+        )
+    if args.figure:
+        figure([p for p in args.stores if Repertoire(p).method.uses_autoencoder], args.figure)
+
+
+if __name__ == "__main__":
+    main()
