@@ -585,11 +585,19 @@ class Store:
 
 def _open_retrying(archive: Path, mode: str, seconds: float = 5.0) -> h5py.File:
     """Opens ``archive``, waiting while HDF5's own file lock is held: a writer switching to
-    SWMR mode, or a reader that opened it just then, holds it for a moment only."""
+    SWMR mode, or a reader that opened it just then, holds it for a moment only.
+
+    Locking: one writer at a time is the store's own lock's job (:class:`StoreLock`, taken
+    before any write). HDF5's file lock (flock) is used by readers only: a reader holds a
+    shared one for as long as it has the file open, so a writer that asked for HDF5's
+    exclusive lock could not resume beside a live reader, which the store promises. Writers
+    open without it (``locking=False``).
+    """
     deadline = time.monotonic() + seconds
+    locking = {} if mode == "r" else {"locking": False}
     while True:
         try:
-            return h5py.File(archive, mode, libver="latest")
+            return h5py.File(archive, mode, libver="latest", **locking)
         except OSError as exc:
             if "unable to lock file" not in str(exc) or time.monotonic() > deadline:
                 raise
@@ -631,6 +639,9 @@ def clear_status_flags(archive: Path) -> None:
     lib.H5Pset.argtypes = [ctypes.c_int64, ctypes.c_char_p, ctypes.c_void_p]
     fapl = h5py.h5p.create(h5py.h5p.FILE_ACCESS)
     fapl.set_libver_bounds(h5py.h5f.LIBVER_LATEST, h5py.h5f.LIBVER_LATEST)
+    # the writer's side: the store's own lock is held, and a reader's shared HDF5 lock must
+    # not stop it (see _open_retrying)
+    fapl.set_file_locking(False, True)
     flag = ctypes.c_bool(True)
     if lib.H5Pset(fapl.id, b"clear_status_flags", ctypes.byref(flag)) < 0:
         raise StoreError(f"{archive}: cannot clear HDF5's status flags")

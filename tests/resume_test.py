@@ -162,6 +162,40 @@ def test_signals_stop_at_a_safe_point(reference, tmp_path, sig, code):
     assert_same_run(store, reference)
 
 
+def test_resume_works_beside_an_open_reader(reference, tmp_path):
+    # a live reader (swmr=True, as docs/store.md shows) holds HDF5's shared file lock for as
+    # long as it has the file open; resuming (the writer) must not need HDF5's exclusive one
+    store = tmp_path / "store"
+    proc = taxons("start", SMOKE_JOB, "--store", store, "--quiet", "--workers", 1)
+    wait_for_generation(store, 3, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    reader = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import h5py, sys, time\n"
+            f"f = h5py.File({str(store / 'archive.h5')!r}, 'r', libver='latest', swmr=True)\n"
+            "print(f['history/generation'].shape[0], flush=True)\n"
+            "sys.stdin.read()\n"
+            "f['history/generation'].refresh()\n"
+            "print(f['history/generation'].shape[0], flush=True)\n",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert int(reader.stdout.readline()) >= 3
+        result = finish("resume", store, "--quiet", "--workers", 1)
+        assert result.returncode == 0, result.stderr
+        out, _ = reader.communicate("", timeout=60)
+        assert int(out.strip()) == 12  # and the reader sees the resumed run's rows
+    finally:
+        reader.kill()
+    assert_same_run(store, reference)
+
+
 def test_resume_extends_a_finished_run(reference, tmp_path):
     store = tmp_path / "store"
     assert (
