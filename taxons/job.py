@@ -70,6 +70,7 @@ class AutoencoderConfig:
     code_activation: str = "selu"
     batch_norm: bool = False
     training_set: str = "buffer"
+    training_frames: int = 0
     output_bias: str = "default"
 
 
@@ -232,6 +233,11 @@ def _check_values(job: Job, source: str) -> None:
         a.code_activation in ("selu", "linear"),
         at + "autoencoder.code_activation",
         f"must be 'selu' (the paper's) or 'linear', got {a.code_activation!r}",
+    )
+    _require(
+        a.training_frames >= 0,
+        at + "autoencoder.training_frames",
+        f"must be 0 (the whole training set) or a positive count, got {a.training_frames}",
     )
     _require(
         a.output_bias in ("default", "frame-mean"),

@@ -353,13 +353,20 @@ class Search:
         if retrained:
             # the buffer is the population's last I generations, bunched where it is now;
             # the archive is spread over every place the search has been (docs/results.md)
-            training_frames = {
-                "buffer": self.buffer,
-                "buffer+archive": self.buffer + self.archive.frames,
-                "archive": self.archive.frames,
-            }[a.training_set]
+            training_frames = np.concatenate(
+                {
+                    "buffer": self.buffer,
+                    "buffer+archive": self.buffer + self.archive.frames,
+                    "archive": self.archive.frames,
+                }[a.training_set]
+            )
+            if a.training_frames:
+                # a fixed size whatever the set's: the cost of a training stays the paper's
+                # (M x I frames), and a small archive is seen as often as a full buffer
+                draw = self.rngs["training"].integers(0, len(training_frames), a.training_frames)
+                training_frames = training_frames[np.sort(draw)]
             report = self.autoencoder.train(
-                np.concatenate(training_frames), epochs=a.epochs, rng=self.rngs["training"]
+                training_frames, epochs=a.epochs, rng=self.rngs["training"]
             )
             loss = report.epoch_losses[-1]
             self.buffer.clear()

@@ -66,6 +66,7 @@ def test_round_trip_through_toml():
             "autoencoder.training_set: must be one of 'buffer'",
         ),
         ('name = "x"\n[autoencoder]\noutput_bias = "zero"', "autoencoder.output_bias: must be"),
+        ('name = "x"\n[autoencoder]\ntraining_frames = -1', "autoencoder.training_frames"),
         ('name = "x"\nmethod = "taxonz"', "method: unknown method 'taxonz'"),
         ('name = "x"\nsearch = 3', "search: expected a table"),
         ('name = "a b"', "name: must be letters"),

@@ -170,6 +170,28 @@ def test_training_set_is_the_buffer_the_archive_or_both(tmp_path, training_set):
         assert len(trained_on) == 2
 
 
+def test_training_frames_draws_a_fixed_number_from_the_training_set(tmp_path):
+    text = SMALL_JOB.replace(
+        "epochs = 1", 'epochs = 1\ntraining_set = "archive"\ntraining_frames = 50'
+    )
+    job = parse_job(text)
+    env = HardMaze(**job.environment.options)
+    with Store.create(tmp_path / "run", job=job, spec=env.spec) as store:
+        search = make_search(job, env, store)
+        trained_on = []
+        original = search.autoencoder.train
+        search.autoencoder.train = lambda frames, **kw: (
+            trained_on.append(frames.copy()) or original(frames, **kw)
+        )
+        search.step()
+        search.step()
+        (frames,) = trained_on
+        archive = search.archive.all_frames()  # 6 frames, each drawn about 8 times
+        assert len(frames) == 50
+        assert all((archive == f).all(axis=(1, 2, 3)).any() for f in frames)
+        assert len({f.tobytes() for f in frames}) == len({f.tobytes() for f in archive})
+
+
 def test_surprise_is_reconstruction_error():
     ae = Autoencoder(seed=0)
     frames = np.random.default_rng(0).integers(0, 256, (5, 64, 64, 3), dtype=np.uint8)
