@@ -11,6 +11,7 @@ import inspect
 import json
 import math
 import os
+import re
 import signal
 import sys
 import time
@@ -625,14 +626,25 @@ def campaign(campaign_file: Path, generations: int | None, seeds: int | None) ->
     default=None,
     help="The store whose coverage grid is drawn [default: the median taxons run].",
 )
-def report(paths: tuple[Path, ...], out: Path, heatmap: Path | None) -> None:
+@click.option(
+    "--compare",
+    metavar="NAME",
+    default=None,
+    help="One comparison named NAME of every run, each row its job and method "
+    "(job:method): for job files that differ in an option.",
+)
+def report(paths: tuple[Path, ...], out: Path, heatmap: Path | None, compare: str | None) -> None:
     """Figures, tables and statistics of the stores, campaign directories or campaign files
     in PATHS."""
     from taxons.report import find_stores, write_report
 
+    if compare is not None and not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", compare):
+        _fail(
+            f"--compare: must be letters, digits, '.', '_' or '-' (it names files), got {compare!r}"
+        )
     try:
         stores = find_stores(list(paths))
-        written = write_report(stores, out, heatmap=heatmap)
+        written = write_report(stores, out, heatmap=heatmap, compare=compare)
     except JobError as exc:
         _fail(str(exc))
     except (FileNotFoundError, StoreError) as exc:

@@ -28,7 +28,7 @@ import csv
 import io
 import math
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import combinations
 from pathlib import Path
 
@@ -164,7 +164,7 @@ def _tables(group: str, runs: list[RunResult], generations: int):
                 "std": cov.std(ddof=1) if len(cov) > 1 else float("nan"),
                 "median": float(np.median(cov)),
                 "uniformity_mean": float(np.mean(uni)),
-                "paper": paper.get(m, float("nan")),
+                "paper": paper.get(m.rpartition(":")[2], float("nan")),
             }
         )
     from scipy.stats import mannwhitneyu
@@ -324,10 +324,19 @@ def heatmap_figure(
     plt.close(fig)
 
 
-def write_report(stores: list[Path], out: Path, heatmap: Path | None = None) -> Path:
-    """Writes the report of ``stores`` into ``out``; returns the path of ``report.md``."""
+def write_report(
+    stores: list[Path], out: Path, heatmap: Path | None = None, compare: str | None = None
+) -> Path:
+    """Writes the report of ``stores`` into ``out``; returns the path of ``report.md``.
+
+    With ``compare``, every run goes into one group of that name and its row is
+    ``job:method``: variants of one experiment (job files that differ in an option) side by
+    side, with the same tests as the methods of one job.
+    """
     out.mkdir(parents=True, exist_ok=True)
     runs = [load_run(s) for s in stores]
+    if compare is not None:
+        runs = [replace(r, group=compare, method=f"{r.group}:{r.method}") for r in runs]
     groups: dict[str, list[RunResult]] = defaultdict(list)
     for r in runs:
         groups[r.group].append(r)

@@ -176,6 +176,13 @@ def test_report_writes_figures_tables_and_tests(tiny, tmp_path):
     # the same report from one store and from the campaign's directory
     single = taxons("report", tmp_path / "runs" / "tiny" / "rs" / "seed-0", "--out", out / "one")
     assert single.returncode == 0, single.stderr
+    # variants of one experiment in one table: every row is job:method
+    both = taxons("report", tiny, "--out", out / "cmp", "--compare", "variants")
+    assert both.returncode == 0, both.stderr
+    with open(out / "cmp" / "variants-table.csv") as f:
+        assert {r["method"] for r in csv.DictReader(f)} == {"tiny:taxons", "tiny:rs"}
+    bad = taxons("report", tiny, "--out", out / "bad", "--compare", "a/b")
+    assert bad.returncode == 2 and "--compare" in bad.stderr and not (out / "bad").exists()
     missing = taxons("report", tmp_path / "nothing", "--out", out / "x")
     assert missing.returncode == 2 and "no such store" in missing.stderr
     assert not (out / "x").exists()
