@@ -96,3 +96,30 @@ def test_backend_keys_round_trip():
     assert (job.backend, job.ray_address) == ("ray", "10.0.0.1:6379")
     assert parse_job(job.to_toml()) == job
     assert parse_job('name = "x"').backend == "local"
+
+
+@pytest.mark.parametrize(
+    "path",
+    sorted((ROOT / "jobs").glob("*.toml")) + sorted((ROOT / "jobs" / "screen").glob("*.toml")),
+    ids=lambda p: str(p.relative_to(ROOT / "jobs")),
+)
+def test_every_shipped_job_file_is_valid(path):
+    from taxons.cli import check_environment
+
+    job = load_job(path)
+    if job.environment.name == "gym":
+        pytest.importorskip("gymnasium")
+    check_environment(job, str(path))
+
+
+def test_the_paper_job_keeps_the_papers_autoencoder():
+    paper = load_job(ROOT / "jobs" / "maze-paper.toml")
+    a = paper.autoencoder
+    assert (a.code_activation, a.batch_norm, a.output_bias, a.training_set) == (
+        "selu",
+        False,
+        "default",
+        "buffer",
+    )
+    assert a.training_frames == 0
+    assert paper.environment == load_job(ROOT / "jobs" / "maze.toml").environment
