@@ -2,6 +2,7 @@
 
     .venv/bin/python -m benchmarks.outcome_space store/screen-300/*/taxons/seed-0
     .venv/bin/python -m benchmarks.outcome_space STORE... --figure out.png
+    .venv/bin/python -m benchmarks.outcome_space STORE... --markdown --baselines DIR
 
 For each store: generations done, final coverage, the autoencoder's last training losses
 against the loss of predicting the training frames' mean frame (a network below that line
@@ -9,7 +10,10 @@ reconstructs the robot; one at it has learned only the background), and
 :func:`taxons.outcome_space.summarise` of the archive's codes against its ground-truth
 positions (code spread, distance rank correlation, neighbour agreement). With ``--figure``,
 one row per store: the archive's positions coloured by the code's first two principal
-components, and archived frames above their reconstructions.
+components, and archived frames above their reconstructions. With ``--markdown``, a table of
+each store's job options that differ from the defaults, its seed, generations and coverage,
+beside NT's and NS's coverage on the same seed at the same generation (from ``--baselines``, a
+campaign directory holding ``*/nt/seed-N`` and ``*/ns/seed-N`` stores).
 """
 
 from __future__ import annotations
@@ -48,6 +52,61 @@ def describe(path: Path) -> dict:
     return row
 
 
+def _options(path: Path) -> str:
+    """The job's autoencoder and environment options that differ from the defaults."""
+    from dataclasses import asdict
+
+    from taxons.job import AutoencoderConfig
+
+    job = Repertoire(path).job
+    changed = [
+        f"{k} = {v!r}"
+        for k, v in asdict(job.autoencoder).items()
+        if v != getattr(AutoencoderConfig(), k)
+    ]
+    env = {k: v for k, v in job.environment.options.items() if k != "steps"}
+    return ", ".join(changed + [f"{k} = {v!r}" for k, v in env.items()]) or "(defaults)"
+
+
+def _baseline(baselines: Path | None, method: str, seed: int, generations: int) -> str:
+    if baselines is None:
+        return ""
+    for store in baselines.glob(f"*/{method}/seed-{seed}"):
+        with Store.open(store) as s:
+            coverage = s.history()["coverage"]
+        if len(coverage) >= generations:
+            return f"{coverage[generations - 1]:.2f}"
+    return ""
+
+
+def markdown(paths: list[Path], baselines: Path | None) -> str:
+    lines = [
+        "| job | options (beyond the defaults) | seed | generations | coverage | NT | NS |"
+        " loss vs mean frame |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |",
+    ]
+    for path in paths:
+        r = describe(path)
+        rep = Repertoire(path)
+        g = r["generations"]
+        losses = r["last_losses"]
+        learned = (
+            ""
+            if not losses
+            else (
+                "below (robot learned)"
+                if losses[-1] < 0.9 * r["mean_frame_loss"]
+                else "at the floor"
+            )
+        )
+        lines.append(
+            f"| {rep.job.name} | {_options(path)} | {rep.job.seed} | {g} | {r['coverage']:.2f} | "
+            f"{_baseline(baselines, 'nt', rep.job.seed, g)} | "
+            f"{_baseline(baselines, 'ns', rep.job.seed, g)} | {learned} |"
+        )
+    return "\n".join(lines)
+
+
 def figure(paths: list[Path], out: Path) -> None:
     import matplotlib
 
@@ -83,7 +142,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("stores", nargs="+", type=Path)
     parser.add_argument("--figure", type=Path)
+    parser.add_argument("--markdown", action="store_true")
+    parser.add_argument("--baselines", type=Path)
     args = parser.parse_args()
+    if args.markdown:
+        print(markdown(args.stores, args.baselines))
+        return
     print(
         f"{'store':<44} {'gens':>5} {'cov %':>6} {'last losses':>24} {'mean-frame':>10} "
         f"{'spread min/med':>15} {'rank corr':>9} {'nbr agree':>9}"
