@@ -90,15 +90,16 @@ def markdown(paths: list[Path], baselines: Path | None) -> str:
         rep = Repertoire(path)
         g = r["generations"]
         losses = r["last_losses"]
-        learned = (
-            ""
-            if not losses
-            else (
+        learned = ""
+        if losses:
+            ratio = losses[-1] / r["mean_frame_loss"]
+            learned = (
                 "below (robot learned)"
-                if losses[-1] < 0.9 * r["mean_frame_loss"]
+                if ratio < 0.9
                 else "at the floor"
+                if ratio < 1.1
+                else "above (maze not learned yet)"
             )
-        )
         lines.append(
             f"| {rep.job.name} | {_options(path)} | {rep.job.seed} | {g} | {r['coverage']:.2f} | "
             f"{_baseline(baselines, 'nt', rep.job.seed, g)} | "

@@ -76,6 +76,20 @@ def test_frame_mean_output_bias_is_set_once_at_the_first_training():
         Autoencoder(seed=0, output_bias="zero")
 
 
+def test_frame_mean_bias_spares_batch_norm_the_slow_start():
+    # mostly white frames: with BatchNorm the output's level comes from the last bias alone,
+    # which Adam moves ~1e-3 a step; set from the frames, the first training starts near it
+    frames = np.full((64, 64, 64, 3), 230, np.uint8)
+    for i, frame in enumerate(frames):
+        r, c = divmod(i, 8)
+        frame[8 * r : 8 * r + 8, 8 * c : 8 * c + 8] = 0
+    losses = {}
+    for bias in ("default", "frame-mean"):
+        ae = Autoencoder(seed=0, batch_size=16, batch_norm=True, output_bias=bias)
+        losses[bias] = ae.train(frames, epochs=4, rng=np.random.default_rng(0)).epoch_losses[-1]
+    assert losses["frame-mean"] < 0.4 * losses["default"]  # 0.06 against 0.35
+
+
 def indexed_frames(n: int) -> np.ndarray:
     """Frames that carry their own index in their first pixel."""
     frames = np.zeros((n, 64, 64, 3), np.uint8)

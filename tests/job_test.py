@@ -1,3 +1,4 @@
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -27,7 +28,11 @@ def test_paper_job_has_the_paper_settings():
 
 def test_defaults_are_the_paper_settings():
     defaults = parse_job('name = "x"\n[environment]\nsteps = 2000')
-    assert defaults == load_job(ROOT / "jobs" / "maze.toml").with_overrides(name="x")
+    assert defaults == load_job(ROOT / "jobs" / "maze-paper.toml").with_overrides(name="x")
+    # the maze job departs from them in one key only (docs/results.md, issue 13)
+    maze = load_job(ROOT / "jobs" / "maze.toml")
+    assert maze.autoencoder.code_activation == "linear"
+    assert replace(maze, autoencoder=defaults.autoencoder, name="x") == defaults
     from taxons.maze import HardMaze
 
     assert HardMaze().steps == 2000
