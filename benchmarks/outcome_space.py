@@ -33,11 +33,10 @@ def mean_frame_loss(frames: np.ndarray) -> float:
     return float(((x - x.mean(axis=0)) ** 2).mean())
 
 
-def describe(path: Path) -> dict:
+def describe(path: Path, repertoire: Repertoire) -> dict:
     with Store.open(path) as store:
         history = store.history()
         buffer = store.file["buffer/frames"][()]
-    repertoire = Repertoire(path)
     archive = repertoire.archive
     losses = history["ae_loss"][~np.isnan(history["ae_loss"])]
     row = {
@@ -52,13 +51,12 @@ def describe(path: Path) -> dict:
     return row
 
 
-def _options(path: Path) -> str:
+def _options(job) -> str:
     """The job's autoencoder and environment options that differ from the defaults."""
     from dataclasses import asdict
 
     from taxons.job import AutoencoderConfig
 
-    job = Repertoire(path).job
     changed = [
         f"{k} = {v!r}"
         for k, v in asdict(job.autoencoder).items()
@@ -79,15 +77,14 @@ def _baseline(baselines: Path | None, method: str, seed: int, generations: int) 
     return ""
 
 
-def markdown(paths: list[Path], baselines: Path | None) -> str:
+def markdown(runs: dict[Path, Repertoire], baselines: Path | None) -> str:
     lines = [
         "| job | options (beyond the defaults) | seed | generations | coverage | NT | NS |"
         " loss vs mean frame |",
         "| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |",
     ]
-    for path in paths:
-        r = describe(path)
-        rep = Repertoire(path)
+    for path, rep in runs.items():
+        r = describe(path, rep)
         g = r["generations"]
         losses = r["last_losses"]
         learned = ""
@@ -101,22 +98,22 @@ def markdown(paths: list[Path], baselines: Path | None) -> str:
                 else "above (maze not learned yet)"
             )
         lines.append(
-            f"| {rep.job.name} | {_options(path)} | {rep.job.seed} | {g} | {r['coverage']:.2f} | "
+            f"| {rep.job.name} | {_options(rep.job)} | {rep.job.seed} | {g} | "
+            f"{r['coverage']:.2f} | "
             f"{_baseline(baselines, 'nt', rep.job.seed, g)} | "
             f"{_baseline(baselines, 'ns', rep.job.seed, g)} | {learned} |"
         )
     return "\n".join(lines)
 
 
-def figure(paths: list[Path], out: Path) -> None:
+def figure(runs: dict[Path, Repertoire], out: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(paths), 3, figsize=(14, 3.6 * len(paths)), squeeze=False)
-    for row, path in zip(axes, paths, strict=True):
-        rep = Repertoire(path)
+    fig, axes = plt.subplots(len(runs), 3, figsize=(14, 3.6 * len(runs)), squeeze=False)
+    for row, (path, rep) in zip(axes, runs.items(), strict=True):
         codes, positions, frames = (rep.archive[k] for k in ("latents", "positions", "frames"))
         centred = codes - codes.mean(axis=0)
         components = centred @ np.linalg.svd(centred, full_matrices=False)[2][:2].T
@@ -146,15 +143,16 @@ def main() -> None:
     parser.add_argument("--markdown", action="store_true")
     parser.add_argument("--baselines", type=Path)
     args = parser.parse_args()
+    runs = {path: Repertoire(path) for path in args.stores}
     if args.markdown:
-        print(markdown(args.stores, args.baselines))
+        print(markdown(runs, args.baselines))
         return
     print(
         f"{'store':<44} {'gens':>5} {'cov %':>6} {'last losses':>24} {'mean-frame':>10} "
         f"{'spread min/med':>15} {'rank corr':>9} {'nbr agree':>9}"
     )
-    for path in args.stores:
-        r = describe(path)
+    for path, rep in runs.items():
+        r = describe(path, rep)
         spread = f"{r.get('spread_min', np.nan):.3f}/{r.get('spread_median', np.nan):.3f}"
         print(
             f"{r['store']:<44} {r['generations']:>5} {r['coverage']:>6.2f} "
@@ -163,7 +161,7 @@ def main() -> None:
             f"{r.get('neighbour_agreement', np.nan):>9.3f}"
         )
     if args.figure:
-        figure([p for p in args.stores if Repertoire(p).method.uses_autoencoder], args.figure)
+        figure({p: r for p, r in runs.items() if r.method.uses_autoencoder}, args.figure)
 
 
 if __name__ == "__main__":

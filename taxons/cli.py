@@ -35,7 +35,7 @@ from taxons.environment import (
     make_environment,
     resolve_environment,
 )
-from taxons.job import BACKENDS, METHODS, Job, JobError, load_job, parse_job
+from taxons.job import BACKENDS, METHODS, NAME_PATTERN, Job, JobError, load_job, parse_job
 from taxons.pool import EvaluatorPool, PoolError
 from taxons.ray_pool import RayEvaluatorPool, RayMissingError, require_ray
 from taxons.recording import Recorder
@@ -395,6 +395,7 @@ class _StopRequest:
 
     def __init__(self) -> None:
         self.signal: int | None = None
+        self._saved: dict = {}
 
     def __call__(self, signum: int, frame: object) -> None:
         if self.signal is not None:
@@ -410,7 +411,7 @@ class _StopRequest:
         self._saved = {s: signal.signal(s, self) for s in (signal.SIGINT, signal.SIGTERM)}
 
     def restore(self) -> None:
-        for s, handler in getattr(self, "_saved", {}).items():
+        for s, handler in self._saved.items():
             signal.signal(s, handler)
         self._saved = {}
 
@@ -638,7 +639,7 @@ def report(paths: tuple[Path, ...], out: Path, heatmap: Path | None, compare: st
     in PATHS."""
     from taxons.report import find_stores, write_report
 
-    if compare is not None and not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", compare):
+    if compare is not None and not re.fullmatch(NAME_PATTERN, compare):
         _fail(
             f"--compare: must be letters, digits, '.', '_' or '-' (it names files), got {compare!r}"
         )

@@ -28,6 +28,7 @@ from taxons.methods import METHODS as _METHODS
 __all__ = [
     "BACKENDS",
     "METHODS",
+    "NAME_PATTERN",
     "TRAINING_SETS",
     "AutoencoderConfig",
     "CoverageConfig",
@@ -137,6 +138,9 @@ def _coerce(value: Any, kind: type, where: str) -> Any:
     raise AssertionError(kind)
 
 
+#: what a name that becomes a directory or file name may be (a job's, a report comparison's)
+NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9._-]*"
+
 #: what the autoencoder trains on every I generations: the buffer of the last I generations'
 #: final frames (the paper's text), the buffer and every archived frame (the paper's code), or
 #: the archive alone (see docs/results.md)
@@ -173,7 +177,7 @@ def _check_values(job: Job, source: str) -> None:
     s, a, c = job.search, job.autoencoder, job.coverage
     at = f"{source}: "
     _require(
-        bool(re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", job.name)),
+        bool(re.fullmatch(NAME_PATTERN, job.name)),
         at + "name",
         f"must be letters, digits, '.', '_' or '-' (it names the store), got {job.name!r}",
     )
