@@ -1,5 +1,6 @@
 """Where a kuka evaluation's time goes: the episode's physics and control loop, the final
-frame, against the bare scene stepping with the arm still and with the arm moving.
+frame, the rebuilt start that makes episodes independent (against a whole ``resetSimulation``
+and reload), and the bare scene stepping with the arm still and with the arm moving.
 
     .venv/bin/python -m benchmarks.kuka_split [--policies 20]
 """
@@ -11,13 +12,32 @@ import time
 
 import numpy as np
 import pybullet
+import pybullet_data
 
-from taxons.kuka import READY_POSE, Kuka
+from taxons.kuka import ARM_BASE, READY_POSE, TABLE_BASE, Kuka, _quiet_stdout
+
+
+def reload_seconds(repeats: int = 10) -> float:
+    """A whole ``resetSimulation`` and reload of the arm and the table, in a client of its
+    own: the alternative to the rebuilt start."""
+    with _quiet_stdout():
+        c = pybullet.connect(pybullet.DIRECT)
+        pybullet.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=c)
+        start = time.perf_counter()
+        for _ in range(repeats):
+            pybullet.resetSimulation(physicsClientId=c)
+            pybullet.loadURDF(
+                "kuka_iiwa/model.urdf", ARM_BASE, useFixedBase=True, physicsClientId=c
+            )
+            pybullet.loadURDF("table/table.urdf", TABLE_BASE, useFixedBase=True, physicsClientId=c)
+        seconds = (time.perf_counter() - start) / repeats
+        pybullet.disconnect(physicsClientId=c)
+    return seconds
 
 
 def steps_per_second(env: Kuka, targets, steps: int = 2000) -> float:
     c = env._client
-    pybullet.restoreState(env._start, physicsClientId=c)
+    env._reset()
     if targets is not None:
         pybullet.setJointMotorControlArray(
             env._arm,
@@ -47,11 +67,21 @@ def main() -> None:
     for _ in range(50):
         env._frame()
     frame = (time.perf_counter() - start) / 50
+    start = time.perf_counter()
+    for _ in range(50):
+        env._reset()
+    reset = (time.perf_counter() - start) / 50
+    reload = reload_seconds()
     still = steps_per_second(env, np.zeros(7))
     moving = steps_per_second(env, READY_POSE)
     physics = env.steps * env.frame_skip
     print(f"episode (physics + control loop): {episode * 1e3:.1f} ms for {physics} steps")
     print(f"final frame (TinyRenderer 64x64): {frame * 1e3:.1f} ms")
+    print(
+        f"rebuilt start (new cube, arm reset, settle; part of the episode): {reset * 1e3:.1f} ms"
+        f" = {reset / episode:.1%} of an episode; a whole reload instead: {reload * 1e3:.1f} ms"
+        f" = {reload / episode:.1%}"
+    )
     print(f"bare scene, arm still:  {still:,.0f} steps/s ({physics / still * 1e3:.1f} ms/episode)")
     print(
         f"arm moving to the ready pose: {moving:,.0f} steps/s "

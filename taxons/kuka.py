@@ -24,8 +24,14 @@ Then the arm is put back in its initial pose, without stepping the physics, so t
 shows where the cube ended and not the arm. The frame is a 64x64 RGB elevated side view of the
 table (``ER_TINY_RENDERER``); the ground truth is the cube's final (x, y).
 
-Every episode restarts from one saved simulator state (``restoreState``), so an episode's result
-does not depend on the episodes before it in the same worker.
+Every episode starts from a rebuilt start: the cube is removed and created anew at its start,
+the arm is put upright at rest with its motors aimed there, and the cube is let settle again.
+pybullet's ``restoreState`` is not enough for that: it restores positions and velocities but not
+the contact manifolds and the solver's warm-start impulses, so an episode's result differed (by
+up to 3e-6 m) with the episodes that ran before it in the same worker, and resumes, worker counts
+and replaced workers were not bit-identical. Removing the cube drops every contact it had. The
+rebuilt start costs about 8 ms, 4 % of an episode, where a whole ``resetSimulation`` and reload
+would cost 41 ms, 22 % (``python -m benchmarks.kuka_split``).
 """
 
 from __future__ import annotations
@@ -144,18 +150,16 @@ class Kuka:
             )
             p.loadURDF("table/table.urdf", TABLE_BASE, useFixedBase=True, physicsClientId=client)
         half = [CUBE_HALF] * 3
-        self._cube = p.createMultiBody(
-            baseMass=CUBE_MASS,
-            baseCollisionShapeIndex=p.createCollisionShape(
-                p.GEOM_BOX, halfExtents=half, physicsClientId=client
-            ),
-            baseVisualShapeIndex=p.createVisualShape(
+        self._cube_shapes = (
+            p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=client),
+            p.createVisualShape(
                 p.GEOM_BOX, halfExtents=half, rgbaColor=[1, 0, 0, 1], physicsClientId=client
             ),
-            basePosition=CUBE_START,
-            physicsClientId=client,
         )
-        p.changeDynamics(self._cube, -1, lateralFriction=1.0, physicsClientId=client)
+        # deterministic pair order: the broadphase otherwise orders pairs by the history of
+        # body ids, which the cube's re-creation changes
+        p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=client)
+        self._cube = None
         self._joints = list(range(N_JOINTS))
         self.limits = np.array(
             [p.getJointInfo(self._arm, j, physicsClientId=client)[9] for j in self._joints]
@@ -163,11 +167,8 @@ class Kuka:
         self._forces = [
             p.getJointInfo(self._arm, j, physicsClientId=client)[10] for j in self._joints
         ]
-        # the cube is let settle on the table (it sinks 5 mm into its contact) before the
-        # start is saved, so an untouched cube ends exactly where it began
-        for _ in range(SETTLE_STEPS):
-            p.stepSimulation(physicsClientId=client)
-        self._start = p.saveState(physicsClientId=client)
+        self._client = client
+        self._reset()
         self._view = p.computeViewMatrixFromYawPitchRoll(
             cameraTargetPosition=CAMERA["target"],
             distance=CAMERA["distance"],
@@ -177,8 +178,36 @@ class Kuka:
             upAxisIndex=2,
         )
         self._projection = p.computeProjectionMatrixFOV(fov=60.0, aspect=1.0, nearVal=0.1, farVal=5)
-        self._client = client
         return client
+
+    def _reset(self) -> None:
+        """Puts the scene in its start state, with nothing carried over from earlier episodes:
+        a new cube at its start, the arm upright and at rest, then the cube let settle on the
+        table (it sinks 5 mm into its contact), so an untouched cube ends where it began."""
+        p, c = pybullet, self._client
+        if self._cube is not None:
+            p.removeBody(self._cube, physicsClientId=c)
+        for j in self._joints:
+            p.resetJointState(self._arm, j, 0.0, 0.0, physicsClientId=c)
+        p.setJointMotorControlArray(
+            self._arm,
+            self._joints,
+            p.POSITION_CONTROL,
+            targetPositions=[0.0] * N_JOINTS,
+            forces=self._forces,
+            physicsClientId=c,
+        )
+        collision, visual = self._cube_shapes
+        self._cube = p.createMultiBody(
+            baseMass=CUBE_MASS,
+            baseCollisionShapeIndex=collision,
+            baseVisualShapeIndex=visual,
+            basePosition=CUBE_START,
+            physicsClientId=c,
+        )
+        p.changeDynamics(self._cube, -1, lateralFriction=1.0, physicsClientId=c)
+        for _ in range(SETTLE_STEPS):
+            p.stepSimulation(physicsClientId=c)
 
     def initial_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
         draws = rng.uniform(-GENE_LIMIT, GENE_LIMIT, size=(n, self.spec.param_count))
@@ -187,7 +216,7 @@ class Kuka:
     def _episode(self, targets: np.ndarray, track: np.ndarray | None) -> np.ndarray:
         """Runs one episode from the saved start; returns the cube's final (x, y)."""
         p, c = pybullet, self._client
-        p.restoreState(self._start, physicsClientId=c)
+        self._reset()
         (lo_x, hi_x), (lo_y, hi_y) = TABLE_REGION
         xy = np.array(CUBE_START[:2])
         end = self.steps - 1
@@ -247,7 +276,7 @@ class Kuka:
         """The side view with the arm upright and the cube resting at ``position`` (x, y)."""
         p = pybullet
         self._connect()
-        p.restoreState(self._start, physicsClientId=self._client)
+        self._reset()
         (_, _, z), orientation = p.getBasePositionAndOrientation(
             self._cube, physicsClientId=self._client
         )

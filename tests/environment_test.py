@@ -1,3 +1,4 @@
+import importlib.util
 import os
 import re
 import subprocess
@@ -12,6 +13,14 @@ from taxons.environment import (
     registered_environments,
 )
 from tests.conftest import ROOT
+
+REACHER = {
+    "id": "Reacher-v5",
+    "policy": "linear",
+    "position": "body:fingertip",
+    "bounds": [[-0.22, 0.22], [-0.22, 0.22]],
+    "make": {"width": 64, "height": 64},
+}
 
 
 def test_registered_environments_build():
@@ -56,3 +65,38 @@ def test_the_documented_example_environment_runs_a_search(tmp_path):
     assert run.returncode == 0, run.stderr
     coverage = float(re.search(r"coverage ([\d.]+)%", run.stdout).group(1))
     assert coverage > 0
+
+
+@pytest.mark.parametrize(
+    "name, options, count",
+    # with kuka's old restoreState start, this draw (seed 1) at 200 control steps had 8 of its
+    # 80 policies up to 1.1e-6 m off when run in the reverse order
+    [
+        ("maze", {}, 80),
+        ("ant", {"steps": 100}, 64),
+        ("kuka", {"steps": 200}, 80),
+        pytest.param(
+            "gym",
+            REACHER,
+            64,
+            marks=pytest.mark.skipif(
+                importlib.util.find_spec("gymnasium") is None, reason="gymnasium not installed"
+            ),
+        ),
+    ],
+)
+def test_an_episode_does_not_depend_on_the_episodes_before_it(name, options, count):
+    # archived-style policies: random ones and mutants of them, as a search's archive holds
+    env = make_environment(name, options)
+    rng = np.random.default_rng(1)
+    parents = env.initial_params(rng, count // 2)
+    mutants = parents + rng.normal(0, 0.05, parents.shape) * (rng.random(parents.shape) < 0.2)
+    limit = env.spec.param_limit
+    params = np.concatenate([parents, np.clip(mutants, -limit, limit)]).astype(np.float32)
+    forward = env.evaluate(params)
+    fresh = make_environment(name, options)
+    backward = fresh.evaluate(params[::-1])
+    for e in (env, fresh):
+        getattr(e, "close", lambda: None)()
+    assert np.array_equal(forward.positions, backward.positions[::-1])
+    assert np.array_equal(forward.frames, backward.frames[::-1])

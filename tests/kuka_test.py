@@ -21,7 +21,7 @@ def test_scene_is_the_arm_the_table_and_the_cube(kuka):
     assert all(info[2] == pybullet.JOINT_REVOLUTE for info in joints)
     assert np.allclose(kuka.limits, [2.967, 2.094, 2.967, 2.094, 2.967, 2.094, 3.054], atol=1e-3)
     # the cube rests on the table top: it stays where it was put
-    pybullet.restoreState(kuka._start, physicsClientId=c)
+    kuka._reset()
     for _ in range(2400):
         pybullet.stepSimulation(physicsClientId=c)
     pos, _ = pybullet.getBasePositionAndOrientation(kuka._cube, physicsClientId=c)
@@ -61,7 +61,7 @@ def test_final_frame_shows_the_cube_not_the_arm(kuka):
     outcome = kuka.evaluate(params)
     c = kuka._client
     assert all(pybullet.getJointState(kuka._arm, j, physicsClientId=c)[0] == 0.0 for j in range(7))
-    pybullet.restoreState(kuka._start, physicsClientId=c)
+    kuka._reset()
     initial = kuka._frame()
     shift = np.linalg.norm(outcome.positions - np.array(CUBE_START[:2]), axis=1)
     still, moved = shift < 1e-3, shift > 0.01
