@@ -23,6 +23,8 @@ import io
 import json
 import os
 import signal
+import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -150,7 +152,8 @@ def load_checkpoint(directory: Path) -> Checkpoint:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
             population, latents = data["population"], data["latents"]
-    except (OSError, ValueError, KeyError) as exc:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        # a truncated or damaged zip: numpy raises whatever its zipfile reader met
         raise CheckpointError(f"{path}: unreadable checkpoint: {exc}") from None
     if meta.get("version") != STATE_VERSION:
         raise CheckpointError(

@@ -297,6 +297,13 @@ def resume(
         with Store.open(store_dir) as existing:
             job_text = str(existing.file.attrs["job"])
             empty = existing.generations_done == 0
+            # every chunk read before anything is written: a damaged store stays as it was
+            damage = existing.damaged()
+            if damage:
+                raise StoreError(
+                    f"{damage[0]}{f' (and {len(damage) - 1} more)' if len(damage) > 1 else ''};"
+                    f" 'taxons verify {store_dir}' lists every problem"
+                )
         job = parse_job(job_text, f"{store_dir}/{ARCHIVE_FILE} (job attribute)")
         # where evaluations run does not change what they give: any backend resumes any run
         job = job.with_overrides(backend=backend, ray_address=address)
@@ -481,11 +488,20 @@ def _run(
             code=1,
         )
     except OSError as exc:
-        _fail(
+        message = (
             f"writing {store.path} failed: {exc}; the store keeps every checkpointed "
-            f"generation: free space or fix the cause, then 'taxons resume {store.path}'",
-            code=1,
+            f"generation: free space or fix the cause, then 'taxons resume {store.path}'"
         )
+        # leave at once, the disk as it is: HDF5 (a broken store) and the rerun recording
+        # still hold writes they could not make and would try them again as the interpreter
+        # tears down, HDF5 crashing the process (exit 139) and rerun printing errors. The
+        # pool is shut down and the store's lock released by now (the with block).
+        click.echo(f"taxons: error: {message}", err=True)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(1)
+    except StoreError as exc:
+        _fail(str(exc))
     finally:
         stop.restore()
     if not finished:
@@ -568,6 +584,39 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
         f"{store_dir}: {detail['method']} on {detail['environment']} (seed {detail['seed']}), "
         f"generation {summary['generation']}, {summary['evaluations']} evaluations, "
         f"archive {summary['archive_size']}, coverage {_percent(summary['coverage'])}"
+    )
+
+
+@main.command()
+@click.argument("store_dir", type=click.Path(path_type=Path))
+@click.option(
+    "--replay",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Also run this many archived policies again (drawn at random) and compare.",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seeds the --replay draw.")
+def verify(store_dir: Path, replay: int, seed: int) -> None:
+    """Check a store whole: every chunk's checksum, the lengths and shapes, the values, the
+    checkpoint against the archive, and optionally replayed policies. Prints one line per
+    problem and exits 1 if there is any; only reads."""
+    from taxons.verify import verify_store
+
+    try:
+        verdict = verify_store(store_dir, replay=replay, seed=seed)
+    except StoreError as exc:
+        _fail(str(exc))
+    for note in verdict.notes:
+        click.echo(f"note: {note}", err=True)
+    for problem in verdict.problems:
+        click.echo(f"taxons: problem: {problem}", err=True)
+    if verdict.problems:
+        sys.exit(1)
+    replayed = f", {verdict.replayed} policies replayed exactly" if verdict.replayed else ""
+    click.echo(
+        f"{store_dir}: ok: {verdict.generations} generations, {verdict.policies} archived "
+        f"policies, every chunk read{replayed}"
     )
 
 

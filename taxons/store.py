@@ -27,6 +27,10 @@ root attributes
     ``environment``, ``method``, ``param_count``, ``bounds``, ``metric_names``, ``run_id`` (a
     UUID made at creation; every rerun recording of the run uses it).
 
+Every dataset carries HDF5's Fletcher-32 checksums (one per chunk), so a flipped bit in the
+data fails the read that meets it (:class:`StoreError`) instead of passing as a value;
+``taxons verify`` reads every chunk.
+
 Generations are written whole: archive rows and buffer slot first, the history row last
 (its ``generation`` column last of all, so that its length counts complete generations and
 ``history/archive_size`` of the last one counts their archive rows), flushed and fsync'ed,
@@ -44,6 +48,7 @@ import ctypes
 import errno
 import fcntl
 import os
+import re
 import time
 import uuid
 from collections.abc import Callable
@@ -197,6 +202,8 @@ class Store:
         # the writer's datasets, looked up once: h5py's path lookups were a tenth of a
         # generation's store write
         self._writing: dict[str, h5py.Dataset] | None = None
+        #: a write failed: the file must not be flushed or closed again (see append)
+        self.broken = False
 
     def _datasets(self) -> dict[str, h5py.Dataset]:
         if self._writing is None:
@@ -279,16 +286,20 @@ class Store:
                 maxshape=(None, *shape),
                 dtype=dtype,
                 chunks=(chunk_rows, *shape),
+                fletcher32=True,
             )
         hist = file.create_group("history")
         for name, dtype in HISTORY_FIELDS.items():
-            hist.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(1024,))
+            hist.create_dataset(
+                name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(1024,), fletcher32=True
+            )
         slots, m = 2 * job.autoencoder.train_interval, job.search.population
         file.create_dataset(
             "buffer/frames",
             shape=(slots, m, *FRAME_SHAPE),
             dtype="uint8",
             chunks=(1, m, *FRAME_SHAPE),
+            fletcher32=True,
         )
         file.flush()
         # single-writer/multiple-reader mode: `taxons status` and user scripts may read the
@@ -345,6 +356,7 @@ class Store:
                         raise StoreError(
                             f"{archive}: not a complete store: missing dataset /{group}/{name}"
                         )
+                    _open_dataset(file, f"{group}/{name}")
             for name in ("job", "seed", "environment", "method", "param_count", "bounds"):
                 if name not in file.attrs:
                     raise StoreError(f"{archive}: not a complete store: missing attribute {name}")
@@ -469,28 +481,72 @@ class Store:
     def _dataset(self, name: str) -> h5py.Dataset:
         """The dataset ``name``, refreshed when read while a writer appends (SWMR): a reader's
         view of a dataset's length is otherwise the one it first saw."""
-        ds = self.file[name]
+        ds = _open_dataset(self.file, name)
         if self.file.swmr_mode and self.file.mode == "r":
             ds.refresh()
         return ds
+
+    def _read(self, name: str, selection=slice(None)) -> np.ndarray:
+        """``selection`` of dataset ``name``; a damaged chunk (a checksum mismatch, a bad
+        compression block) raises :class:`StoreError` naming the dataset, not h5py's error."""
+        ds = self._dataset(name)
+        try:
+            return ds[selection]
+        except (OSError, RuntimeError, ValueError) as exc:
+            raise StoreError(f"{self.file.filename}: /{name} is damaged: {_damage(exc)}") from None
+
+    DATASETS = (
+        *(f"archive/{n}" for n in ARCHIVE_FIELDS),
+        *(f"history/{n}" for n in HISTORY_FIELDS),
+        "buffer/frames",
+    )
+
+    def damaged(self) -> list[str]:
+        """Reads every chunk of every dataset and returns one line per damaged one (an
+        unreadable object header, a Fletcher-32 checksum mismatch); empty when all read.
+        Stores written before checksums were on (taxons 0.1.0 before issue 14) can only fail
+        on their metadata, whose checksums HDF5 always keeps."""
+        problems = []
+        for name in self.DATASETS:
+            try:
+                ds = self._dataset(name)
+            except StoreError as exc:
+                problems.append(str(exc))
+                continue
+            if ds.shape[0] == 0:
+                continue
+            for chunk in ds.iter_chunks():
+                try:
+                    ds[chunk]
+                except (OSError, RuntimeError, ValueError) as exc:
+                    rows = chunk[0]
+                    problems.append(
+                        f"{self.file.filename}: /{name} rows {rows.start}-{rows.stop - 1} are "
+                        f"damaged: {_damage(exc)}"
+                    )
+        return problems
+
+    def unchecked(self) -> list[str]:
+        """The datasets written without Fletcher-32 checksums, whose data damage can pass
+        unseen."""
+        return [n for n in self.DATASETS if not self._dataset(n).fletcher32]
 
     def history(self) -> dict[str, np.ndarray]:
         """Every history column, for the complete generations."""
         # the count first: every other column was on disk before it grew
         g = self.generations_done
-        return {name: self._dataset(f"history/{name}")[:g] for name in HISTORY_FIELDS}
+        return {name: self._read(f"history/{name}", slice(g)) for name in HISTORY_FIELDS}
 
     def archive(self) -> dict[str, np.ndarray]:
         """Every archive column of the complete generations, read whole."""
         g = self.generations_done
-        n = int(self._dataset("history/archive_size")[g - 1]) if g else 0
-        return {name: self._dataset(f"archive/{name}")[:n] for name in ARCHIVE_FIELDS}
+        n = int(self._read("history/archive_size", g - 1)) if g else 0
+        return {name: self._read(f"archive/{name}", slice(n)) for name in ARCHIVE_FIELDS}
 
     def buffer(self, generations: range) -> np.ndarray:
         """The training-buffer frames of ``generations``, concatenated."""
-        ds = self.file["buffer/frames"]
-        slots = ds.shape[0]
-        parts = [ds[g % slots] for g in generations]
+        slots = self._dataset("buffer/frames").shape[0]
+        parts = [self._read("buffer/frames", g % slots) for g in generations]
         return np.concatenate(parts) if parts else np.zeros((0, *FRAME_SHAPE), np.uint8)
 
     def append(
@@ -498,12 +554,29 @@ class Store:
     ) -> None:
         """Writes one generation, then calls ``checkpoint``.
 
+        A failed write (a full disk, an I/O error) raises ``OSError`` with the cause's errno,
+        whichever layer met it (h5py raises ``RuntimeError`` from a flush), and marks the
+        store :attr:`broken`: HDF5's cache then holds writes it cannot make, and flushing or
+        closing the file again would fail again (or crash the process at exit), so
+        :meth:`close` only releases the lock. What the last successful flush wrote stays on
+        disk, and ``taxons resume`` continues from the checkpoint.
+
         Order: relabelled latents, new archive rows and the buffer slot, the history row;
         flush and fsync; then the checkpoint. A kill at any point leaves the store readable
         and the checkpoint at this generation or the one before, whose rows are all here.
         The history row's ``time_store`` and ``time_checkpoint`` are filled in afterwards, in
         place, and reach the disk with the next generation's flush.
         """
+        try:
+            self._append(record, checkpoint)
+        except RuntimeError as exc:
+            self.broken = True
+            raise _os_error(exc) from None
+        except OSError:
+            self.broken = True
+            raise
+
+    def _append(self, record: GenerationRecord, checkpoint: Callable[[], None] | None) -> None:
         start = time.perf_counter()
         g = int(record.history["generation"])
         ds_ = self._datasets()
@@ -559,7 +632,7 @@ class Store:
         g = self.generations_done
 
         def last(name: str) -> np.generic:
-            return self._dataset(f"history/{name}")[g - 1]
+            return self._read(f"history/{name}", g - 1)
 
         return {
             "generation": g,
@@ -570,6 +643,11 @@ class Store:
         }
 
     def close(self) -> None:
+        if self.broken:
+            # the file is left as the last successful flush made it (see append)
+            if self.lock is not None:
+                self.lock.release()
+            return
         if self.file.id.valid:
             self.file.flush()
             self.file.close()
@@ -581,6 +659,33 @@ class Store:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _os_error(exc: RuntimeError) -> OSError:
+    """h5py's ``RuntimeError`` from a failed write as the ``OSError`` it stands for: HDF5's
+    message carries the system's errno ("errno = 28, error message = 'No space left...'")."""
+    text = str(exc)
+    found = re.search(r"errno = (\d+)", text)
+    code = int(found.group(1)) if found else errno.EIO
+    return OSError(code, os.strerror(code))
+
+
+def _open_dataset(file: h5py.File, name: str) -> h5py.Dataset:
+    """Dataset ``name`` of ``file``; a damaged object header (HDF5 checks its metadata's
+    checksums) raises :class:`StoreError` naming it, where h5py raises a bare ``KeyError``."""
+    try:
+        return file[name]
+    except (KeyError, OSError, RuntimeError) as exc:
+        text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        raise StoreError(f"{file.filename}: /{name} is damaged: {text}") from None
+
+
+def _damage(exc: Exception) -> str:
+    """HDF5's message for a chunk that failed to read, with what it means here."""
+    text = str(exc)
+    if "filter returned failure" in text:
+        return f"its checksum does not match, the data changed on disk ({text})"
+    return text
 
 
 def _open_retrying(archive: Path, mode: str, seconds: float = 5.0) -> h5py.File:

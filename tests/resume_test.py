@@ -1,7 +1,6 @@
 """Resume after any interruption: kills at random moments and at chosen points, signals,
 locks, worker faults in a real run, and bad input that must leave a store untouched."""
 
-import errno
 import os
 import random
 import signal
@@ -286,10 +285,32 @@ def damage_checkpoint(store: Path) -> None:
     (store / "checkpoint" / "state.npz").write_bytes(b"garbage")
 
 
+def truncate_checkpoint(store: Path) -> None:
+    path = store / "checkpoint" / "state.npz"
+    os.truncate(path, path.stat().st_size // 2)
+
+
+def flip(path: Path, offset: int, count: int = 1, mask: int = 0xFF) -> None:
+    with open(path, "r+b") as f:
+        f.seek(offset)
+        data = bytes(b ^ mask for b in f.read(count))
+        f.seek(offset)
+        f.write(data)
+
+
+def damage_header(store: Path) -> None:
+    # bytes inside /archive/params's object header, whose checksum HDF5 checks
+    with h5py.File(store / "archive.h5", "r") as f:
+        address = h5py.h5o.get_info(f["archive/params"].id).addr
+    flip(store / "archive.h5", address + 20, 4)
+
+
 @pytest.mark.parametrize(
     "damage, message",
     [
         (corrupt_superblock, "cannot be opened as HDF5"),
+        (truncate_checkpoint, "unreadable checkpoint"),
+        (damage_header, "/archive/params is damaged"),
         (truncate, "cannot be opened as HDF5"),
         (set_version, "format version 99"),
         (drop_dataset, "missing dataset /archive/latents"),
@@ -308,6 +329,55 @@ def test_damaged_stores_are_refused_untouched(finished, damage, message):
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and message in lines[0] and lines[0].startswith("taxons: error:")
     assert snapshot(finished) == before
+
+
+def flip_chunk(store: Path, dataset: str, count: int, mask: int) -> None:
+    with h5py.File(store / "archive.h5", "r") as f:
+        offset = f[dataset].id.get_chunk_info(0).byte_offset
+    flip(store / "archive.h5", offset + 64, count, mask)
+
+
+@pytest.mark.parametrize(
+    "dataset, count, mask, exported",
+    # one bit of a parameter (it became -1.4e38 and passed everything); 64 bytes of frames.
+    # Not 0xFF on frames: Fletcher-32 sums 16-bit words modulo 65535, where 0xFFFF and 0 are
+    # the same, so white pixels flipped to black pass it (docs/store.md)
+    [("archive/params", 1, 0x40, False), ("buffer/frames", 64, 0x40, True)],
+)
+def test_silent_corruption_is_caught(finished, tmp_path, dataset, count, mask, exported):
+    flip_chunk(finished, dataset, count, mask)
+    before = snapshot(finished)
+    checked = finish("verify", finished)
+    assert checked.returncode == 1, checked.stderr
+    (line,) = checked.stderr.strip().splitlines()
+    assert line.startswith("taxons: problem:") and f"/{dataset} rows" in line
+    assert "checksum does not match" in line
+    export = finish("export", finished, "--to", tmp_path / "out")
+    assert (export.returncode == 0) == exported, export.stderr
+    if not exported:
+        (line,) = export.stderr.strip().splitlines()
+        assert f"/{dataset} is damaged" in line
+    resumed = finish("resume", finished, "--generations", 8, "--quiet")
+    assert resumed.returncode == 2, resumed.stderr
+    (line,) = resumed.stderr.strip().splitlines()
+    assert f"/{dataset} rows" in line and "taxons verify" in line
+    assert snapshot(finished) == before
+
+
+def test_verify_passes_a_whole_store_and_names_impossible_values(finished):
+    good = finish("verify", finished, "--replay", 3)
+    assert good.returncode == 0, good.stderr
+    assert "ok: 4 generations, 20 archived policies" in good.stdout
+    assert "3 policies replayed exactly" in good.stdout
+    with h5py.File(finished / "archive.h5", "r+") as f:
+        f["archive/params"][7, 0] = -1.4e38  # written through HDF5: its checksum is right
+        f["archive/latents"][2, 0] += 1.0
+    bad = finish("verify", finished)
+    assert bad.returncode == 1
+    lines = bad.stderr.strip().splitlines()
+    assert len(lines) == 2 and all(line.startswith("taxons: problem:") for line in lines)
+    assert "1 archived policies have parameters outside [-5, 5] (rows 7)" in lines[0]
+    assert "the checkpoint's latent codes differ from the archive's" in lines[1]
 
 
 @pytest.mark.parametrize(
@@ -337,20 +407,25 @@ def test_read_only_store_is_refused(finished):
     assert snapshot(finished) == before
 
 
-def test_disk_full_mid_run_keeps_what_was_written(reference, tmp_path):
+# 12 MB fills up in a plain write (OSError); 8 MB in an HDF5 flush, where h5py raises
+# RuntimeError and closing the file again crashed the process (exit 139)
+@pytest.mark.parametrize("size", ["12m", "8m"])
+def test_disk_full_mid_run_keeps_what_was_written(reference, tmp_path, size):
     mount = tmp_path / "small"
     mount.mkdir()
     # a file system too small for the whole run: it fills up in the middle
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=12m", "tmpfs", str(mount)]).returncode:
+    if subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mount)]
+    ).returncode:
         pytest.skip("cannot mount a small tmpfs here (needs root)")
     try:
         store = mount / "store"
         full = finish("start", SMOKE_JOB, "--store", store, "--quiet", "--workers", 1)
         assert full.returncode == 1, full.stderr
-        assert (
-            "No space left on device" in full.stderr or errno.errorcode[errno.ENOSPC] in full.stderr
-        )
-        assert "taxons resume" in full.stderr
+        errors = [line for line in full.stderr.splitlines() if line.strip()][1:]  # past the banner
+        assert len(errors) == 1 and errors[0].startswith("taxons: error:"), full.stderr
+        assert "No space left on device" in errors[0]
+        assert "taxons resume" in errors[0]
         with Store.open(store) as s:
             kept = s.generations_done
             assert s.history()["generation"].tolist() == list(range(kept))

@@ -1,0 +1,75 @@
+import errno
+
+import h5py
+import numpy as np
+import pytest
+
+from taxons.job import parse_job
+from taxons.maze import HardMaze
+from taxons.store import Store, StoreError
+from tests.conftest import TINY_JOB, make_search
+
+
+@pytest.fixture
+def written(tmp_path, maze_bitmap):
+    job = parse_job(TINY_JOB)
+    env = HardMaze(steps=100)
+    store = Store.create(tmp_path / "run", job=job, spec=env.spec)
+    make_search(job, env, store).run(2)
+    return store
+
+
+def test_every_dataset_has_checksums(written):
+    assert written.unchecked() == []
+    for name in Store.DATASETS:
+        assert written.file[name].fletcher32, name
+    written.close()
+
+
+def test_a_failed_flush_is_an_os_error_and_the_file_is_left_alone(written, monkeypatch):
+    # h5py raises RuntimeError from File.flush on a full disk; closing then flushed again
+    message = (
+        "Unable to synchronously flush file (file write failed: errno = 28, "
+        "error message = 'No space left on device')"
+    )
+
+    def full(*args):
+        raise RuntimeError(message)
+
+    monkeypatch.setattr(Store, "_append", full)
+    with pytest.raises(OSError) as caught:
+        written.append(None)
+    assert caught.value.errno == errno.ENOSPC and written.broken
+    flushes = []
+    monkeypatch.setattr(h5py.File, "flush", lambda self: flushes.append(self))
+    written.close()
+    assert flushes == [] and written.file.id.valid  # neither flushed nor closed
+    written.lock.acquire()  # the lock was released: another writer could take over
+    written.lock.release()
+
+
+def test_a_flipped_bit_fails_the_read_that_meets_it(written):
+    path = written.path / "archive.h5"
+    offset = written.file["archive/params"].id.get_chunk_info(0).byte_offset
+    written.close()
+    with open(path, "r+b") as f:
+        f.seek(offset + 8)
+        byte = f.read(1)
+        f.seek(offset + 8)
+        f.write(bytes([byte[0] ^ 0x40]))
+    with Store.open(written.path) as store:
+        assert store.history()["generation"].tolist() == [0, 1]  # other datasets still read
+        with pytest.raises(StoreError, match="/archive/params is damaged: its checksum"):
+            store.archive()
+        (problem,) = store.damaged()
+        assert "/archive/params rows 0-9" in problem
+
+
+def test_damage_checks_only_read(written):
+    path = written.path / "archive.h5"
+    written.close()
+    before = path.read_bytes()
+    with Store.open(written.path) as store:
+        assert store.damaged() == []
+        assert np.all(np.isfinite(store.archive()["params"]))
+    assert path.read_bytes() == before
