@@ -39,6 +39,7 @@ from taxons.job import BACKENDS, METHODS, NAME_PATTERN, Job, JobError, load_job,
 from taxons.pool import EvaluatorPool, PoolError
 from taxons.ray_pool import RayEvaluatorPool, RayMissingError, require_ray
 from taxons.recording import Recorder
+from taxons.resources import check_resources
 from taxons.search import METRIC_NAMES, GenerationReport, Search
 from taxons.store import ARCHIVE_FILE, Store, StoreError, StoreLock
 
@@ -135,9 +136,24 @@ viewer_address_option = click.option(
     metavar="URL",
     help="Also stream the recording to the rerun viewer at URL (rerun+http://HOST:PORT/proxy).",
 )
+#: a week: beyond it a timeout means none, and threading's waits overflow past ~292 years
+MAX_WORKER_TIMEOUT = 7 * 24 * 3600.0
+
+
+def _finite_timeout(ctx, param, value: float) -> float:
+    # FloatRange lets nan through (every comparison with it is false) and inf overflows the
+    # pool's waits
+    if not math.isfinite(value) or not 0 < value <= MAX_WORKER_TIMEOUT:
+        raise click.BadParameter(
+            f"must be a number of seconds in (0, {MAX_WORKER_TIMEOUT:.0f}], got {value}"
+        )
+    return value
+
+
 worker_timeout_option = click.option(
     "--worker-timeout",
-    type=click.FloatRange(min=0, min_open=True),
+    type=float,
+    callback=_finite_timeout,
     default=600.0,
     show_default=True,
     help="Seconds a population's evaluation may take before hung workers are replaced.",
@@ -206,6 +222,7 @@ def start(
         )
         environment = check_environment(job, str(job_file))
         _check_backend(job, address)
+        check_resources(job, environment.spec, str(job_file), workers=workers)
     except (JobError, RayMissingError) as exc:
         _fail(str(exc))
     store_dir = store_dir or DEFAULT_STORE_ROOT / job.name
@@ -316,6 +333,7 @@ def resume(
             # stopped before its first checkpoint: nothing to keep, so begin it again
             job = job.with_overrides(generations=generations)
             environment = check_environment(job, str(store_dir))
+            check_resources(job, environment.spec, str(store_dir), workers=workers)
             checkpoint = None
     except (StoreError, CheckpointError, JobError, RayMissingError) as exc:
         _fail(str(exc))
@@ -338,6 +356,7 @@ def resume(
             )
         job = job.with_overrides(generations=generations)
         environment = check_environment(job, str(store_dir))
+        check_resources(job, environment.spec, str(store_dir), workers=workers)
         autoencoder_state = load_autoencoder(
             store_dir / CHECKPOINT_DIR, checkpoint.autoencoder_file
         )

@@ -224,3 +224,34 @@ def test_a_second_signal_during_shutdown_still_stops_with_the_signals_code(tmp_p
     assert type(seen["pool"]).__name__ == "_StopRequest"
     assert type(seen["store"]).__name__ == "_StopRequest"
     assert signal.getsignal(signal.SIGINT) is before  # and put back afterwards
+
+
+@pytest.mark.parametrize(
+    "change, args, message",
+    [
+        (("", "[coverage]\ngrid = 100000\n"), (), "coverage.grid: the run would need"),
+        (("batch_size = 64", "batch_size = 64\nlatent_dim = 100000000"), (), "latent_dim: the run"),
+        (("population = 40", "population = 10000000"), (), "search.population: the run"),
+        (("batch_size = 64", 'batch_size = 64\ndevice = "cuda:7"'), (), "'cuda:7', but this"),
+        (("", ""), ("--workers", "64"), "--workers 64: more than the job's population (40"),
+    ],
+)
+def test_impossible_jobs_write_nothing(tmp_path, change, args, message):
+    old, new = change
+    text = SMOKE_JOB.read_text()
+    job = tmp_path / "job.toml"
+    job.write_text(text.replace(old, new) if old else text + new)
+    store = tmp_path / "store"
+    result = run("start", str(job), "--store", str(store), "--quiet", *args)
+    assert result.returncode == 2
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith("taxons: error:") and message in line
+    assert not store.exists()
+
+
+@pytest.mark.parametrize("value", ["inf", "nan", "0", "-1", "1e9"])
+def test_impossible_worker_timeouts_are_refused(tmp_path, value):
+    store = tmp_path / "store"
+    result = run("start", str(SMOKE_JOB), "--store", str(store), "--worker-timeout", value)
+    assert result.returncode == 2 and "--worker-timeout" in result.stderr
+    assert not store.exists()
