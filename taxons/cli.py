@@ -156,7 +156,10 @@ worker_timeout_option = click.option(
     callback=_finite_timeout,
     default=600.0,
     show_default=True,
-    help="Seconds a population's evaluation may take before hung workers are replaced.",
+    help=(
+        "Seconds a population's evaluation may take, once the workers are up, before hung "
+        "workers are replaced."
+    ),
 )
 
 

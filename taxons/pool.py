@@ -9,6 +9,12 @@ A worker that dies (a segfault in a simulator, the OOM killer) or does not answe
 the unfinished chunks again; :attr:`EvaluatorPool.faults` counts these events. Evaluation is
 deterministic, so a rerun chunk gives what the first try would have.
 
+``timeout`` counts evaluation only, not a worker's start-up: the pool starts its workers
+eagerly and waits (up to ``startup_timeout``) until every one has built its simulator before
+it hands out the first chunk, so a slow start (3.7 s for the ant under load, against 0.25 s
+for a generation) cannot pass for a hang. The wait holds each new worker at a barrier in a
+first, empty task, which also proves that all ``workers`` exist.
+
 Workers are started with the ``spawn`` context: simulators, EGL contexts and
 thread pools do not survive ``fork``. Each worker builds its environment once, from the
 environment's name and options (never a pickled object), in the pool's initializer.
@@ -72,12 +78,22 @@ def gather(results: dict[int, tuple[np.ndarray, np.ndarray]]) -> Outcome:
     )
 
 
-def _init_worker(parent: int, name: str, options: dict[str, Any]) -> None:
+_READY: Any = None
+
+
+def _init_worker(parent: int, name: str, options: dict[str, Any], ready: Any) -> None:
     _die_with_parent(parent)
     # Ctrl-C reaches the whole process group; only the main process decides what to do.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    global _ENV
+    global _ENV, _READY
     _ENV = worker_environment(name, options)
+    _READY = ready
+
+
+def _report_ready(timeout: float) -> int:
+    # every worker waits here until all have started: so each takes exactly one of these tasks
+    _READY.wait(timeout)
+    return os.getpid()
 
 
 def _evaluate_chunk(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -103,8 +119,10 @@ class EvaluatorPool:
         chunks_per_worker: how many chunks each worker gets per population; more than one
             evens out episodes of unequal cost.
         timeout: seconds one population may take before its unfinished chunks are taken as
-            hung and run again on fresh workers (None: wait for ever).
+            hung and run again on fresh workers (None: wait for ever); counted from when
+            every worker is ready.
         max_retries: fresh starts allowed for one population before :class:`PoolError`.
+        startup_timeout: seconds the workers may take to start and build their simulators.
     """
 
     def __init__(
@@ -116,22 +134,43 @@ class EvaluatorPool:
         chunks_per_worker: int = 2,
         timeout: float | None = 600.0,
         max_retries: int = 3,
+        startup_timeout: float = 600.0,
     ):
         self.workers = workers or os.cpu_count() or 1
         self.chunks_per_worker = chunks_per_worker
         self.timeout = timeout
         self.max_retries = max_retries
+        self.startup_timeout = startup_timeout
         self.faults = 0
         self._initargs = (os.getpid(), environment, dict(options or {}))
         self._executor = self._start()
 
     def _start(self) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(
+        """A new executor whose ``workers`` processes have all built their environment."""
+        context = multiprocessing.get_context("spawn")
+        ready = context.Barrier(self.workers)
+        executor = ProcessPoolExecutor(
             max_workers=self.workers,
-            mp_context=multiprocessing.get_context("spawn"),
+            mp_context=context,
             initializer=_init_worker,
-            initargs=self._initargs,
+            initargs=(*self._initargs, ready),
         )
+        futures = [
+            executor.submit(_report_ready, self.startup_timeout) for _ in range(self.workers)
+        ]
+        try:
+            for future in futures:
+                future.result(timeout=self.startup_timeout)
+        except (BrokenProcessPool, FutureTimeout, threading.BrokenBarrierError) as exc:
+            for process in list(getattr(executor, "_processes", {}).values()):
+                process.kill()
+            executor.shutdown(wait=True, cancel_futures=True)
+            reason = "a worker died" if isinstance(exc, BrokenProcessPool) else "timed out"
+            raise PoolError(
+                f"the {self.workers} workers did not start within {self.startup_timeout:g} s "
+                f"({reason} while building the environment)"
+            ) from None
+        return executor
 
     def _restart(self) -> None:
         # a hung worker never returns, so shutdown() alone would wait for ever: kill them all
@@ -141,7 +180,7 @@ class EvaluatorPool:
         self._executor = self._start()
 
     def worker_pids(self) -> list[int]:
-        """Process ids of the live workers (they start on the first evaluation)."""
+        """Process ids of the live workers (all started, and ready, with the pool)."""
         return [p.pid for p in getattr(self._executor, "_processes", {}).values() if p.is_alive()]
 
     def evaluate(self, params: np.ndarray) -> Outcome:

@@ -77,8 +77,10 @@ class RayEvaluatorPool:
         chunks_per_worker: chunks per actor and population; more than one evens out episodes
             of unequal cost and nodes of unequal speed.
         timeout: seconds one population may take before the actors still busy with it are
-            taken as hung and replaced (None: wait for ever).
+            taken as hung and replaced (None: wait for ever); counted from when every actor
+            has built its environment, so a slow start is not taken for a hang.
         max_retries: replacements allowed for one population before :class:`PoolError`.
+        startup_timeout: seconds new actors may take to start and build their environments.
     """
 
     def __init__(
@@ -91,6 +93,7 @@ class RayEvaluatorPool:
         chunks_per_worker: int = 2,
         timeout: float | None = 600.0,
         max_retries: int = 3,
+        startup_timeout: float = 600.0,
     ):
         ray = require_ray()
         self._ray = ray
@@ -107,6 +110,7 @@ class RayEvaluatorPool:
         self.chunks_per_worker = chunks_per_worker
         self.timeout = timeout
         self.max_retries = max_retries
+        self.startup_timeout = startup_timeout
         self.faults = 0
         # more actors than CPUs share them: an actor asking for a whole CPU that no node has
         # free would wait for ever, and its chunks with it
@@ -114,6 +118,19 @@ class RayEvaluatorPool:
         self._remote = ray.remote(num_cpus=share, max_restarts=0, max_task_retries=0)(Evaluator)
         self._args = (environment, dict(options or {}))
         self._actors = [self._new_actor() for _ in range(self.workers)]
+        self._await_ready()
+
+    def _await_ready(self) -> None:
+        """Waits until every actor has built its environment (its constructor has run)."""
+        ray = self._ray
+        try:
+            ray.get([a.pid.remote() for a in self._actors], timeout=self.startup_timeout)
+        except (ray.exceptions.GetTimeoutError, ray.exceptions.RayActorError) as exc:
+            reason = "timed out" if isinstance(exc, ray.exceptions.GetTimeoutError) else "died"
+            raise PoolError(
+                f"the {len(self._actors)} Ray actors did not start within "
+                f"{self.startup_timeout:g} s (an actor {reason} while building the environment)"
+            ) from None
 
     def _new_actor(self):
         return self._remote.remote(*self._args)
@@ -144,6 +161,7 @@ class RayEvaluatorPool:
                 )
             for slot in sorted(failed):
                 self._replace(slot)
+            self._await_ready()
         return gather(results)
 
     def _round(self, params: np.ndarray, slices: list[slice], results: dict) -> set[int]:

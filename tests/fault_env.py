@@ -43,3 +43,13 @@ class HangOnce(HardMaze):
         if self.marker and _claim(self.marker):
             time.sleep(3600)
         return super().evaluate(params)
+
+
+class SlowStart(HardMaze):
+    """Takes ``start_delay`` seconds to build in any process but ``main_pid`` (the test's):
+    a worker whose simulator is slow to start."""
+
+    def __init__(self, *, start_delay: float = 0.0, main_pid: int = 0, **options):
+        super().__init__(**options)
+        if os.getpid() != main_pid:
+            time.sleep(start_delay)

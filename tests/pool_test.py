@@ -115,3 +115,24 @@ def test_persistent_failure_raises(population, tmp_path):
     ) as pool:
         with pytest.raises(PoolError, match="failed 1 times"):
             pool.evaluate(params)
+
+
+def test_the_timeout_does_not_count_the_workers_start(population):
+    # workers that take 3 s to build their simulator, a 1 s timeout for a population that
+    # takes well under that: no fault (the clock used to start before the workers were up)
+    params, expected = population
+    options = {"steps": 300, "start_delay": 3.0, "main_pid": os.getpid()}
+    with EvaluatorPool(
+        environment="tests.fault_env:SlowStart", options=options, workers=2, timeout=1.0
+    ) as pool:
+        out = pool.evaluate(params)
+        assert pool.faults == 0
+    assert np.array_equal(out.positions, expected.positions)
+
+
+def test_workers_that_cannot_start_are_one_clear_error():
+    options = {"steps": 300, "start_delay": 30.0, "main_pid": os.getpid()}
+    with pytest.raises(PoolError, match=r"the 2 workers did not start within 1 s \(timed out"):
+        EvaluatorPool(
+            environment="tests.fault_env:SlowStart", options=options, workers=2, startup_timeout=1
+        )

@@ -104,6 +104,17 @@ def test_a_hung_actor_is_replaced_after_the_timeout(ray_local, population, tmp_p
     assert np.array_equal(got.positions, expected.positions)
 
 
+def test_the_timeout_does_not_count_the_actors_start(ray_local, population):
+    params, expected = population
+    options = {"steps": 300, "start_delay": 3.0, "main_pid": os.getpid()}
+    with pool(
+        environment="tests.fault_env:SlowStart", options=options, workers=2, timeout=1.0
+    ) as p:
+        got = p.evaluate(params)
+        assert p.faults == 0
+    assert np.array_equal(got.positions, expected.positions)
+
+
 def read_archive(store):
     with h5py.File(store / "archive.h5", "r") as f:
         return {name: f["archive"][name][()] for name in ARCHIVE_FIELDS}, f["history"]["coverage"][
