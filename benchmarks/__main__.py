@@ -44,6 +44,7 @@ BENCHMARKS = [
     Benchmark("novelty", ("benchmarks.novelty_scale",)),
     Benchmark("ray", ("benchmarks.ray_backend",)),
     Benchmark("recording", ("benchmarks.recording_overhead", "--generations", "40")),
+    Benchmark("store-checksums", ("benchmarks.store_checksums", "--dir", "store")),
     Benchmark("maze-run", ("benchmarks.generation_split", "store/maze"), "store/maze"),
     Benchmark("maze-resume", ("benchmarks.resume_startup", "store/maze"), "store/maze"),
     Benchmark("ant-run", ("benchmarks.generation_split", "store/ant-100"), "store/ant-100"),

@@ -214,9 +214,18 @@ class Store:
 
     @classmethod
     def create(
-        cls, path: str | Path, *, job: Job, spec: EnvironmentSpec, force: bool = False
+        cls,
+        path: str | Path,
+        *,
+        job: Job,
+        spec: EnvironmentSpec,
+        force: bool = False,
+        checksums: bool = True,
     ) -> Store:
         """Makes a new store at ``path``.
+
+        ``checksums=False`` leaves out the datasets' Fletcher-32 checksums; it exists only
+        for measuring their cost (``python -m benchmarks.store_checksums``).
 
         Raises:
             StoreError: ``path`` already holds a store and ``force`` is false, or ``path``
@@ -237,13 +246,15 @@ class Store:
         lock = StoreLock(path)
         lock.acquire()
         try:
-            return cls._create_file(path, lock, job=job, spec=spec)
+            return cls._create_file(path, lock, job=job, spec=spec, checksums=checksums)
         except BaseException:
             lock.release()
             raise
 
     @classmethod
-    def _create_file(cls, path: Path, lock: StoreLock, *, job: Job, spec: EnvironmentSpec) -> Store:
+    def _create_file(
+        cls, path: Path, lock: StoreLock, *, job: Job, spec: EnvironmentSpec, checksums: bool
+    ) -> Store:
         # the old checkpoint goes first: it must never sit beside a newer archive
         checkpoints = path / CHECKPOINT_DIR
         if checkpoints.exists():
@@ -286,12 +297,17 @@ class Store:
                 maxshape=(None, *shape),
                 dtype=dtype,
                 chunks=(chunk_rows, *shape),
-                fletcher32=True,
+                fletcher32=checksums,
             )
         hist = file.create_group("history")
         for name, dtype in HISTORY_FIELDS.items():
             hist.create_dataset(
-                name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(1024,), fletcher32=True
+                name,
+                shape=(0,),
+                maxshape=(None,),
+                dtype=dtype,
+                chunks=(1024,),
+                fletcher32=checksums,
             )
         slots, m = 2 * job.autoencoder.train_interval, job.search.population
         file.create_dataset(
@@ -299,7 +315,7 @@ class Store:
             shape=(slots, m, *FRAME_SHAPE),
             dtype="uint8",
             chunks=(1, m, *FRAME_SHAPE),
-            fletcher32=True,
+            fletcher32=checksums,
         )
         file.flush()
         # single-writer/multiple-reader mode: `taxons status` and user scripts may read the
