@@ -3,6 +3,7 @@ locks, worker faults in a real run, and bad input that must leave a store untouc
 
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -248,12 +249,20 @@ def test_worker_faults_are_counted_and_change_nothing(reference, tmp_path):
 # -- bad input: one clear line, non-zero exit, the store untouched --------------------------
 
 
-@pytest.fixture
-def finished(reference, tmp_path) -> Path:
-    store = tmp_path / "store"
+@pytest.fixture(scope="module")
+def finished_once(tmp_path_factory) -> Path:
+    store = tmp_path_factory.mktemp("finished") / "store"
     assert (
         finish("start", SMOKE_JOB, "--store", store, "--quiet", "--generations", 4).returncode == 0
     )
+    return store
+
+
+@pytest.fixture
+def finished(finished_once, tmp_path) -> Path:
+    """A finished 4-generation store of the test's own (a copy: tests damage it)."""
+    store = tmp_path / "store"
+    shutil.copytree(finished_once, store)
     return store
 
 
