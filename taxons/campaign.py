@@ -41,7 +41,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-from taxons.job import JobError, load_job
+from taxons.job import JobError, load_job, unknown_key_hint
 from taxons.methods import METHODS
 
 __all__ = ["Campaign", "CampaignRun", "load_campaign", "run_campaign"]
@@ -99,8 +99,17 @@ def load_campaign(
     except tomllib.TOMLDecodeError as exc:
         raise JobError(f"{src}: not valid TOML: {exc}") from None
     unknown = sorted(set(raw) - _KEYS)
+    if (
+        unknown
+        and "jobs" not in raw
+        and {"method", "search", "autoencoder", "environment"} & set(raw)
+    ):
+        raise JobError(
+            f"{src}: this is a job file, not a campaign file (it has no 'jobs' list); run it "
+            f"with 'taxons start {src}', or name it in a campaign's jobs = [...]"
+        )
     if unknown:
-        raise JobError(f"{src}: {unknown[0]}: unknown key (known: {', '.join(sorted(_KEYS))})")
+        raise JobError(f"{src}: {unknown[0]}: unknown key{unknown_key_hint(unknown[0], _KEYS)}")
     name = raw.get("name")
     if not isinstance(name, str) or not name or "/" in name:
         raise JobError(f"{src}: name: expected a non-empty string without '/', got {name!r}")

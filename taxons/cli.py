@@ -12,6 +12,7 @@ import json
 import math
 import os
 import re
+import shutil
 import signal
 import sys
 import time
@@ -169,7 +170,12 @@ def main() -> None:
     """TAXONS: a repertoire of diverse controllers learnt from final camera frames."""
 
 
-@main.command()
+@main.command(
+    epilog=(
+        "Examples: taxons start jobs/maze.toml ; "
+        "taxons start jobs/maze-smoke.toml --store /tmp/s --seed 3 --workers 2"
+    )
+)
 @click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option(
     "--store",
@@ -284,7 +290,9 @@ def _start_run(
     _run(job, store, build, workers, quiet, worker_timeout, viewer=viewer)
 
 
-@main.command()
+@main.command(
+    epilog="Examples: taxons resume store/maze ; taxons resume store/maze --generations 2000"
+)
 @click.argument("store_dir", type=click.Path(path_type=Path))
 @workers_option
 @backend_option
@@ -557,7 +565,12 @@ def _percent(value: float) -> str:
     return "n/a" if math.isnan(value) else f"{value:.2f}%"
 
 
-@main.command()
+@main.command(
+    epilog=(
+        "Examples: taxons status store/maze --at 500 ; "
+        "taxons status store/paper-maze (every store under it)"
+    )
+)
 @click.argument("store_dir", type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON object.")
 @click.option(
@@ -568,12 +581,19 @@ def _percent(value: float) -> str:
     help="Also give the figures after this many generations (repeatable).",
 )
 def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
-    """Print the generation, evaluations, archive size and coverage of a store."""
+    """Print the generation, evaluations, archive size and coverage of a store, or of every
+    store under a directory (a campaign's, say) with the progress of them all."""
+    if store_dir.is_dir() and not (store_dir / ARCHIVE_FILE).exists():
+        stores = sorted(p.parent for p in store_dir.rglob(ARCHIVE_FILE))
+        if stores:
+            _status_of_many(store_dir, stores, as_json)
+            return
     try:
         with Store.open(store_dir) as store:
             summary = store.summary()
             attrs = store.file.attrs
-            detail = {k: str(attrs[k]) for k in ("environment", "method", "seed", "version")}
+            detail = {k: str(attrs[k]) for k in ("environment", "method", "version")}
+            detail["seed"] = int(attrs["seed"])
             history = store.history()
     except StoreError as exc:
         _fail(str(exc))
@@ -609,7 +629,49 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
     )
 
 
-@main.command()
+def _status_of_many(root: Path, stores: list[Path], as_json: bool) -> None:
+    rows, done, todo = [], 0, 0
+    for path in stores:
+        try:
+            with Store.open(path) as store:
+                summary = store.summary()
+                target = parse_job(str(store.file.attrs["job"])).generations
+                wall = store.history()["wall_time"]
+        except (StoreError, JobError) as exc:
+            rows.append({"store": str(path), "error": str(exc)})
+            continue
+        g = summary["generation"]
+        done, todo = done + min(g, target), todo + target
+        rows.append(
+            {
+                "store": str(path),
+                "generation": g,
+                "generations": target,
+                "coverage": None if math.isnan(summary["coverage"]) else summary["coverage"],
+                "seconds": float(wall[-1]) if len(wall) else 0.0,
+            }
+        )
+    if as_json:
+        click.echo(json.dumps({"stores": rows, "generations_done": done, "generations": todo}))
+        return
+    for row in rows:
+        if "error" in row:
+            click.echo(f"{row['store']}: {row['error']}")
+            continue
+        cov = "n/a" if row["coverage"] is None else f"{row['coverage']:.2f}%"
+        state = "done" if row["generation"] >= row["generations"] else "unfinished"
+        click.echo(
+            f"{row['store']}: generation {row['generation']} of {row['generations']} ({state}), "
+            f"coverage {cov}, {row['seconds'] / 60:.1f} min of search"
+        )
+    finished = sum(1 for r in rows if r.get("generation", -1) >= r.get("generations", 0))
+    click.echo(
+        f"{root}: {len(rows)} stores, {finished} finished; {done} of {todo} generations "
+        f"({100 * done / max(todo, 1):.0f} %)"
+    )
+
+
+@main.command(epilog="Example: taxons verify store/maze --replay 20")
 @click.argument("store_dir", type=click.Path(path_type=Path))
 @click.option(
     "--replay",
@@ -642,7 +704,7 @@ def verify(store_dir: Path, replay: int, seed: int) -> None:
     )
 
 
-@main.command()
+@main.command(epilog="Example: taxons campaign jobs/campaigns/paper-maze.toml --seeds 5")
 @click.argument("campaign_file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option(
     "--generations",
@@ -683,7 +745,7 @@ def campaign(campaign_file: Path, generations: int | None, seeds: int | None) ->
     click.echo(f"done: {len(finished)} runs in {plan.store}")
 
 
-@main.command()
+@main.command(epilog="Example: taxons report store/paper-maze --out docs/results/paper-maze")
 @click.argument("paths", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option(
     "--out",
@@ -716,6 +778,8 @@ def report(paths: tuple[Path, ...], out: Path, heatmap: Path | None, compare: st
         )
     try:
         stores = find_stores(list(paths))
+        if heatmap is not None and heatmap.resolve() not in {s.resolve() for s in stores}:
+            raise JobError(f"--heatmap {heatmap}: not one of the stores in this report")
         written = write_report(stores, out, heatmap=heatmap, compare=compare)
     except JobError as exc:
         _fail(str(exc))
@@ -745,7 +809,7 @@ def _parse_range(text: str) -> tuple[int, int]:
         raise click.BadParameter(f"expected G, A:B, A: or :B, got {text!r}") from None
 
 
-@main.command()
+@main.command(epilog="Example: taxons export store/maze --to out/ --generations 900:1000")
 @click.argument("store_dir", type=click.Path(path_type=Path))
 @click.option(
     "--to",
@@ -761,36 +825,69 @@ def _parse_range(text: str) -> tuple[int, int]:
     help="Only policies archived in generations A (included) to B (excluded).",
 )
 @click.option("--indices", default=None, metavar="I,J,...", help="Only these archive indices.")
-def export(store_dir: Path, out: Path, generations: str | None, indices: str | None) -> None:
+@click.option("--force", is_flag=True, help="Replace an earlier export in the directory.")
+def export(
+    store_dir: Path, out: Path, generations: str | None, indices: str | None, force: bool
+) -> None:
     """Write the archive of STORE_DIR as CSV, .npy, PNG frames, a contact sheet and a coverage
     heatmap, with a README saying what each file is."""
+    from taxons.repertoire import EXPORT_OUTPUTS
+
     rep = _repertoire(store_dir)
     try:
         span = _parse_range(generations) if generations else None
         chosen = [int(i) for i in indices.split(",")] if indices else None
     except (click.BadParameter, ValueError) as exc:
         _fail(f"--generations/--indices: {exc}")
+    done = int(rep.archive["generation"].max()) + 1 if len(rep) else 0
+    if span is not None and span[0] >= span[1]:
+        _fail(f"--generations {generations}: an empty range (A:B takes A <= g < B)")
+    if span is not None and span[0] >= done:
+        _fail(f"--generations {generations}: the store has generations 0-{done - 1} only")
+    if out.is_dir() and any(out.iterdir()):
+        others = sorted(p.name for p in out.iterdir() if p.name not in EXPORT_OUTPUTS)
+        if not force:
+            _fail(f"{out}: not empty; use --force to replace an earlier export, or another --to")
+        if others:
+            _fail(f"{out}: holds files no export writes ({', '.join(others[:3])}); not replacing")
+        for name in EXPORT_OUTPUTS:
+            target = out / name
+            if target.is_dir():
+                shutil.rmtree(target)
+            else:
+                target.unlink(missing_ok=True)
     try:
         written = rep.export(out, generations=span, indices=chosen)
     except IndexError as exc:
         _fail(str(exc.args[0]))
     except OSError as exc:
         _fail(f"{out}: cannot write the export: {exc.strerror or exc}")
-    click.echo(f"exported {written['policies']} policies to {out} (see {out / 'README'})")
+    n = written["policies"]
+    click.echo(f"exported {n} {'policy' if n == 1 else 'policies'} to {out} (see {out / 'README'})")
 
 
-@main.command()
+@main.command(
+    # so that "replay S -1" reaches the index check rather than click's "no such option"
+    context_settings={"ignore_unknown_options": True},
+    epilog="Example: taxons replay store/maze 17 (writes store/maze/replays/replay-17.rrd)",
+)
 @click.argument("store_dir", type=click.Path(path_type=Path))
-@click.argument("index", type=click.IntRange(min=0))
+@click.argument("index", type=int)
 @click.option(
     "--recording",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
-    help="rerun recording to write [default: STORE_DIR/replay-INDEX.rrd].",
+    help="rerun recording to write [default: STORE_DIR/replays/replay-INDEX.rrd].",
 )
-def replay(store_dir: Path, index: int, recording: Path | None) -> None:
+@click.option("--force", is_flag=True, help="Overwrite an existing recording file.")
+def replay(store_dir: Path, index: int, recording: Path | None, force: bool) -> None:
     """Re-run archived policy INDEX, print its final position, and log its trajectory and
-    final frame to a rerun recording."""
+    final frame to a rerun recording (kept out of the run's own run*.rrd)."""
+    path = recording or store_dir / "replays" / f"replay-{index}.rrd"
+    if path.exists() and not force:
+        _fail(f"{path}: exists; use --force to overwrite it, or --recording another file")
+    if recording is not None and not recording.parent.is_dir():
+        _fail(f"{recording}: no such directory {recording.parent}")
     rep = _repertoire(store_dir)
     try:
         position, frame, trajectory = rep.replay(index)
@@ -802,7 +899,7 @@ def replay(store_dir: Path, index: int, recording: Path | None) -> None:
     )
     import rerun as rr
 
-    path = recording or store_dir / f"replay-{index}.rrd"
+    path.parent.mkdir(exist_ok=True)
     stream = rr.RecordingStream("taxons-replay")
     stream.save(str(path))
     stream.log("replay/final_frame", rr.Image(frame), static=True)
@@ -823,7 +920,12 @@ def replay(store_dir: Path, index: int, recording: Path | None) -> None:
         sys.exit(1)
 
 
-@main.command()
+@main.command(
+    epilog=(
+        "Examples: taxons reach store/maze --goal-position 100 500 ; "
+        "taxons reach store/maze --evaluate"
+    )
+)
 @click.argument("store_dir", type=click.Path(path_type=Path))
 @click.option(
     "--goal",
@@ -892,7 +994,21 @@ def reach(
                 f"heatmap {out / 'reach-error.png'}"
             )
             return
-        frame = load_goal_image(goal) if goal is not None else rep.goal_frame(goal_position)
+        if goal_position is not None and np.isfinite(rep.bounds).all():
+            (x0, x1), (y0, y1) = rep.bounds
+            gx, gy = goal_position
+            if not (x0 <= gx <= x1 and y0 <= gy <= y1):
+                raise ValueError(
+                    f"--goal-position {gx:g} {gy:g}: outside the environment's bounds "
+                    f"x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}]"
+                )
+        notes: list[str] = []
+        if goal is not None:
+            frame = load_goal_image(goal, notes)
+        else:
+            frame = rep.goal_frame(goal_position)
+        for note in notes:
+            click.echo(f"taxons: note: {note}", err=True)
         result = rep.reach(frame, goal_position)
     except (ValueError, OSError) as exc:
         _fail(str(exc))
@@ -900,7 +1016,10 @@ def reach(
     _save_png(saved, result.frame)
     _save_png(out / "goal.png", frame)
     x, y = result.reached
-    click.echo(f"policy {result.index}: reached ({x:.4g}, {y:.4g}); final frame {saved}")
+    missed = ""
+    if result.goal is not None:
+        missed = f", {float(np.linalg.norm(result.reached - result.goal)):.4g} from the goal"
+    click.echo(f"policy {result.index}: reached ({x:.4g}, {y:.4g}){missed}; final frame {saved}")
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ Errors are raised as :class:`JobError` with a message that names the offending k
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
 import tomllib
@@ -158,14 +159,19 @@ def _build_table(cls: type, raw: Any, where: str) -> Any:
     known = {f.name: f for f in fields(cls)}
     unknown = sorted(set(raw) - set(known))
     if unknown:
-        raise JobError(
-            f"{where}.{unknown[0]}: unknown key (known keys: {', '.join(sorted(known))})"
-        )
+        raise JobError(f"{where}.{unknown[0]}: unknown key{unknown_key_hint(unknown[0], known)}")
     values = {
         name: _coerce(value, _KINDS[known[name].type], f"{where}.{name}")
         for name, value in raw.items()
     }
     return cls(**values)
+
+
+def unknown_key_hint(key: str, known) -> str:
+    """ " (did you mean 'x'? known keys: ...)" for a mistyped key."""
+    close = difflib.get_close_matches(key, list(known), n=1, cutoff=0.6)
+    guess = f"did you mean {close[0]!r}? " if close else ""
+    return f" ({guess}known keys: {', '.join(sorted(known))})"
 
 
 def _require(condition: bool, where: str, message: str) -> None:
@@ -280,9 +286,7 @@ def parse_job(text: str, source: str = "job") -> Job:
     known = {f.name for f in fields(Job)}
     unknown = sorted(set(raw) - known)
     if unknown:
-        raise JobError(
-            f"{source}: {unknown[0]}: unknown key (known keys: {', '.join(sorted(known))})"
-        )
+        raise JobError(f"{source}: {unknown[0]}: unknown key{unknown_key_hint(unknown[0], known)}")
     if "name" not in raw:
         raise JobError(f"{source}: name: missing (every job needs a name; it names the store)")
     top = {}

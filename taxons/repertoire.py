@@ -25,7 +25,7 @@ from taxons.job import Job, parse_job
 from taxons.methods import METHODS
 from taxons.store import METRIC_NAMES, Store
 
-__all__ = ["ReachResult", "Repertoire", "load_goal_image"]
+__all__ = ["EXPORT_OUTPUTS", "ReachResult", "Repertoire", "load_goal_image"]
 
 
 @dataclass(frozen=True)
@@ -37,13 +37,22 @@ class ReachResult:
     distance_in_code: float
 
 
-def load_goal_image(path: Path) -> np.ndarray:
-    """An image file as a 64x64 RGB uint8 frame (resized with a box filter if need be)."""
+def load_goal_image(path: Path, notes: list[str] | None = None) -> np.ndarray:
+    """An image file as a 64x64 RGB uint8 frame: converted to RGB and resized with a box
+    filter if need be; each conversion made is appended to ``notes``, for the user to see."""
     from PIL import Image
 
+    notes = notes if notes is not None else []
     with Image.open(path) as image:
-        image = image.convert("RGB")
+        if image.mode != "RGB":
+            notes.append(f"{path}: a {image.mode} image, converted to RGB")
+            image = image.convert("RGB")
         if image.size != (FRAME_SHAPE[1], FRAME_SHAPE[0]):
+            w, h = image.size
+            notes.append(
+                f"{path}: {w}x{h} pixels, resized to the frames' {FRAME_SHAPE[1]}x{FRAME_SHAPE[0]}"
+                + (" (another aspect ratio: the picture is stretched)" if w != h else "")
+            )
             image = image.resize((FRAME_SHAPE[1], FRAME_SHAPE[0]), Image.Resampling.BOX)
         return np.array(image, dtype=np.uint8)  # a writable copy: torch reads it
 
@@ -98,9 +107,8 @@ class Repertoire:
 
     def check_index(self, index: int) -> None:
         if not 0 <= index < len(self):
-            raise IndexError(
-                f"{self.path}: no archived policy {index} (the archive has {len(self)})"
-            )
+            valid = f"valid indices: 0-{len(self) - 1}" if len(self) else "the archive is empty"
+            raise IndexError(f"{self.path}: no archived policy {index} ({valid})")
 
     def replay(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Re-runs archived policy ``index``: its final (x, y), frame and, where the
@@ -230,6 +238,18 @@ class Repertoire:
             wrote_heatmap = True
         (out / "README").write_text(_export_readme(self, chosen, latents.shape[1], wrote_heatmap))
         return {"policies": len(chosen)}
+
+
+#: every name :meth:`Repertoire.export` writes into its directory
+EXPORT_OUTPUTS = (
+    "archive.csv",
+    "params.npy",
+    "indices.npy",
+    "frames",
+    "contact_sheet.png",
+    "coverage.png",
+    "README",
+)
 
 
 def _contact_sheet(frames: np.ndarray, gap: int = 2) -> np.ndarray:

@@ -48,6 +48,10 @@ PAPER_FINAL_COVERAGE = {
     "kuka": {"taxons": 39.2, "ns": 63.9},
 }
 
+#: The budgets (generations of 100 policies) those figures are at (the paper's code; the
+#: kuka's from the paper's text, docs/reference-facts).
+PAPER_BUDGET = {"maze": 1000, "ant": 500, "kuka": 1000}
+
 
 @dataclass
 class RunResult:
@@ -192,14 +196,29 @@ def _pfmt(value: float) -> str:
 
 
 def _write_csv(path: Path, rows: list[dict], fields: list[str]) -> None:
+    # 6 significant digits: the coverage's float sums otherwise print as 0.8200000000000001
+    def tidy(value):
+        return float(f"{value:.6g}") if isinstance(value, float) else value
+
     with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
-        writer.writerows(rows)
+        writer.writerows({k: tidy(v) for k, v in row.items()} for row in rows)
+
+
+def _smallest_p(n: int) -> float:
+    """The smallest two-sided exact Mann-Whitney p with n runs on each side (complete
+    separation): 2 / C(2n, n)."""
+    return min(1.0, 2.0 / math.comb(2 * n, n))
 
 
 def _markdown_tables(
-    group: str, table: list[dict], pairs: list[dict], note: str
+    group: str,
+    table: list[dict],
+    pairs: list[dict],
+    note: str,
+    generations: int = 0,
+    budget: int | None = None,
 ) -> tuple[str, str]:
     out = io.StringIO()
     out.write(f"Final coverage (%) of `{group}` {note}\n\n")
@@ -212,12 +231,25 @@ def _markdown_tables(
         )
     ranked = sorted(table, key=lambda row: -row["mean"])
     out.write("\nOrder by mean final coverage: " + " > ".join(r["method"] for r in ranked) + "\n")
+    if budget is not None and generations < budget:
+        out.write(
+            f"\nThese runs stop at {generations} generations; the paper's column is its figure "
+            f"at its full budget ({budget} generations), not a comparison at this budget.\n"
+        )
     coverage_table = out.getvalue()
     out = io.StringIO()
     out.write(
         f"Pairwise two-sided Mann-Whitney U tests on the final coverage of `{group}` {note}, "
         "p-values adjusted with Holm's method over all pairs (n/a: fewer than 2 seeds)\n\n"
     )
+    seeds = sorted({row["seeds"] for row in table})
+    if seeds and seeds[0] < 5:
+        n = seeds[0]
+        out.write(
+            f"With {n} seed{'s' if n != 1 else ''} a side the smallest two-sided p the test "
+            f"can give is {_smallest_p(n):.3g}: below 5 seeds a side these tests cannot show a "
+            "difference at 0.05, whatever the data.\n\n"
+        )
     out.write("| methods | U | p | p (Holm) |\n| --- | ---: | ---: | ---: |\n")
     for p in pairs:
         out.write(
@@ -317,7 +349,25 @@ def heatmap_figure(
     image = ax.imshow(shown, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis")
     if environment == "maze":
         ax.set_ylim(y1, y0)  # y points down, as in the maze's image
-    fig.colorbar(image, ax=ax, label=label)
+    units = (
+        "world units, y down"
+        if environment == "maze"
+        else "m"
+        if environment
+        in (
+            "ant",
+            "kuka",
+        )
+        else "ground-truth units"
+    )
+    ax.set_xlabel(f"x ({units})")
+    ax.set_ylabel(f"y ({units})")
+    bar = fig.colorbar(image, ax=ax, label=label)
+    if values is None:
+        from matplotlib.ticker import MaxNLocator
+
+        bar.locator = MaxNLocator(integer=True)  # counts: no ticks at 1.25
+        bar.update_ticks()
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -341,6 +391,8 @@ def write_report(
     for r in runs:
         groups[r.group].append(r)
     chosen = Path(heatmap).resolve() if heatmap is not None else None
+    if chosen is not None and chosen not in {r.store.resolve() for r in runs}:
+        raise ValueError(f"--heatmap {heatmap}: not one of the stores in this report")
     sections = []
     for group, members in sorted(groups.items()):
         with_truth = [r for r in members if not np.isnan(r.bounds).any()]
@@ -355,7 +407,8 @@ def write_report(
         note = f"after {generations} generations (archive of {archive} policies)"
         _write_csv(out / f"{group}-table.csv", table, list(table[0]))
         _write_csv(out / f"{group}-tests.csv", pairs, ["a", "b", "U", "p", "p_holm"])
-        table_md, tests_md = _markdown_tables(group, table, pairs, note)
+        budget = PAPER_BUDGET.get(with_truth[0].environment)
+        table_md, tests_md = _markdown_tables(group, table, pairs, note, generations, budget)
         (out / f"{group}-table.md").write_text(table_md)
         (out / f"{group}-tests.md").write_text(tests_md)
         target = next((r for r in with_truth if chosen and r.store.resolve() == chosen), None)

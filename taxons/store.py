@@ -120,6 +120,42 @@ class GenerationRecord:
     """The whole population's frames, for the training buffer."""
 
 
+#: what each dataset holds, written into its ``description`` and ``units`` attributes so a
+#: store explains itself to h5py, HDFView or h5dump without docs/store.md
+DATASET_ATTRIBUTES: dict[str, tuple[str, str]] = {
+    "archive/params": ("each archived policy's parameters, in archive order", "genes"),
+    "archive/frames": ("each archived policy's final frame, (row, 64, 64, RGB)", "0-255"),
+    "archive/latents": (
+        "outcome descriptors: the current autoencoder's code of each frame (autoencoder "
+        "methods, rewritten after every training), (x, y) for ns, the parameters for pns",
+        "code units",
+    ),
+    "archive/positions": (
+        "ground-truth final (x, y), never seen by the search but ns; NaN without one",
+        "world units (maze: 600 x 600, y down; ant and kuka: m)",
+    ),
+    "archive/generation": ("generation the policy was archived in, from 0", "generation"),
+    "archive/score": ("the novelty, surprise or random score it was selected with", "score"),
+    "archive/metric": ("the metric it was selected with (attrs metric_names)", "index"),
+    "history/generation": ("0, 1, ...: its length counts complete generations", "generation"),
+    "history/coverage": ("share of the coverage grid's cells holding an archived position", "%"),
+    "history/archive_size": ("archived policies after the generation", "policies"),
+    "history/metric": ("the metric the generation selected with", "index"),
+    "history/evaluations": ("episodes run so far", "episodes"),
+    "history/ae_loss": ("last epoch's mean reconstruction loss when trained, else NaN", "MSE"),
+    "history/wall_time": ("search time since the run started, over every session", "s"),
+    "history/time_evaluate": ("time evaluating the population", "s"),
+    "history/time_autoencoder": ("time describing frames, training and re-encoding", "s"),
+    "history/time_novelty": ("time on novelty, the metric choice and selection", "s"),
+    "history/time_store": ("time writing, flushing and fsync'ing the generation", "s"),
+    "history/time_checkpoint": ("time writing the checkpoint after it", "s"),
+    "history/faults": ("worker faults recovered during the generation", "faults"),
+    "buffer/frames": (
+        "the autoencoder's training buffer: generation g's frames in slot g mod 2I",
+        "0-255",
+    ),
+}
+
 LOCK_FILE = "lock"
 
 
@@ -317,6 +353,9 @@ class Store:
             chunks=(1, m, *FRAME_SHAPE),
             fletcher32=checksums,
         )
+        for name, (description, units) in DATASET_ATTRIBUTES.items():
+            file[name].attrs["description"] = description
+            file[name].attrs["units"] = units
         file.flush()
         # single-writer/multiple-reader mode: `taxons status` and user scripts may read the
         # store while the run writes it (no new datasets or attributes after this point)

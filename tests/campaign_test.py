@@ -51,6 +51,10 @@ def test_plan_is_seed_major_with_one_store_per_run(tiny, tmp_path):
     "text, message",
     [
         ('name = "c"\njobs = ["tiny.toml"]\ncolour = 1\n', "colour: unknown key"),
+        (
+            'name = "c"\nmethod = "ns"\n[search]\npopulation = 20\n',
+            "this is a job file, not a campaign",
+        ),
         ('name = "c"\njobs = ["tiny.toml"]\nmethods = ["map-elites"]\n', "unknown method"),
         ('name = "c"\njobs = ["tiny.toml"]\nseeds = [1, 1]\n', "seeds"),
         ('name = "c"\njobs = ["nowhere.toml"]\n', "nowhere.toml"),
@@ -186,3 +190,13 @@ def test_report_writes_figures_tables_and_tests(tiny, tmp_path):
     missing = taxons("report", tmp_path / "nothing", "--out", out / "x")
     assert missing.returncode == 2 and "no such store" in missing.stderr
     assert not (out / "x").exists()
+    elsewhere = taxons("report", tiny, "--out", out / "h", "--heatmap", tmp_path / "runs")
+    assert elsewhere.returncode == 2 and "not one of the stores" in elsewhere.stderr
+    # what a reader needs beside the numbers: the budget, and what 2 seeds can show
+    table = (out / "tiny-table.md").read_text()
+    assert "stop at 4 generations; the paper's column is its figure at its full budget" in table
+    tests = (out / "tiny-tests.md").read_text()
+    assert "With 2 seeds a side the smallest two-sided p the test can give is 0.333" in tests
+    for name in ("tiny-table.csv", "tiny-tests.csv"):
+        for value in (out / name).read_text().replace("\n", ",").split(","):
+            assert len(value.partition(".")[2]) <= 6, (name, value)  # no float noise

@@ -255,3 +255,22 @@ def test_impossible_worker_timeouts_are_refused(tmp_path, value):
     result = run("start", str(SMOKE_JOB), "--store", str(store), "--worker-timeout", value)
     assert result.returncode == 2 and "--worker-timeout" in result.stderr
     assert not store.exists()
+
+
+def test_status_of_a_directory_of_stores(smoke_stores):
+    root = smoke_stores[1].parent
+    text = CliRunner().invoke(main, ["status", str(root)])
+    assert text.exit_code == 0, text.output
+    lines = text.output.strip().splitlines()
+    assert len(lines) == 3 and all("generation 12 of 12 (done)" in line for line in lines[:2])
+    assert lines[2].endswith("2 stores, 2 finished; 24 of 24 generations (100 %)")
+    listed = json.loads(CliRunner().invoke(main, ["status", str(root), "--json"]).output)
+    assert [r["generation"] for r in listed["stores"]] == [12, 12]
+    single = json.loads(CliRunner().invoke(main, ["status", str(smoke_stores[1]), "--json"]).output)
+    assert single["seed"] == 0  # an integer, as the job has it
+
+
+def test_every_command_shows_an_example_in_its_help():
+    for name, command in main.commands.items():
+        assert "Example" in (command.epilog or ""), name
+        assert f"taxons {name} " in command.epilog, name

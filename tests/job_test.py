@@ -47,7 +47,10 @@ def test_round_trip_through_toml():
     "text, key",
     [
         ('name = "x"\ngenerationz = 3', "generationz: unknown key"),
-        ('name = "x"\n[search]\npopulaton = 3', "search.populaton: unknown key"),
+        (
+            'name = "x"\n[search]\npopulaton = 3',
+            "search.populaton: unknown key (did you mean 'population'?",
+        ),
         ('name = "x"\n[autoencoder]\nepochs = "five"', "autoencoder.epochs: expected an integer"),
         ('name = "x"\n[search]\nmutation_rate = true', "search.mutation_rate: expected a number"),
         ('name = "x"\nseed = 1.5', "seed: expected an integer"),

@@ -127,3 +127,61 @@ def test_goal_frames_of_the_ant_and_the_kuka_follow_the_position():
     red = [np.argwhere((f[:, :, 0] > 150) & (f[:, :, 1] < 60)).mean(axis=0) for f in (near, far)]
     assert np.abs(red[0] - red[1]).max() > 5
     kuka.close()
+
+
+@pytest.mark.slow
+def test_replay_keeps_existing_files_and_gives_the_valid_range(finished, tmp_path):
+    store, _ = finished
+    kept = tmp_path / "notes.txt"
+    kept.write_text("mine")
+    refused = taxons("replay", store, 5, "--recording", kept)
+    assert refused.returncode == 2 and "exists; use --force" in refused.stderr
+    assert kept.read_text() == "mine"
+    assert taxons("replay", store, 5, "--recording", kept, "--force").returncode == 0
+    assert rrd("verify", kept).returncode == 0
+    nowhere = taxons("replay", store, 5, "--recording", tmp_path / "no" / "r.rrd")
+    (line,) = nowhere.stderr.strip().splitlines()
+    assert nowhere.returncode == 2 and "no such directory" in line
+    default = taxons("replay", store, 3)
+    assert default.returncode == 0 and (store / "replays" / "replay-3.rrd").exists()
+    assert not list(store.glob("replay*.rrd"))  # out of the run's own run*.rrd
+    for index in ("-1", "30"):
+        out = taxons("replay", store, index)
+        assert out.returncode == 2 and "(valid indices: 0-29)" in out.stderr, out.stderr
+
+
+@pytest.mark.slow
+def test_export_refuses_what_would_mix_or_mean_nothing(finished, tmp_path):
+    store, _ = finished
+    out = tmp_path / "x"
+    assert taxons("export", store, "--to", out).returncode == 0
+    again = taxons("export", store, "--to", out, "--indices", "1")
+    assert again.returncode == 2 and "not empty; use --force" in again.stderr
+    assert len(list((out / "frames").iterdir())) == 30
+    one = taxons("export", store, "--to", out, "--indices", "1", "--force")
+    assert one.returncode == 0 and "exported 1 policy to" in one.stdout
+    assert [p.name for p in (out / "frames").iterdir()] == ["000001.png"]
+    (out / "mine.txt").write_text("x")
+    theirs = taxons("export", store, "--to", out, "--force")
+    assert theirs.returncode == 2 and "mine.txt" in theirs.stderr
+    for span, message in (("10:2", "an empty range"), ("100:200", "generations 0-5 only")):
+        bad = taxons(
+            "export", store, "--to", tmp_path / span.replace(":", "-"), "--generations", span
+        )
+        assert bad.returncode == 2 and message in bad.stderr
+
+
+@pytest.mark.slow
+def test_reach_names_impossible_goals_and_what_it_did_to_an_image(finished, tmp_path):
+    store, _ = finished
+    outside = taxons("reach", store, "--goal-position", 5000, -3, "--out", tmp_path / "r")
+    assert outside.returncode == 2 and "outside the environment's bounds" in outside.stderr
+    goal = tmp_path / "grey.png"
+    Image.fromarray(np.full((32, 48), 200, np.uint8)).save(goal)
+    out = taxons("reach", store, "--goal", goal, "--out", tmp_path / "g")
+    assert out.returncode == 0, out.stderr
+    notes = out.stderr.strip().splitlines()
+    assert "a L image, converted to RGB" in notes[0]
+    assert "48x32 pixels, resized" in notes[1] and "stretched" in notes[1]
+    at = taxons("reach", store, "--goal-position", 100, 500, "--out", tmp_path / "p")
+    assert at.returncode == 0 and " from the goal;" in at.stdout

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from taxons.coverage import uniformity
-from taxons.report import holm
+from taxons.report import _smallest_p, holm
 
 
 def test_holm_step_down():
@@ -29,3 +29,11 @@ def test_uniformity_extremes():
     half = centres[centres[:, 0] < 0.5]
     assert 0.1 < uniformity(half, bounds, grid=10) < 0.9
     assert np.isnan(uniformity(piled, None))
+
+
+def test_smallest_mann_whitney_p():
+    from scipy.stats import mannwhitneyu
+
+    for n in (2, 3, 5):
+        separated = mannwhitneyu(range(n), range(10, 10 + n), alternative="two-sided").pvalue
+        assert _smallest_p(n) == pytest.approx(separated)

@@ -73,3 +73,13 @@ def test_damage_checks_only_read(written):
         assert store.damaged() == []
         assert np.all(np.isfinite(store.archive()["params"]))
     assert path.read_bytes() == before
+
+
+def test_every_dataset_says_what_it_holds(written):
+    from taxons.store import DATASET_ATTRIBUTES
+
+    assert set(DATASET_ATTRIBUTES) == set(Store.DATASETS)
+    for name in Store.DATASETS:
+        attrs = written.file[name].attrs
+        assert attrs["description"] and attrs["units"], name
+    written.close()
