@@ -12,8 +12,9 @@ deterministic, so a rerun chunk gives what the first try would have.
 ``timeout`` counts evaluation only, not a worker's start-up: the pool starts its workers
 eagerly and waits (up to ``startup_timeout``) until every one has built its simulator before
 it hands out the first chunk, so a slow start (3.7 s for the ant under load, against 0.25 s
-for a generation) cannot pass for a hang. The wait holds each new worker at a barrier in a
-first, empty task, which also proves that all ``workers`` exist.
+for a generation) cannot pass for a hang. The wait hands out short empty tasks until every
+one of the ``workers`` processes has answered one: a worker takes tasks only once its
+initializer (the simulator's build) has run.
 
 Workers are started with the ``spawn`` context: simulators, EGL contexts and
 thread pools do not survive ``fork``. Each worker builds its environment once, from the
@@ -78,21 +79,18 @@ def gather(results: dict[int, tuple[np.ndarray, np.ndarray]]) -> Outcome:
     )
 
 
-_READY: Any = None
-
-
-def _init_worker(parent: int, name: str, options: dict[str, Any], ready: Any) -> None:
+def _init_worker(parent: int, name: str, options: dict[str, Any]) -> None:
     _die_with_parent(parent)
     # Ctrl-C reaches the whole process group; only the main process decides what to do.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    global _ENV, _READY
+    global _ENV
     _ENV = worker_environment(name, options)
-    _READY = ready
 
 
-def _report_ready(timeout: float) -> int:
-    # every worker waits here until all have started: so each takes exactly one of these tasks
-    _READY.wait(timeout)
+def _report_ready() -> int:
+    # held a moment, so that a worker that is up does not take every task while another
+    # still builds its simulator
+    time.sleep(0.02)
     return os.getpid()
 
 
@@ -147,21 +145,21 @@ class EvaluatorPool:
 
     def _start(self) -> ProcessPoolExecutor:
         """A new executor whose ``workers`` processes have all built their environment."""
-        context = multiprocessing.get_context("spawn")
-        ready = context.Barrier(self.workers)
         executor = ProcessPoolExecutor(
             max_workers=self.workers,
-            mp_context=context,
+            mp_context=multiprocessing.get_context("spawn"),
             initializer=_init_worker,
-            initargs=(*self._initargs, ready),
+            initargs=self._initargs,
         )
-        futures = [
-            executor.submit(_report_ready, self.startup_timeout) for _ in range(self.workers)
-        ]
+        deadline = time.monotonic() + self.startup_timeout
+        ready: set[int] = set()
         try:
-            for future in futures:
-                future.result(timeout=self.startup_timeout)
-        except (BrokenProcessPool, FutureTimeout, threading.BrokenBarrierError) as exc:
+            # a submit with no idle worker starts a process: the first round starts them all
+            while len(ready) < self.workers:
+                futures = [executor.submit(_report_ready) for _ in range(self.workers)]
+                for future in futures:
+                    ready.add(future.result(timeout=max(0.0, deadline - time.monotonic())))
+        except (BrokenProcessPool, FutureTimeout) as exc:
             for process in list(getattr(executor, "_processes", {}).values()):
                 process.kill()
             executor.shutdown(wait=True, cancel_futures=True)

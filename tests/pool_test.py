@@ -118,12 +118,14 @@ def test_persistent_failure_raises(population, tmp_path):
 
 
 def test_the_timeout_does_not_count_the_workers_start(population):
-    # workers that take 3 s to build their simulator, a 1 s timeout for a population that
-    # takes well under that: no fault (the clock used to start before the workers were up)
+    # workers that take 8 s to build their simulator, a 4 s timeout for a population that
+    # takes well under that even on a loaded machine (the first evaluation includes numba's
+    # loading of the compiled simulator): no fault (the clock used to start before the
+    # workers were up)
     params, expected = population
-    options = {"steps": 300, "start_delay": 3.0, "main_pid": os.getpid()}
+    options = {"steps": 300, "start_delay": 8.0, "main_pid": os.getpid()}
     with EvaluatorPool(
-        environment="tests.fault_env:SlowStart", options=options, workers=2, timeout=1.0
+        environment="tests.fault_env:SlowStart", options=options, workers=2, timeout=4.0
     ) as pool:
         out = pool.evaluate(params)
         assert pool.faults == 0
