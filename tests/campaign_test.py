@@ -165,7 +165,10 @@ def test_report_writes_figures_tables_and_tests(tiny, tmp_path):
         "tiny-tests.csv",
         "report.md",
     ):
-        assert (out / name).stat().st_size > 50, name
+        if name.endswith(".csv"):  # a header and at least one row
+            assert len((out / name).read_text().strip().splitlines()) >= 2, name
+        else:
+            assert (out / name).stat().st_size > 50, name
     with open(out / "tiny-table.csv") as f:
         rows = {r["method"]: r for r in csv.DictReader(f)}
     assert set(rows) == {"taxons", "rs"} and rows["rs"]["seeds"] == "2"
@@ -198,5 +201,9 @@ def test_report_writes_figures_tables_and_tests(tiny, tmp_path):
     tests = (out / "tiny-tests.md").read_text()
     assert "With 2 seeds a side the smallest two-sided p the test can give is 0.333" in tests
     for name in ("tiny-table.csv", "tiny-tests.csv"):
-        for value in (out / name).read_text().replace("\n", ",").split(","):
-            assert len(value.partition(".")[2]) <= 6, (name, value)  # no float noise
+        for value in (out / name).read_text().replace("\n", ",").split(",")[1:]:
+            try:
+                number = float(value)
+            except ValueError:
+                continue
+            assert value == f"{number:.6g}", (name, value)  # no float noise

@@ -1,0 +1,260 @@
+"""An adversarial run against the store and the pool, for the tallies of a reliability review.
+
+    .venv/bin/python scripts/adversarial.py [--kills 4] [--worker-kills 2] [--seed 0] [--out DIR]
+
+For each environment's smoke job (maze, ant, kuka) it runs the job once uninterrupted (the
+reference), then
+
+- ``--kills`` times: starts it, SIGKILLs the main process at a random moment (drawn with
+  ``--seed``), resumes (killing again if drawn) until it finishes, and compares the archive and
+  history with the reference's;
+- ``--worker-kills`` times: SIGKILLs one evaluator process at a random moment of a run that
+  then goes on by itself, and compares the same way;
+
+and then tries a list of bad inputs (damaged stores, impossible job values and options) and
+checks that each gives one ``taxons: error:`` line, a non-zero exit, and leaves the store (or
+the absence of one) as it was. Prints one line per trial and a tally per environment. The
+tests cover each of these cases once; this runs them many times, at moments no test picks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+JOBS = {"maze": "maze-smoke", "ant": "ant-smoke", "kuka": "kuka-smoke"}
+EXACT = ("params", "frames", "positions", "generation", "score", "metric")
+HISTORY = ("generation", "coverage", "archive_size", "metric", "evaluations", "ae_loss")
+
+
+def taxons(*args, **kwargs) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "taxons.cli", *map(str, args)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        **kwargs,
+    )
+
+
+def finish(*args) -> subprocess.CompletedProcess:
+    proc = taxons(*args)
+    out, err = proc.communicate(timeout=1800)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+def same_run(store: Path, reference: Path) -> str | None:
+    """None when the two stores hold the same run, else what differs."""
+    with h5py.File(store / "archive.h5") as a, h5py.File(reference / "archive.h5") as b:
+        for name in EXACT:
+            if not np.array_equal(a[f"archive/{name}"][()], b[f"archive/{name}"][()]):
+                return f"archive/{name}"
+        if not np.allclose(a["archive/latents"][()], b["archive/latents"][()], rtol=0, atol=1e-6):
+            return "archive/latents"
+        for name in HISTORY:
+            x, y = a[f"history/{name}"][()], b[f"history/{name}"][()]
+            if not np.array_equal(x, y, equal_nan=True):
+                return f"history/{name}"
+    return None
+
+
+def children(pid: int) -> list[int]:
+    try:
+        out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout
+    except FileNotFoundError:
+        return []
+    return [int(p) for p in out.split()]
+
+
+def kill_main(job: Path, store: Path, rng: random.Random, workers: int) -> tuple[int, str]:
+    """Kills the run at random moments until it finishes; returns (kills, last stderr)."""
+    kills = 0
+    args = ["start", job, "--store", store, "--quiet", "--workers", workers]
+    while True:
+        proc = taxons(*args)
+        if kills < 3 and rng.random() < 0.8:
+            time.sleep(rng.uniform(1.0, 12.0))
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGKILL)
+                kills += 1
+        _, err = proc.communicate(timeout=1800)
+        if proc.returncode == 0:
+            return kills, err
+        if proc.returncode not in (-signal.SIGKILL, 0):
+            return kills, f"exit {proc.returncode}: {err.strip()[-300:]}"
+        # killed before the store was made: there is nothing to resume, so start again
+        made = (store / "archive.h5").exists()
+        args = ["resume", store, "--quiet", "--workers", workers] if made else args
+
+
+def kill_worker(job: Path, store: Path, rng: random.Random) -> tuple[bool, str]:
+    proc = taxons("start", job, "--store", store, "--quiet", "--workers", 2)
+    time.sleep(rng.uniform(2.0, 10.0))
+    killed = False
+    for pid in children(proc.pid):
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"spawn_main" in cmd or b"multiprocessing" in cmd:
+            os.kill(pid, signal.SIGKILL)
+            killed = True
+            break
+    _, err = proc.communicate(timeout=1800)
+    return killed, "" if proc.returncode == 0 else f"exit {proc.returncode}: {err.strip()[-300:]}"
+
+
+def snapshot(path: Path) -> dict[str, bytes] | None:
+    if not path.exists():
+        return None
+    return {
+        str(p.relative_to(path)): p.read_bytes()
+        for p in sorted(path.rglob("*"))
+        if p.is_file() and p.name != "lock"
+    }
+
+
+def bad_inputs(reference: Path, job: Path, tmp: Path) -> list[tuple[str, bool, str]]:
+    """(case, clear and harmless, detail) for each bad input tried on a copy of a store."""
+
+    def flip_chunk(store: Path, dataset: str, mask: int = 0x40) -> None:
+        with h5py.File(store / "archive.h5", "r") as f:
+            offset = f[dataset].id.get_chunk_info(0).byte_offset
+        with open(store / "archive.h5", "r+b") as f:
+            f.seek(offset + 64)
+            data = bytes(b ^ mask for b in f.read(64))
+            f.seek(offset + 64)
+            f.write(data)
+
+    def flip_header(store: Path) -> None:
+        with h5py.File(store / "archive.h5", "r") as f:
+            address = h5py.h5o.get_info(f["archive/params"].id).addr
+        with open(store / "archive.h5", "r+b") as f:
+            f.seek(address + 20)
+            data = bytes(b ^ 0xFF for b in f.read(4))
+            f.seek(address + 20)
+            f.write(data)
+
+    def half(path: Path) -> None:
+        os.truncate(path, path.stat().st_size // 2)
+
+    damages = {
+        "truncated archive.h5": lambda s: half(s / "archive.h5"),
+        "zeroed superblock": lambda s: (s / "archive.h5").write_bytes(
+            b"\0" * 64 + (s / "archive.h5").read_bytes()[64:]
+        ),
+        "truncated checkpoint": lambda s: half(s / "checkpoint" / "state.npz"),
+        "garbage checkpoint": lambda s: (s / "checkpoint" / "state.npz").write_bytes(b"garbage"),
+        "flipped object header": flip_header,
+        "flipped params bit": lambda s: flip_chunk(s, "archive/params"),
+        "flipped frames": lambda s: flip_chunk(s, "archive/frames"),
+        "flipped buffer": lambda s: flip_chunk(s, "buffer/frames"),
+        "flipped history": lambda s: flip_chunk(s, "history/coverage"),
+    }
+    results = []
+    for name, damage in damages.items():
+        store = tmp / f"bad-{len(results)}"
+        shutil.copytree(reference, store)
+        damage(store)
+        before = snapshot(store)
+        for command in (["resume", store, "--generations", 20, "--quiet"], ["verify", store]):
+            r = finish(*command)
+            lines = r.stderr.strip().splitlines()
+            clear = r.returncode != 0 and all(
+                line.startswith(("taxons: error:", "taxons: problem:", "note:")) for line in lines
+            )
+            results.append(
+                (f"{name}: {command[0]}", clear and snapshot(store) == before, lines[-1:])
+            )
+    text = job.read_text()
+    values = {
+        "grid = 100000": text + "\n[coverage]\ngrid = 100000\n",
+        "latent_dim = 10^8": text.replace("[autoencoder]", "[autoencoder]\nlatent_dim = 100000000"),
+        "population = 10^7": text.replace("population = ", "population = 10000000 #"),
+        'device = "cuda:9"': text.replace("[autoencoder]", '[autoencoder]\ndevice = "cuda:9"'),
+        "learning_rate = nan": text.replace("[autoencoder]", "[autoencoder]\nlearning_rate = nan"),
+        "population = 1": text.replace("population = ", "population = 1 #"),
+        "unknown key": text + "\n[search]\nspeed = 3\n",
+    }
+    for name, body in values.items():
+        bad = tmp / "bad.toml"
+        bad.write_text(body)
+        store = tmp / "never"
+        r = finish("start", bad, "--store", store, "--quiet")
+        lines = r.stderr.strip().splitlines()
+        ok = r.returncode == 2 and len(lines) == 1 and lines[0].startswith("taxons: error:")
+        results.append((f"job {name}", ok and not store.exists(), lines[-1:]))
+    for name, args in {
+        "--worker-timeout inf": ("--worker-timeout", "inf"),
+        "--worker-timeout nan": ("--worker-timeout", "nan"),
+        "--workers 64": ("--workers", "64"),
+    }.items():
+        store = tmp / "never"
+        r = finish("start", job, "--store", store, "--quiet", *args)
+        results.append((name, r.returncode == 2 and not store.exists(), r.stderr.strip()[-200:]))
+    return results
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--kills", type=int, default=4)
+    parser.add_argument("--worker-kills", type=int, default=2)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--envs", default="maze,ant,kuka")
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    rng = random.Random(args.seed)
+    tmp = Path(tempfile.mkdtemp(dir=args.out))
+    tally = {}
+    try:
+        for env in args.envs.split(","):
+            job = ROOT / "jobs" / f"{JOBS[env]}.toml"
+            reference = tmp / f"{env}-ref"
+            r = finish("start", job, "--store", reference, "--quiet", "--workers", 2)
+            assert r.returncode == 0, r.stderr
+            same = 0
+            for trial in range(args.kills):
+                store = tmp / f"{env}-kill-{trial}"
+                kills, err = kill_main(job, store, rng, workers=1 + trial % 2)
+                diff = None if err.startswith("exit") else same_run(store, reference)
+                ok = not err.startswith("exit") and diff is None
+                same += ok
+                print(f"{env} main kill {trial}: {kills} kills, {'same' if ok else diff or err}")
+            worker_same = 0
+            for trial in range(args.worker_kills):
+                store = tmp / f"{env}-worker-{trial}"
+                killed, err = kill_worker(job, store, rng)
+                diff = err or same_run(store, reference)
+                worker_same += diff is None
+                print(f"{env} worker kill {trial}: killed={killed}, {diff or 'same'}")
+            tally[env] = (same, args.kills, worker_same, args.worker_kills)
+        results = bad_inputs(
+            tmp / f"{args.envs.split(',')[0]}-ref", ROOT / "jobs" / "maze-smoke.toml", tmp
+        )
+        for case, ok, detail in results:
+            print(f"bad input {case}: {'clear, untouched' if ok else 'FAILED'} {detail}")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    for env, (s, k, ws, wk) in tally.items():
+        print(
+            f"{env}: {s}/{k} main-process kill trials resumed identically, {ws}/{wk} worker kills"
+        )
+    good = sum(ok for _, ok, _ in results)
+    print(f"bad inputs: {good}/{len(results)} gave a clear error and left everything as it was")
+
+
+if __name__ == "__main__":
+    main()
