@@ -3,13 +3,16 @@
 Entity paths (and what the default blueprint shows):
 
 - ``metrics/coverage``, ``metrics/archive_size``, ``metrics/evaluations``,
-  ``metrics/ae_loss`` (scalars; the loss at training generations only): a "progress" plot;
-- ``selection/novelty/{mean,max}``, ``selection/surprise/{mean,max}`` (the population's) and
-  ``selection/metric`` (0 novelty, 1 surprise, 2 random): a "selection" plot;
+  ``metrics/ae_loss`` (scalars; the loss at training generations only): one plot each;
+- ``selection/novelty/{mean,max}``, ``selection/surprise/{mean,max}`` (the population's), a
+  plot each, and ``selection/metric`` (0 novelty, 1 surprise, 2 random) drawn as points;
 - ``archive/map`` (the environment's picture, world units; the maze's walls for the maze),
-  ``archive/positions`` (every archived policy's ground-truth (x, y)): the "repertoire" view;
+  ``archive/positions`` (every archived policy's ground-truth (x, y), points of a radius of
+  1/300 of the bounds' span): the "repertoire" view;
 - ``latent/pca``: the archive's outcome descriptors projected on their first two principal
-  components (re-fitted each time: after a training the space itself changes);
+  components (re-fitted each time: after a training the space itself changes), and
+  ``latent/spread``: the standard deviation of each descriptor dimension across the archive
+  (a bar chart: a collapsed code shows as bars near 0, which the projection hides);
 - ``coverage/grid``: the coverage grid as an image (cells reached in white);
 - ``frames/comparison``: the first few final frames of the generation's population (top row)
   above the autoencoder's reconstructions of them (bottom row; methods with an autoencoder).
@@ -51,15 +54,31 @@ def recording_path(store: Path) -> Path:
 def _blueprint():
     import rerun.blueprint as rrb
 
+    # one quantity per plot: evaluations (hundreds of thousands), coverage (%) and the loss
+    # (1e-3) on one axis made all but the first flat lines at 0
+    progress = [
+        rrb.TimeSeriesView(origin=f"metrics/{name}", name=title)
+        for name, title in (
+            ("coverage", "coverage (%)"),
+            ("archive_size", "archive size"),
+            ("evaluations", "evaluations"),
+            ("ae_loss", "autoencoder loss (MSE)"),
+        )
+    ]
+    selection = [
+        rrb.TimeSeriesView(origin="selection/novelty", name="novelty (population mean, max)"),
+        rrb.TimeSeriesView(origin="selection/surprise", name="surprise (population mean, max)"),
+        rrb.TimeSeriesView(origin="selection/metric", name="metric (0 novelty, 1 surprise)"),
+    ]
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="metrics", name="progress"),
-                rrb.TimeSeriesView(origin="selection", name="selection"),
-            ),
+            rrb.Vertical(*progress, *selection),
             rrb.Vertical(
                 rrb.Spatial2DView(origin="archive", name="repertoire (ground truth)"),
-                rrb.Spatial2DView(origin="latent", name="outcome space (PCA)"),
+                rrb.Spatial2DView(origin="latent/pca", name="outcome space (PCA)"),
+                rrb.BarChartView(
+                    origin="latent/spread", name="code spread (std of each dimension)"
+                ),
             ),
             rrb.Vertical(
                 rrb.Spatial2DView(origin="frames", name="final frames | reconstructions"),
@@ -112,7 +131,15 @@ class Recorder:
         self.bounds = None if bounds is None or np.isnan(bounds).any() else np.asarray(bounds)
         self.grid = grid
         self.every = every
+        # the repertoire's points sized from the bounds: 2 world units on the 600-unit maze,
+        # which in metres (ant, kuka) were discs hiding the whole arena
+        span = (
+            float(np.max(self.bounds[:, 1] - self.bounds[:, 0])) if self.bounds is not None else 1
+        )
+        self.point_radius = span / 300
         self._log_map(environment)
+        # the metric a generation chose is a choice, not a quantity: points, not a ramp
+        self.stream.log("selection/metric", rr.SeriesPoints(marker_sizes=[3.0]), static=True)
 
     def _log_map(self, environment: str) -> None:
         rr = self.rr
@@ -154,7 +181,10 @@ class Recorder:
         rr, log = self.rr, self.stream.log
         positions = search.archive.all_positions()
         if self.bounds is not None and len(positions):
-            log("archive/positions", rr.Points2D(positions, radii=2.0, colors=[[220, 40, 40]]))
+            log(
+                "archive/positions",
+                rr.Points2D(positions, radii=self.point_radius, colors=[[220, 40, 40]]),
+            )
             cells = coverage_grid(positions, self.bounds, self.grid) > 0
             # rows are y, as in the maze picture; white where a cell is reached
             log("coverage/grid", rr.Image((cells.T * 255).astype(np.uint8)))
@@ -164,6 +194,9 @@ class Recorder:
             centred = finite - finite.mean(axis=0)
             _, _, vt = np.linalg.svd(centred, full_matrices=False)
             log("latent/pca", rr.Points2D(centred @ vt[:2].T, radii=0.02 * _spread(centred)))
+            # beside the projection, which magnifies even a collapsed code into a cloud: each
+            # dimension's own spread, near 0 everywhere when the code has collapsed
+            log("latent/spread", rr.BarChart(finite.std(axis=0)))
         if report.frames is not None:
             shown = report.frames[:FRAMES_SHOWN]
             rows = [np.concatenate(list(shown), axis=1)]

@@ -23,6 +23,7 @@ EXPECTED = [
     "/archive/map",
     "/archive/positions",
     "/latent/pca",
+    "/latent/spread",
     "/coverage/grid",
     "/frames/comparison",
 ]
@@ -125,3 +126,29 @@ def test_viewer_address_streams_as_well_as_writing_the_file(tmp_path):
     assert result.returncode == 0, result.stderr
     assert rrd("verify", store / "run.rrd").returncode == 0
     server.disconnect()
+
+
+def test_repertoire_points_are_sized_from_the_bounds(tmp_path):
+    import numpy as np
+
+    from taxons.recording import Recorder
+
+    sizes = {}
+    for name, bounds in (
+        ("maze", [[0.0, 600.0], [0.0, 600.0]]),
+        ("ant", [[-3.5, 3.5], [-3.5, 3.5]]),
+        ("kuka", [[0.1, 1.1], [-0.45, 0.45]]),
+    ):
+        (tmp_path / name).mkdir()
+        recorder = Recorder(
+            store=tmp_path / name,
+            run_id="00000000-0000-0000-0000-000000000001",
+            environment=name,
+            bounds=np.array(bounds),
+            grid=50,
+        )
+        sizes[name] = recorder.point_radius
+        recorder.close()
+    # 2 world units on the maze, as before; the ant's and the kuka's in proportion
+    assert sizes["maze"] == 2.0
+    assert sizes["ant"] == 7.0 / 300 and sizes["kuka"] == 1.0 / 300
