@@ -4,6 +4,6 @@
 at() { .venv/bin/taxons status "$1" --json $(for g in $2; do echo --at $g; done) | python3 -c "import json,sys; print(' / '.join(f\"{p['coverage']:.2f}\" for p in json.load(sys.stdin)['at']))"; }
 A=store/archive-300/lin-archive/taxons; B=store/maze-baselines/maze
 for s in 0 1 2 3; do
-  case $s in 0|1) G="300 500 700 1000";; 2) G="300 500 700";; 3) G="300 500";; esac
+  G="300 500 700 1000"
   echo "| $s | ${G// / \/ } | $(at $A/seed-$s "$G") | $(at $B/nt/seed-$s "$G") | $(at $B/ns/seed-$s "$G") |"
 done

@@ -245,10 +245,15 @@ def _markdown_tables(
     seeds = sorted({row["seeds"] for row in table})
     if seeds and seeds[0] < 5:
         n = seeds[0]
+        smallest = _smallest_p(n)
+        limit = (
+            ": these tests cannot show a difference at 0.05, whatever the data"
+            if smallest >= 0.05
+            else ", before Holm's adjustment over the pairs"
+        )
         out.write(
             f"With {n} seed{'s' if n != 1 else ''} a side the smallest two-sided p the test "
-            f"can give is {_smallest_p(n):.3g}: below 5 seeds a side these tests cannot show a "
-            "difference at 0.05, whatever the data.\n\n"
+            f"can give is {smallest:.3g}{limit}.\n\n"
         )
     out.write("| methods | U | p | p (Holm) |\n| --- | ---: | ---: | ---: |\n")
     for p in pairs:
