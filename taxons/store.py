@@ -546,9 +546,25 @@ class Store:
         compression block) raises :class:`StoreError` naming the dataset, not h5py's error."""
         ds = self._dataset(name)
         try:
-            return ds[selection]
+            return self._read_chunks(ds, selection)
         except (OSError, RuntimeError, ValueError) as exc:
             raise StoreError(f"{self.file.filename}: /{name} is damaged: {_damage(exc)}") from None
+
+    def _read_chunks(self, ds: h5py.Dataset, selection):
+        """``ds[selection]``, read again for a while when a live writer may be rewriting a
+        chunk under a SWMR reader: the writer rewrites the chunk that new rows go into (old
+        rows with the same bytes), and a read that meets it half written fails its checksum,
+        though nothing on disk is damaged. A damaged chunk fails every try."""
+        live = self.file.swmr_mode and self.file.mode == "r"
+        deadline = time.monotonic() + (2.0 if live else 0.0)
+        while True:
+            try:
+                return ds[selection]
+            except (OSError, RuntimeError, ValueError):
+                if time.monotonic() >= deadline:
+                    raise
+                time.sleep(0.02)
+                ds.refresh()
 
     DATASETS = (
         *(f"archive/{n}" for n in ARCHIVE_FIELDS),
@@ -572,7 +588,7 @@ class Store:
                 continue
             for chunk in ds.iter_chunks():
                 try:
-                    ds[chunk]
+                    self._read_chunks(ds, chunk)
                 except (OSError, RuntimeError, ValueError) as exc:
                     rows = chunk[0]
                     problems.append(
