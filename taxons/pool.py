@@ -100,6 +100,14 @@ def _evaluate_chunk(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return outcome.frames, outcome.positions
 
 
+def _kill(executor: ProcessPoolExecutor) -> None:
+    """Ends ``executor`` and its processes: a hung worker never returns, so shutdown() alone
+    would wait for ever."""
+    for process in list(getattr(executor, "_processes", {}).values()):
+        process.kill()
+    executor.shutdown(wait=True, cancel_futures=True)
+
+
 def split(n: int, chunks: int) -> list[slice]:
     """``chunks`` contiguous slices of range(n) whose sizes differ by at most one."""
     chunks = max(1, min(chunks, n))
@@ -160,9 +168,7 @@ class EvaluatorPool:
                 for future in futures:
                     ready.add(future.result(timeout=max(0.0, deadline - time.monotonic())))
         except (BrokenProcessPool, FutureTimeout) as exc:
-            for process in list(getattr(executor, "_processes", {}).values()):
-                process.kill()
-            executor.shutdown(wait=True, cancel_futures=True)
+            _kill(executor)
             reason = "a worker died" if isinstance(exc, BrokenProcessPool) else "timed out"
             raise PoolError(
                 f"the {self.workers} workers did not start within {self.startup_timeout:g} s "
@@ -171,10 +177,7 @@ class EvaluatorPool:
         return executor
 
     def _restart(self) -> None:
-        # a hung worker never returns, so shutdown() alone would wait for ever: kill them all
-        for process in list(getattr(self._executor, "_processes", {}).values()):
-            process.kill()
-        self._executor.shutdown(wait=True, cancel_futures=True)
+        _kill(self._executor)
         self._executor = self._start()
 
     def worker_pids(self) -> list[int]:
