@@ -897,7 +897,9 @@ def replay(store_dir: Path, index: int, recording: Path | None, force: bool) -> 
     same = np.array_equal(frame, rep.archive["frames"][index]) and np.array_equal(
         position, stored, equal_nan=True
     )
-    import rerun as rr
+    from taxons.recording import import_rerun
+
+    rr = import_rerun()
 
     path.parent.mkdir(exist_ok=True)
     stream = rr.RecordingStream("taxons-replay")
@@ -909,7 +911,10 @@ def replay(store_dir: Path, index: int, recording: Path | None, force: bool) -> 
         for t, point in enumerate(trajectory):
             stream.set_time("step", sequence=t)
             stream.log("replay/position", rr.Points2D([point], radii=3.0))
-    stream.flush()
+    try:
+        stream.flush()
+    except RuntimeError as exc:  # rerun's file writer stopped: the recording is incomplete
+        _fail(f"writing {path} failed ({exc}); is its disk full?", code=1)
     stream.disconnect()
     click.echo(
         f"policy {index}: final position ({position[0]:.4g}, {position[1]:.4g}); "

@@ -28,6 +28,9 @@ A resumed run writes ``STORE/run-2.rrd``, ``run-3.rrd``, ... with the same recor
 
 from __future__ import annotations
 
+import errno
+import os
+import shutil
 import uuid
 from pathlib import Path
 
@@ -36,10 +39,26 @@ import numpy as np
 from taxons.coverage import coverage_grid
 from taxons.search import GenerationReport, Search
 
-__all__ = ["Recorder", "recording_path"]
+__all__ = ["Recorder", "import_rerun", "recording_path"]
 
 APPLICATION_ID = "taxons"
 FRAMES_SHOWN = 4
+# rerun's file writer reports a failed write (a full disk) from its own thread, in two or
+# three log lines of its own, and then stops; the Recorder finds that out at its next flush
+# and raises it as one OSError, which the CLI reports in one line with what to do
+RERUN_LOG_FILTER = "warn,re_log_encoding::rrd=off,re_sdk::recording_stream=off"
+
+
+def import_rerun():
+    """``import rerun``, with rerun's own file-sink log lines off unless ``RUST_LOG`` is set.
+
+    rerun reads ``RUST_LOG`` once, when its bindings load, so this must run before anything
+    else imports rerun in the process.
+    """
+    os.environ.setdefault("RUST_LOG", RERUN_LOG_FILTER)
+    import rerun
+
+    return rerun
 
 
 def recording_path(store: Path) -> Path:
@@ -116,7 +135,7 @@ class Recorder:
         viewer: str | None = None,
         every: int = 10,
     ):
-        import rerun as rr
+        rr = import_rerun()
 
         self.rr = rr
         self.path = recording_path(store)
@@ -203,9 +222,27 @@ class Recorder:
             if search.method.uses_autoencoder:
                 rows.append(np.concatenate(list(search.autoencoder.reconstruct(shown)), axis=1))
             log("frames/comparison", rr.Image(np.concatenate(rows, axis=0)))
+        # the file writer runs on its own thread and a failed write only shows here: at every
+        # archive log (a few kB queued, so waiting for it costs little), not at the end of the run
+        self.flush()
+
+    def flush(self) -> None:
+        """Waits until the file holds everything logged so far.
+
+        Raises:
+            OSError: the file could not be written (``ENOSPC`` when its disk is full): rerun's
+                writer has stopped, and nothing logged after it reaches the file.
+        """
+        try:
+            self.stream.flush()
+        except RuntimeError as exc:
+            # rerun says only that its writer stopped, not why; a full disk is the usual cause
+            if shutil.disk_usage(self.path.parent).free < 1 << 20:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self.path)) from exc
+            raise OSError(f"writing the recording {self.path} failed: {exc}") from exc
 
     def close(self) -> None:
-        self.stream.flush()
+        self.flush()
         self.stream.disconnect()
 
 

@@ -152,3 +152,40 @@ def test_repertoire_points_are_sized_from_the_bounds(tmp_path):
     # 2 world units on the maze, as before; the ant's and the kuka's in proportion
     assert sizes["maze"] == 2.0
     assert sizes["ant"] == 7.0 / 300 and sizes["kuka"] == 1.0 / 300
+
+
+FILL_THE_DISK = """
+import sys
+import numpy as np
+from taxons.recording import Recorder
+recorder = Recorder(store=__import__("pathlib").Path(sys.argv[1]),
+                    run_id="00000000-0000-0000-0000-000000000002", environment="maze",
+                    bounds=np.array([[0.0, 600.0], [0.0, 600.0]]), grid=50)
+rng = np.random.default_rng(0)
+try:
+    for g in range(200):
+        recorder.stream.log("frames/comparison", recorder.rr.Image(
+            rng.integers(0, 255, (64, 256, 3), dtype=np.uint8)))
+        recorder.flush()
+except OSError as exc:
+    print(exc.errno, g)
+"""
+
+
+def test_a_full_disk_under_the_recording_is_one_oserror_and_no_rerun_lines(tmp_path):
+    mount = tmp_path / "small"
+    mount.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mount)]).returncode:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        result = subprocess.run(
+            [sys.executable, "-c", FILL_THE_DISK, str(mount)], capture_output=True, text=True
+        )
+    finally:
+        subprocess.run(["umount", str(mount)])
+    assert result.returncode == 0, result.stderr
+    errno, generation = map(int, result.stdout.split())
+    # ENOSPC, raised once the file writer stopped (256 kB hold a few dozen 48 kB images)
+    assert errno == 28 and 0 < generation < 200
+    # rerun's own writer logged nothing: the one line is the CLI's, from the OSError
+    assert result.stderr == ""
