@@ -47,7 +47,7 @@ def main() -> None:
         )
         recorder = Recorder(
             store=store.path,
-            run_id=str(store.file.attrs["run_id"]),
+            run_id=store.run_id,
             environment="maze",
             bounds=env.spec.bounds,
             grid=job.coverage.grid,

@@ -20,7 +20,6 @@ import numpy as np
 
 from taxons.checkpoint import CHECKPOINT_DIR, load_autoencoder, load_checkpoint
 from taxons.cli import check_environment
-from taxons.job import parse_job
 from taxons.search import Search
 from taxons.store import Store
 
@@ -32,7 +31,7 @@ def main() -> None:
         shutil.copytree(source, store_dir, ignore=shutil.ignore_patterns("lock"))
         t0 = time.perf_counter()
         with Store.open(store_dir) as existing:
-            job = parse_job(str(existing.file.attrs["job"]))
+            job = existing.job
             history = existing.history()
         checkpoint = load_checkpoint(store_dir / CHECKPOINT_DIR)
         ae_state = load_autoencoder(store_dir / CHECKPOINT_DIR, checkpoint.autoencoder_file)

@@ -16,7 +16,6 @@ import shutil
 import signal
 import sys
 import time
-import uuid
 from pathlib import Path
 
 import click
@@ -39,7 +38,7 @@ from taxons.environment import (
 from taxons.job import BACKENDS, METHODS, NAME_PATTERN, Job, JobError, load_job, parse_job
 from taxons.pool import EvaluatorPool, PoolError
 from taxons.ray_pool import RayEvaluatorPool, RayMissingError, require_ray
-from taxons.recording import Recorder
+from taxons.recording import Recorder, finalise_recordings
 from taxons.resources import check_resources
 from taxons.search import METRIC_NAMES, GenerationReport, Search
 from taxons.store import ARCHIVE_FILE, Store, StoreError, StoreLock
@@ -52,6 +51,16 @@ DEFAULT_STORE_ROOT = Path("store")
 def _fail(message: str, code: int = 2) -> None:
     click.echo(f"taxons: error: {message}", err=True)
     sys.exit(code)
+
+
+def _fail_now(message: str, code: int = 1) -> None:
+    """:func:`_fail` without the interpreter's teardown, after a failed write: HDF5 (a broken
+    store) and rerun (a stopped file writer) would try their writes again there, HDF5 crashing
+    the process (exit 139) and rerun waiting for ever."""
+    click.echo(f"taxons: error: {message}", err=True)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def _check_backend(job: Job, address: str | None = None) -> None:
@@ -323,7 +332,7 @@ def resume(
         # before reading its checkpoint: a live run moves it on (and removes old files)
         StoreLock.check_free(store_dir)
         with Store.open(store_dir) as existing:
-            job_text = str(existing.file.attrs["job"])
+            job_text = existing.job_text
             empty = existing.generations_done == 0
             # every chunk read before anything is written: a damaged store stays as it was
             damage = existing.damaged()
@@ -483,9 +492,12 @@ def _run(
             # Ctrl-C during their shutdown still stops at once with 130, not "Aborted!"
             stop.install()
             search = build(pool)
+            if done:
+                # an earlier session killed mid-run left its recording without a footer
+                finalise_recordings(store.path)
             recorder = Recorder(
                 store=store.path,
-                run_id=_run_id(store),
+                run_id=store.run_id,
                 environment=job.environment.name,
                 bounds=search.spec.bounds,
                 grid=job.coverage.grid,
@@ -522,14 +534,8 @@ def _run(
             f"writing {store.path} failed: {exc}; the store keeps every checkpointed "
             f"generation: free space or fix the cause, then 'taxons resume {store.path}'"
         )
-        # leave at once, the disk as it is: HDF5 (a broken store) and the rerun recording
-        # still hold writes they could not make and would try them again as the interpreter
-        # tears down, HDF5 crashing the process (exit 139) and rerun printing errors. The
-        # pool is shut down and the store's lock released by now (the with block).
-        click.echo(f"taxons: error: {message}", err=True)
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(1)
+        # the pool is shut down and the store's lock released by now (the with block)
+        _fail_now(message)
     except StoreError as exc:
         _fail(str(exc))
     finally:
@@ -546,15 +552,6 @@ def _run(
         f"archive {summary['archive_size']}, coverage {_percent(summary['coverage'])} "
         f"in {store.path}"
     )
-
-
-def _run_id(store: Store) -> str:
-    attrs = store.file.attrs
-    if "run_id" in attrs:
-        return str(attrs["run_id"])
-    # a store made before run ids: one derived from what never changes in it
-    identity = f"taxons:{attrs['seed']}:{attrs['method']}:{store.path.resolve()}"
-    return str(uuid.uuid5(uuid.NAMESPACE_URL, identity))
 
 
 def _viewer(spawn: bool, address: str | None) -> str | None:
@@ -591,9 +588,7 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
     try:
         with Store.open(store_dir) as store:
             summary = store.summary()
-            attrs = store.file.attrs
-            detail = {k: str(attrs[k]) for k in ("environment", "method", "version")}
-            detail["seed"] = int(attrs["seed"])
+            detail = store.identity
             history = store.history()
     except StoreError as exc:
         _fail(str(exc))
@@ -635,7 +630,7 @@ def _status_of_many(root: Path, stores: list[Path], as_json: bool) -> None:
         try:
             with Store.open(path) as store:
                 summary = store.summary()
-                target = parse_job(str(store.file.attrs["job"])).generations
+                target = store.job.generations
                 wall = store.history()["wall_time"]
         except (StoreError, JobError) as exc:
             rows.append({"store": str(path), "error": str(exc)})
@@ -897,25 +892,20 @@ def replay(store_dir: Path, index: int, recording: Path | None, force: bool) -> 
     same = np.array_equal(frame, rep.archive["frames"][index]) and np.array_equal(
         position, stored, equal_nan=True
     )
-    from taxons.recording import import_rerun
-
-    rr = import_rerun()
+    from taxons.recording import write_replay
 
     path.parent.mkdir(exist_ok=True)
-    stream = rr.RecordingStream("taxons-replay")
-    stream.save(str(path))
-    stream.log("replay/final_frame", rr.Image(frame), static=True)
-    stream.log("replay/stored_frame", rr.Image(rep.archive["frames"][index]), static=True)
-    if trajectory is not None and len(trajectory):
-        stream.log("replay/trajectory", rr.LineStrips2D([trajectory]), static=True)
-        for t, point in enumerate(trajectory):
-            stream.set_time("step", sequence=t)
-            stream.log("replay/position", rr.Points2D([point], radii=3.0))
     try:
-        stream.flush()
-    except RuntimeError as exc:  # rerun's file writer stopped: the recording is incomplete
-        _fail(f"writing {path} failed ({exc}); is its disk full?", code=1)
-    stream.disconnect()
+        write_replay(
+            path,
+            environment=rep.job.environment.name,
+            bounds=rep.bounds,
+            frame=frame,
+            stored_frame=rep.archive["frames"][index],
+            trajectory=trajectory,
+        )
+    except OSError as exc:
+        _fail_now(str(exc))
     click.echo(
         f"policy {index}: final position ({position[0]:.4g}, {position[1]:.4g}); "
         f"{'the same frame and position as stored' if same else 'DIFFERS from the stored outcome'}"

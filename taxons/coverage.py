@@ -9,7 +9,19 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["coverage", "coverage_grid", "uniformity"]
+__all__ = ["coverage", "coverage_grid", "ground_truth_axes", "uniformity"]
+
+
+def ground_truth_axes(environment: str) -> tuple[str, bool]:
+    """The units of an environment's ground-truth (x, y) and whether y points down.
+
+    The maze's positions are in its image's coordinates (y down, world units); the ant's and
+    the kuka's in metres with y up, as their frames show them. Plots and recordings draw every
+    position and grid with it, so that they match the frames.
+    """
+    if environment == "maze":
+        return "world units", True
+    return ("m" if environment in ("ant", "kuka") else "ground-truth units"), False
 
 
 def coverage_grid(positions: np.ndarray, bounds: np.ndarray, grid: int = 50) -> np.ndarray:

@@ -6,14 +6,16 @@ Entity paths (and what the default blueprint shows):
   ``metrics/ae_loss`` (scalars; the loss at training generations only): one plot each;
 - ``selection/novelty/{mean,max}``, ``selection/surprise/{mean,max}`` (the population's), a
   plot each, and ``selection/metric`` (0 novelty, 1 surprise, 2 random) drawn as points;
-- ``archive/map`` (the environment's picture, world units; the maze's walls for the maze),
-  ``archive/positions`` (every archived policy's ground-truth (x, y), points of a radius of
-  1/300 of the bounds' span): the "repertoire" view;
+- ``world/map`` (the environment's picture in ground-truth units: the maze's walls, or the
+  arena's outline), ``world/axes`` (labelled x and y arrows on two edges and the bounds' corners),
+  ``world/repertoire`` (every archived policy's ground-truth (x, y), points of a radius of
+  1/300 of the bounds' span) and ``world/coverage`` (the coverage grid, reached cells in
+  see-through green, scaled onto the map): the "repertoire" and "coverage grid" views, each over
+  the map and axes, y down on the maze and up elsewhere, as the frames show it;
 - ``latent/pca``: the archive's outcome descriptors projected on their first two principal
   components (re-fitted each time: after a training the space itself changes), and
   ``latent/spread``: the standard deviation of each descriptor dimension across the archive
   (a bar chart: a collapsed code shows as bars near 0, which the projection hides);
-- ``coverage/grid``: the coverage grid as an image (cells reached in white);
 - ``frames/comparison``: the first few final frames of the generation's population (top row)
   above the autoencoder's reconstructions of them (bottom row; methods with an autoencoder).
 
@@ -36,10 +38,17 @@ from pathlib import Path
 
 import numpy as np
 
-from taxons.coverage import coverage_grid
+from taxons.coverage import coverage_grid, ground_truth_axes
 from taxons.search import GenerationReport, Search
 
-__all__ = ["Recorder", "import_rerun", "recording_path"]
+__all__ = [
+    "Recorder",
+    "finalise_recordings",
+    "import_rerun",
+    "log_world",
+    "recording_path",
+    "write_replay",
+]
 
 APPLICATION_ID = "taxons"
 FRAMES_SHOWN = 4
@@ -47,6 +56,7 @@ FRAMES_SHOWN = 4
 # three log lines of its own, and then stops; the Recorder finds that out at its next flush
 # and raises it as one OSError, which the CLI reports in one line with what to do
 RERUN_LOG_FILTER = "warn,re_log_encoding::rrd=off,re_sdk::recording_stream=off"
+FLUSH_TIMEOUT = 30.0  # seconds; see Recorder.flush
 
 
 def import_rerun():
@@ -68,6 +78,57 @@ def recording_path(store: Path) -> Path:
         k += 1
         path = store / f"run-{k}.rrd"
     return path
+
+
+# the last bytes of a finished .rrd: rerun writes this footer (its index) when a file sink
+# closes; a process killed before that leaves a file that the viewer and `rrd print` read but
+# `rrd verify` rejects ("Missing RRD footer")
+RRD_FOOTER_MAGIC = b"RRF2FOOT"
+
+
+def finalise_recordings(store: Path) -> list[Path]:
+    """Gives every ``run*.rrd`` of ``store`` that has no footer one, in place.
+
+    A SIGKILL leaves the recording without the footer that rerun writes on close, and nothing
+    can write it then. So ``taxons resume`` calls this before it records on: ``rerun rrd
+    merge`` reads the unfinished file (everything up to the last whole message), writes a
+    finished copy beside it, and the copy replaces it. The recording id stays, so the files
+    still open as one recording.
+
+    Returns:
+        The files finalised. One that rerun cannot read is left as it was (and not returned).
+    """
+    import subprocess
+    import sys
+
+    finalised = []
+    for path in sorted(store.glob("run*.rrd")):
+        with path.open("rb") as f:
+            f.seek(max(0, path.stat().st_size - 16))
+            if RRD_FOOTER_MAGIC in f.read():
+                continue
+        partial = path.with_name(path.name + ".finalising")
+        done = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "rerun",
+                "rrd",
+                "merge",
+                "--continue-on-error",
+                str(path),
+                "-o",
+                str(partial),
+            ],
+            capture_output=True,
+            env={**os.environ, "RUST_LOG": "error"},
+        )
+        if done.returncode or not partial.exists():
+            partial.unlink(missing_ok=True)
+            continue
+        os.replace(partial, path)
+        finalised.append(path)
+    return finalised
 
 
 def _blueprint():
@@ -93,7 +154,13 @@ def _blueprint():
         rrb.Horizontal(
             rrb.Vertical(*progress, *selection),
             rrb.Vertical(
-                rrb.Spatial2DView(origin="archive", name="repertoire (ground truth)"),
+                rrb.Spatial2DView(
+                    # the root as origin: a view's origin is its frame of reference, so a flip
+                    # logged on world itself would not apply
+                    origin="/",
+                    contents=["/world/map", "/world/axes/**", "/world/repertoire"],
+                    name="repertoire (ground truth)",
+                ),
                 rrb.Spatial2DView(origin="latent/pca", name="outcome space (PCA)"),
                 rrb.BarChartView(
                     origin="latent/spread", name="code spread (std of each dimension)"
@@ -101,7 +168,13 @@ def _blueprint():
             ),
             rrb.Vertical(
                 rrb.Spatial2DView(origin="frames", name="final frames | reconstructions"),
-                rrb.Spatial2DView(origin="coverage", name="coverage grid"),
+                rrb.Spatial2DView(
+                    # the root as origin: a view's origin is its frame of reference, so a flip
+                    # logged on world itself would not apply
+                    origin="/",
+                    contents=["/world/map", "/world/axes/**", "/world/coverage"],
+                    name="coverage grid (cells reached)",
+                ),
             ),
             column_shares=[2, 2, 1],
         ),
@@ -157,27 +230,23 @@ class Recorder:
         )
         self.point_radius = span / 300
         self._log_map(environment)
+        if self.bounds is not None:
+            (x0, x1), (y0, y1) = self.bounds
+            # the grid's cells in world units, on the map
+            self.stream.log(
+                "world/coverage",
+                rr.Transform3D(
+                    translation=[x0, y0, 0], scale=[(x1 - x0) / grid, (y1 - y0) / grid, 1]
+                ),
+                static=True,
+            )
         # the metric a generation chose is a choice, not a quantity: points, not a ramp
         self.stream.log("selection/metric", rr.SeriesPoints(marker_sizes=[3.0]), static=True)
 
     def _log_map(self, environment: str) -> None:
-        rr = self.rr
         if self.bounds is None:
             return
-        (x0, x1), (y0, y1) = self.bounds
-        if environment == "maze":
-            from taxons.maze import WORLD_SIZE, wall_mask
-
-            # one pixel per world unit, so that positions fall on the picture as they are
-            walls = wall_mask(int(WORLD_SIZE))
-            image = np.where(walls[:, :, None], 40, 245).astype(np.uint8).repeat(3, axis=2)
-            self.stream.log("archive/map", rr.Image(image), static=True)
-        else:
-            self.stream.log(
-                "archive/map",
-                rr.Boxes2D(mins=[[x0, y0]], sizes=[[x1 - x0, y1 - y0]], colors=[[120, 120, 120]]),
-                static=True,
-            )
+        log_world(self.stream, self.rr, environment, self.bounds)
 
     def log(self, search: Search, report: GenerationReport, *, last: bool = False) -> None:
         """Logs generation ``report.generation`` of ``search``."""
@@ -201,12 +270,15 @@ class Recorder:
         positions = search.archive.all_positions()
         if self.bounds is not None and len(positions):
             log(
-                "archive/positions",
+                "world/repertoire",
                 rr.Points2D(positions, radii=self.point_radius, colors=[[220, 40, 40]]),
             )
-            cells = coverage_grid(positions, self.bounds, self.grid) > 0
-            # rows are y, as in the maze picture; white where a cell is reached
-            log("coverage/grid", rr.Image((cells.T * 255).astype(np.uint8)))
+            # rows are y cells, columns x cells; a reached cell green and see-through enough
+            # to show the map under it, one not reached clear
+            cells = (coverage_grid(positions, self.bounds, self.grid) > 0).T
+            overlay = np.zeros((*cells.shape, 4), np.uint8)
+            overlay[cells] = (40, 170, 60, 170)
+            log("world/coverage", rr.Image(overlay))
         latents = search.archive.latents
         finite = latents[np.isfinite(latents).all(axis=1)] if len(latents) else latents
         if len(finite) >= 3 and finite.shape[1] >= 2:
@@ -231,12 +303,20 @@ class Recorder:
 
         Raises:
             OSError: the file could not be written (``ENOSPC`` when its disk is full): rerun's
-                writer has stopped, and nothing logged after it reaches the file.
+                writer has stopped, and nothing logged after it reaches the file. Leave the
+                process with ``os._exit`` then: rerun 0.46 flushes its streams again at
+                interpreter exit and, its writer gone, most often waits there for ever (11 of
+                15 processes in a test of it).
         """
         try:
-            self.stream.flush()
+            # a bound on the wait, which by default is for ever: when the disk fills, rerun 0.46
+            # sometimes waits for ever on its stopped writer (2 of 3 processes in a test) where
+            # it most often says at once that the writer stopped; a few kB reach a working disk
+            # within seconds
+            self.stream.flush(timeout_sec=FLUSH_TIMEOUT)
         except RuntimeError as exc:
             # rerun says only that its writer stopped, not why; a full disk is the usual cause
+            # ("Flush timed out" or "File-writer thread shut down prematurely")
             if shutil.disk_usage(self.path.parent).free < 1 << 20:
                 raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self.path)) from exc
             raise OSError(f"writing the recording {self.path} failed: {exc}") from exc
@@ -244,6 +324,123 @@ class Recorder:
     def close(self) -> None:
         self.flush()
         self.stream.disconnect()
+
+
+def log_world(stream, rr, environment: str, bounds: np.ndarray, root: str = "world") -> None:
+    """Logs the ground-truth space's picture and axes under ``root`` (static).
+
+    ``root/map`` is the maze's walls (one pixel per world unit, so positions fall on the
+    picture as they are) or the arena's outline; ``root/axes`` two labelled arrows along x and
+    y on the edges that meet at the bounds' first corner, and both corners' coordinates, since
+    rerun's 2-D views draw no axes of their own. Where y points up (the ant, the kuka),
+    ``root`` is flipped so that the view shows what the frames show.
+    """
+    (x0, x1), (y0, y1) = bounds
+    units, y_down = ground_truth_axes(environment)
+    if not y_down:
+        stream.log(root, rr.Transform3D(scale=[1, -1, 1]), static=True)
+    if environment == "maze":
+        from taxons.maze import WORLD_SIZE, wall_mask
+
+        walls = wall_mask(int(WORLD_SIZE))
+        image = np.where(walls[:, :, None], 40, 245).astype(np.uint8).repeat(3, axis=2)
+        stream.log(f"{root}/map", rr.Image(image), static=True)
+    else:
+        stream.log(
+            f"{root}/map",
+            rr.Boxes2D(mins=[[x0, y0]], sizes=[[x1 - x0, y1 - y0]], colors=[[120, 120, 120]]),
+            static=True,
+        )
+    span = max(x1 - x0, y1 - y0)
+    stream.log(
+        f"{root}/axes",
+        rr.Arrows2D(
+            # from the middles of two edges: rerun puts a label at the arrow's start, and at
+            # the corner it would sit on the corner's coordinates
+            origins=[[x0 + 0.375 * (x1 - x0), y0], [x0, y0 + 0.375 * (y1 - y0)]],
+            vectors=[[0.25 * (x1 - x0), 0], [0, 0.25 * (y1 - y0)]],
+            labels=[f"x ({units})", f"y ({units})"],
+            colors=[[230, 120, 30], [30, 140, 230]],
+            radii=span / 400,
+            show_labels=True,
+        ),
+        static=True,
+    )
+    stream.log(
+        f"{root}/axes/corners",
+        rr.Points2D(
+            [[x0, y0], [x1, y1]],
+            labels=[f"({x0:g}, {y0:g})", f"({x1:g}, {y1:g})"],
+            radii=span / 150,
+            colors=[[230, 230, 230]],
+            show_labels=True,
+        ),
+        static=True,
+    )
+
+
+def write_replay(
+    path: Path,
+    *,
+    environment: str,
+    bounds: np.ndarray | None,
+    frame: np.ndarray,
+    stored_frame: np.ndarray,
+    trajectory: np.ndarray | None,
+) -> None:
+    """Writes a replayed policy's recording to ``path``, with a blueprint of its own.
+
+    ``replay/world``: the trajectory (``replay/world/trajectory``) and the position along it
+    (``replay/world/position``, on a ``step`` timeline) over the environment's map and axes, in
+    ground-truth units; ``replay/final_frame`` and ``replay/stored_frame``: the replayed and the
+    archived final frames, each in a view of its own (in pixels, which are not world units).
+
+    Raises:
+        OSError: the file could not be written.
+    """
+    rr = import_rerun()
+    import rerun.blueprint as rrb
+
+    stream = rr.RecordingStream("taxons-replay")
+    world = []
+    if bounds is not None and not np.isnan(bounds).any():
+        world = [
+            rrb.Spatial2DView(
+                origin="/", contents=["/replay/world/**"], name="trajectory (ground truth)"
+            )
+        ]
+    blueprint = rrb.Blueprint(
+        rrb.Horizontal(
+            *world,
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="replay/final_frame", name="final frame, replayed"),
+                rrb.Spatial2DView(origin="replay/stored_frame", name="final frame, as stored"),
+            ),
+            column_shares=[2, 1] if world else None,
+        ),
+        collapse_panels=True,
+    )
+    stream.save(str(path), default_blueprint=blueprint)
+    if world:
+        log_world(stream, rr, environment, np.asarray(bounds), root="replay/world")
+    stream.log("replay/final_frame", rr.Image(frame), static=True)
+    stream.log("replay/stored_frame", rr.Image(stored_frame), static=True)
+    if trajectory is not None and len(trajectory):
+        # sized from the bounds, as the repertoire's points are
+        radius = float(np.max(np.diff(bounds, axis=1))) / 150 if world else 2.0
+        stream.log(
+            "replay/world/trajectory",
+            rr.LineStrips2D([trajectory], radii=radius / 3, colors=[[40, 90, 220]]),
+            static=True,
+        )
+        for t, point in enumerate(trajectory):
+            stream.set_time("step", sequence=t)
+            stream.log("replay/world/position", rr.Points2D([point], radii=radius))
+    try:
+        stream.flush(timeout_sec=FLUSH_TIMEOUT)
+    except RuntimeError as exc:  # rerun's file writer stopped: the recording is incomplete
+        raise OSError(f"writing {path} failed ({exc}); is its disk full?") from exc
+    stream.disconnect()
 
 
 def _spread(points: np.ndarray) -> float:

@@ -21,7 +21,7 @@ import numpy as np
 
 from taxons.checkpoint import CHECKPOINT_DIR, load_autoencoder, load_checkpoint
 from taxons.environment import FRAME_SHAPE, make_environment
-from taxons.job import Job, parse_job
+from taxons.job import Job
 from taxons.methods import METHODS
 from taxons.store import METRIC_NAMES, Store
 
@@ -74,8 +74,8 @@ class Repertoire:
         self.path = Path(path)
         with Store.open(self.path) as store:
             self.archive = store.archive()
-            self.job: Job = parse_job(str(store.file.attrs["job"]))
-            self.bounds = np.asarray(store.file.attrs["bounds"], dtype=np.float64)
+            self.job: Job = store.job
+            self.bounds = store.bounds
         self.method = METHODS[self.job.method]
         self._environment = None
         self._autoencoder = None

@@ -34,8 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from taxons.coverage import coverage_grid, uniformity
-from taxons.job import parse_job
+from taxons.coverage import coverage_grid, ground_truth_axes, uniformity
 from taxons.methods import METHODS
 from taxons.store import Store
 
@@ -102,21 +101,20 @@ def find_stores(paths: list[Path]) -> list[Path]:
 
 def load_run(path: Path) -> RunResult:
     with Store.open(path) as store:
-        attrs = store.file.attrs
-        job = parse_job(str(attrs["job"]))
+        job, identity = store.job, store.identity
         history = store.history()
         archive = store.archive()
         return RunResult(
             store=path,
             group=job.name,
-            environment=str(attrs["environment"]),
-            method=str(attrs["method"]),
-            seed=int(attrs["seed"]),
+            environment=str(identity["environment"]),
+            method=str(identity["method"]),
+            seed=int(identity["seed"]),
             archive_size=history["archive_size"],
             coverage=history["coverage"],
             positions=archive["positions"],
             archive_generation=archive["generation"],
-            bounds=np.asarray(attrs["bounds"], dtype=np.float64),
+            bounds=store.bounds,
             grid=job.coverage.grid,
         )
 
@@ -346,25 +344,16 @@ def heatmap_figure(
     shown = np.where(
         np.isnan(counts) | (counts == 0) if values is None else np.isnan(counts), np.nan, counts
     ).T
+    units, y_down = ground_truth_axes(environment or "")
     if environment == "maze":
         from taxons.maze import wall_mask
 
         # the walls underneath, in the maze image's own frame (y down)
         ax.imshow(wall_mask(200), extent=(x0, x1, y1, y0), cmap="Greys", alpha=0.35)
     image = ax.imshow(shown, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis")
-    if environment == "maze":
-        ax.set_ylim(y1, y0)  # y points down, as in the maze's image
-    units = (
-        "world units, y down"
-        if environment == "maze"
-        else "m"
-        if environment
-        in (
-            "ant",
-            "kuka",
-        )
-        else "ground-truth units"
-    )
+    if y_down:
+        ax.set_ylim(y1, y0)
+        units += ", y down"
     ax.set_xlabel(f"x ({units})")
     ax.set_ylabel(f"y ({units})")
     bar = fig.colorbar(image, ax=ax, label=label)

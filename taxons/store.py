@@ -61,7 +61,7 @@ import numpy as np
 from taxons import __version__
 from taxons.checkpoint import CHECKPOINT_DIR, fault_point
 from taxons.environment import FRAME_SHAPE, EnvironmentSpec
-from taxons.job import Job
+from taxons.job import Job, parse_job
 from taxons.methods import descriptor_dim
 
 __all__ = [
@@ -697,6 +697,54 @@ class Store:
             checkpoint()
         ds_["history/time_store"][row] = stored - start
         ds_["history/time_checkpoint"][row] = time.perf_counter() - stored
+
+    @property
+    def job_text(self) -> str:
+        """The run's job file as TOML, as the store keeps it (a resume that extends the budget
+        rewrites it)."""
+        return str(self.file.attrs["job"])
+
+    @property
+    def job(self) -> Job:
+        """The run's job, parsed from :attr:`job_text`.
+
+        Raises:
+            JobError: the stored job does not parse (a store damaged or from a newer taxons).
+        """
+        return parse_job(self.job_text)
+
+    @property
+    def run_id(self) -> str:
+        """The run's id, one for every session of the run (its recordings share it).
+
+        A store made before run ids gets one derived from what never changes in it.
+        """
+        attrs = self.file.attrs
+        if "run_id" in attrs:
+            return str(attrs["run_id"])
+        identity = f"taxons:{attrs['seed']}:{attrs['method']}:{self.path.resolve()}"
+        return str(uuid.uuid5(uuid.NAMESPACE_URL, identity))
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """The ground-truth bounds, float64 ((x_min, x_max), (y_min, y_max)); NaN without."""
+        return np.asarray(self.file.attrs["bounds"], dtype=np.float64)
+
+    @property
+    def param_count(self) -> int:
+        """The length of a policy's parameter vector."""
+        return int(self.file.attrs["param_count"])
+
+    @property
+    def identity(self) -> dict[str, str | int]:
+        """What the run is: environment, method and seed, and the taxons version that made it."""
+        attrs = self.file.attrs
+        return {
+            "environment": str(attrs["environment"]),
+            "method": str(attrs["method"]),
+            "seed": int(attrs["seed"]),
+            "version": str(attrs["version"]),
+        }
 
     def summary(self) -> dict[str, float | int]:
         """The run's state: generation, evaluations, archive size and coverage."""

@@ -33,7 +33,7 @@ from taxons.checkpoint import (
     load_checkpoint,
 )
 from taxons.environment import FRAME_SHAPE
-from taxons.job import JobError, parse_job
+from taxons.job import JobError
 from taxons.methods import descriptor_dim
 from taxons.store import ARCHIVE_FIELDS, Store
 
@@ -82,9 +82,8 @@ def verify_store(path: str | Path, *, replay: int = 0, seed: int = 0) -> Verdict
             )
         if verdict.problems:
             return verdict  # the rest would read the damaged chunks again
-        attrs = store.file.attrs
         try:
-            job = parse_job(str(attrs["job"]))
+            job = store.job
         except JobError as exc:
             verdict.problems.append(f"{store.file.filename}: the job attribute: {exc}")
             return verdict
@@ -92,8 +91,8 @@ def verify_store(path: str | Path, *, replay: int = 0, seed: int = 0) -> Verdict
         g = store.generations_done
         rows = {name: store._dataset(f"archive/{name}").shape[0] for name in ARCHIVE_FIELDS}
         buffer_shape = store._dataset("buffer/frames").shape
-        bounds = np.asarray(attrs["bounds"], dtype=np.float64)
-        param_count = int(attrs["param_count"])
+        bounds = store.bounds
+        param_count = store.param_count
     verdict.generations, verdict.policies = g, len(archive["params"])
     problems = verdict.problems
     where = f"{path}"

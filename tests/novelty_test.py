@@ -4,6 +4,35 @@ import pytest
 from taxons.novelty import NoveltyIndex, novelty
 
 
+def brute_force_novelty(descriptors, reference, k):
+    out = []
+    for d in descriptors:
+        dist = np.sort(np.linalg.norm(reference - d, axis=1))
+        # drop exactly one zero: the descriptor itself
+        assert dist[0] == 0.0
+        out.append(dist[1 : k + 1].mean())
+    return np.array(out)
+
+
+@pytest.mark.parametrize("n_archive", [0, 3, 50, 400])
+def test_novelty_matches_brute_force(n_archive):
+    rng = np.random.default_rng(n_archive)
+    archive = rng.normal(size=(n_archive, 10))
+    population = rng.normal(size=(30, 10))
+    population[5] = population[4]  # identical outcomes: each still sees the other at 0
+    population[7] = archive[0] if n_archive else population[7]
+    reference = np.concatenate([archive, population])
+    ours = novelty(population, reference, 15)
+    np.testing.assert_allclose(ours, brute_force_novelty(population, reference, 15), rtol=1e-12)
+
+
+def test_novelty_excludes_only_itself():
+    reference = np.array([[0.0], [1.0], [3.0]])
+    np.testing.assert_allclose(novelty(reference, reference, 1), [1.0, 1.0, 2.0])
+    np.testing.assert_allclose(novelty(reference[:1], reference, 15), [2.0])  # all others
+    assert novelty(reference[:1], reference[:1], 15).tolist() == [0.0]
+
+
 def grow(rng, generations, q=5, population=100, dim=10):
     """Yields (population descriptors, archive before them) as a search produces them."""
     archive = np.zeros((0, dim), np.float32)

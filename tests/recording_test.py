@@ -20,11 +20,12 @@ EXPECTED = [
     "/selection/metric",
     "/selection/novelty/mean",
     "/selection/surprise/max",
-    "/archive/map",
-    "/archive/positions",
+    "/world/map",
+    "/world/axes",
+    "/world/repertoire",
     "/latent/pca",
     "/latent/spread",
-    "/coverage/grid",
+    "/world/coverage",
     "/frames/comparison",
 ]
 
@@ -157,7 +158,9 @@ def test_repertoire_points_are_sized_from_the_bounds(tmp_path):
 FILL_THE_DISK = """
 import sys
 import numpy as np
+import taxons.recording
 from taxons.recording import Recorder
+taxons.recording.FLUSH_TIMEOUT = 5.0  # where rerun waits on its stopped writer
 recorder = Recorder(store=__import__("pathlib").Path(sys.argv[1]),
                     run_id="00000000-0000-0000-0000-000000000002", environment="maze",
                     bounds=np.array([[0.0, 600.0], [0.0, 600.0]]), grid=50)
@@ -168,7 +171,10 @@ try:
             rng.integers(0, 255, (64, 256, 3), dtype=np.uint8)))
         recorder.flush()
 except OSError as exc:
-    print(exc.errno, g)
+    print(exc.errno, g, flush=True)
+    # as the CLI leaves after such a failure: at a normal exit rerun waits on its stopped writer
+    import os
+    os._exit(0)
 """
 
 

@@ -109,7 +109,15 @@ def test_replay_prints_the_stored_outcome_and_records_it(finished, tmp_path):
     assert f"{x:.4g}" in out.stdout
     assert rrd("verify", recording).returncode == 0
     printed = rrd("print", recording).stdout
-    assert "/replay/trajectory" in printed and "/replay/final_frame" in printed
+    assert "/replay/world/trajectory" in printed and "/replay/final_frame" in printed
+    # over the map, in a blueprint of its own (a view per frame: pixels are not world units)
+    assert "/replay/world/map" in printed
+    views = {
+        line.split(" - ")[1]
+        for line in rrd("print", "-v", recording).stdout.splitlines()
+        if "@ViewBlueprint:space_origin" in line
+    }
+    assert len(views) == 3
     missing = taxons("replay", store, 1000)
     assert missing.returncode == 2 and "no archived policy 1000" in missing.stderr
 

@@ -92,6 +92,11 @@ def wait_for_generation(store: Path, generation: int, proc: subprocess.Popen) ->
     raise AssertionError("the run did not get there")
 
 
+def rrd_verifies(path: Path) -> bool:
+    rerun = Path(sys.executable).parent / "rerun"
+    return subprocess.run([rerun, "rrd", "verify", path], capture_output=True).returncode == 0
+
+
 def test_killed_at_random_moments_resumes_exactly(reference, tmp_path):
     # TAXONS_KILL_SEED picks other moments, for running this many times by hand
     rng = random.Random(int(os.environ.get("TAXONS_KILL_SEED", "20201")))
@@ -137,9 +142,15 @@ def test_killed_at_a_chosen_point_resumes_exactly(reference, tmp_path, point):
     assert killed.returncode == -signal.SIGKILL
     with h5py.File(store / "archive.h5", "r", libver="latest", swmr=True) as f:
         assert f["history/generation"].shape[0] <= 12
+    # the kill left the recording without its footer, which `rrd verify` rejects
+    assert not rrd_verifies(store / "run.rrd")
     result = finish("resume", store, "--quiet", "--workers", 1)
     assert result.returncode == 0, result.stderr
     assert_same_run(store, reference)
+    # resume finalised it, and the files still make one recording
+    recordings = sorted(store.glob("run*.rrd"))
+    assert [p.name for p in recordings] == ["run-2.rrd", "run.rrd"]
+    assert all(rrd_verifies(p) for p in recordings)
     # after a clean finish a plain h5py open works too
     with h5py.File(store / "archive.h5", "r") as f:
         assert f["history/generation"].shape == (12,)

@@ -9,35 +9,6 @@ from taxons.store import Store
 from tests.conftest import make_search
 
 
-def brute_force_novelty(descriptors, reference, k):
-    out = []
-    for d in descriptors:
-        dist = np.sort(np.linalg.norm(reference - d, axis=1))
-        # drop exactly one zero: the descriptor itself
-        assert dist[0] == 0.0
-        out.append(dist[1 : k + 1].mean())
-    return np.array(out)
-
-
-@pytest.mark.parametrize("n_archive", [0, 3, 50, 400])
-def test_novelty_matches_brute_force(n_archive):
-    rng = np.random.default_rng(n_archive)
-    archive = rng.normal(size=(n_archive, 10))
-    population = rng.normal(size=(30, 10))
-    population[5] = population[4]  # identical outcomes: each still sees the other at 0
-    population[7] = archive[0] if n_archive else population[7]
-    reference = np.concatenate([archive, population])
-    ours = novelty(population, reference, 15)
-    np.testing.assert_allclose(ours, brute_force_novelty(population, reference, 15), rtol=1e-12)
-
-
-def test_novelty_excludes_only_itself():
-    reference = np.array([[0.0], [1.0], [3.0]])
-    np.testing.assert_allclose(novelty(reference, reference, 1), [1.0, 1.0, 2.0])
-    np.testing.assert_allclose(novelty(reference[:1], reference, 15), [2.0])  # all others
-    assert novelty(reference[:1], reference[:1], 15).tolist() == [0.0]
-
-
 def test_mutation_statistics():
     rng = np.random.default_rng(0)
     params = np.zeros((2000, 50), np.float32)

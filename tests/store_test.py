@@ -83,3 +83,22 @@ def test_every_dataset_says_what_it_holds(written):
         attrs = written.file[name].attrs
         assert attrs["description"] and attrs["units"], name
     written.close()
+
+
+def test_the_run_s_facts_are_properties(written, tmp_path):
+    job = parse_job(TINY_JOB)
+    assert written.job == job and parse_job(written.job_text) == job
+    assert written.identity == {
+        "environment": "maze",
+        "method": job.method,
+        "seed": job.seed,
+        "version": str(written.file.attrs["version"]),
+    }
+    assert written.param_count == HardMaze(steps=100).spec.param_count
+    assert written.bounds.dtype == np.float64 and written.bounds.tolist() == [[0, 600], [0, 600]]
+    run_id = written.run_id
+    assert len(run_id) == 36 and written.run_id == run_id
+    # a store from before run ids gets one derived from its seed, method and path: stable
+    del written.file.attrs["run_id"]
+    assert written.run_id == written.run_id != run_id
+    written.close()
