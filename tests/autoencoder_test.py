@@ -76,6 +76,7 @@ def test_frame_mean_output_bias_is_set_once_at_the_first_training():
         Autoencoder(seed=0, output_bias="zero")
 
 
+@pytest.mark.slow
 def test_frame_mean_bias_spares_batch_norm_the_slow_start():
     # mostly white frames: with BatchNorm the output's level comes from the last bias alone,
     # which Adam moves ~1e-3 a step; set from the frames, the first training starts near it
@@ -98,6 +99,7 @@ def indexed_frames(n: int) -> np.ndarray:
     return frames
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n,batch", [(300, 128), (64, 64), (7, 128)])
 def test_every_buffered_frame_is_used_exactly_once_per_epoch(n, batch, monkeypatch):
     ae = Autoencoder(seed=0, batch_size=batch)
@@ -122,6 +124,7 @@ def test_every_buffered_frame_is_used_exactly_once_per_epoch(n, batch, monkeypat
         assert not np.array_equal(report.orders[0], report.orders[1])
 
 
+@pytest.mark.slow
 def test_training_reduces_the_reconstruction_error():
     rng = np.random.default_rng(0)
     frames = np.full((64, 64, 64, 3), 255, np.uint8)

@@ -85,6 +85,7 @@ def test_the_documented_example_environment_runs_a_search(tmp_path):
         ),
     ],
 )
+@pytest.mark.slow
 def test_an_episode_does_not_depend_on_the_episodes_before_it(name, options, count):
     # archived-style policies: random ones and mutants of them, as a search's archive holds
     env = make_environment(name, options)

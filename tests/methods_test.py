@@ -33,6 +33,7 @@ def weights_equal(a, b):
     return all(torch.equal(a[k], b[k]) for k in a)
 
 
+@pytest.mark.slow
 def test_every_method_is_known_and_archives_q_per_generation(tmp_path):
     assert sorted(METHODS) == sorted(["taxons", "taxo-n", "taxo-s", "nt", "ns", "pns", "rns", "rs"])
     for method in METHODS:
@@ -42,6 +43,7 @@ def test_every_method_is_known_and_archives_q_per_generation(tmp_path):
         assert archive["latents"].shape == (9, width)
 
 
+@pytest.mark.slow
 def test_taxons_mixes_and_trains(tmp_path):
     search, _, history, _, initial = run(tmp_path, "taxons", generations=24)
     assert search.autoencoder.trainings == 12
@@ -50,6 +52,7 @@ def test_taxons_mixes_and_trains(tmp_path):
     assert not weights_equal(initial, search.autoencoder.net.state_dict())
 
 
+@pytest.mark.slow
 def test_taxo_n_uses_only_novelty_and_trains(tmp_path):
     search, _, history, archive, initial = run(tmp_path, "taxo-n")
     assert (history["metric"] == NOVELTY).all() and (archive["metric"] == NOVELTY).all()
@@ -57,6 +60,7 @@ def test_taxo_n_uses_only_novelty_and_trains(tmp_path):
     assert not weights_equal(initial, search.autoencoder.net.state_dict())
 
 
+@pytest.mark.slow
 def test_taxo_s_uses_only_surprise_from_the_start(tmp_path):
     search, _, history, archive, initial = run(tmp_path, "taxo-s")
     assert (history["metric"] == SURPRISE).all()
@@ -138,6 +142,7 @@ def test_ns_needs_ground_truth():
         check_environment(job, "x.toml")
 
 
+@pytest.mark.slow
 def test_runs_are_reproducible_for_every_method(tmp_path):
     for method in ("rns", "rs", "taxo-s"):
         a = run(tmp_path / "a", method, generations=4)[3]

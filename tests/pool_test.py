@@ -35,6 +35,7 @@ def test_pool_matches_in_process(population):
     assert np.array_equal(got.positions, expected.positions)
 
 
+@pytest.mark.slow
 def test_a_killed_worker_is_replaced_and_its_chunk_rerun(population):
     params, expected = population
     with EvaluatorPool(environment="maze", options={"steps": 300}, workers=2) as pool:
@@ -85,6 +86,7 @@ def test_a_worker_dying_inside_evaluate(population, tmp_path):
     assert np.array_equal(out.frames, expected.frames)
 
 
+@pytest.mark.slow
 def test_a_hung_worker_is_replaced_after_the_timeout(population, tmp_path):
     params, expected = population
     marker = tmp_path / "hang"
@@ -117,6 +119,7 @@ def test_persistent_failure_raises(population, tmp_path):
             pool.evaluate(params)
 
 
+@pytest.mark.slow
 def test_the_timeout_does_not_count_the_workers_start(population):
     # workers that take 8 s to build their simulator, a 4 s timeout for a population that
     # takes well under that even on a loaded machine (the first evaluation includes numba's

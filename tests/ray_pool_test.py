@@ -92,6 +92,7 @@ def test_an_actor_killed_while_idle_is_replaced(ray_local, population):
     assert np.array_equal(got.positions, expected.positions)
 
 
+@pytest.mark.slow
 @pytest.mark.ray
 def test_a_hung_actor_is_replaced_after_the_timeout(ray_local, population, tmp_path):
     params, expected = population
@@ -104,6 +105,7 @@ def test_a_hung_actor_is_replaced_after_the_timeout(ray_local, population, tmp_p
     assert np.array_equal(got.positions, expected.positions)
 
 
+@pytest.mark.slow
 def test_the_timeout_does_not_count_the_actors_start(ray_local, population):
     params, expected = population
     options = {"steps": 300, "start_delay": 3.0, "main_pid": os.getpid()}
@@ -148,6 +150,7 @@ BLOCK_RAY = (
 )
 
 
+@pytest.mark.slow
 def test_without_ray_the_backend_says_how_to_install_it(tmp_path):
     store = tmp_path / "run"
     import subprocess

@@ -112,6 +112,7 @@ def test_latents_always_match_the_current_autoencoder(small_search):
     assert np.isnan(history["ae_loss"]).tolist() == [True, False] * 3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("training_set", ["buffer", "buffer+archive", "archive"])
 def test_training_set_is_the_buffer_the_archive_or_both(tmp_path, training_set):
     option = f'training_set = "{training_set}"'
@@ -141,6 +142,7 @@ def test_training_set_is_the_buffer_the_archive_or_both(tmp_path, training_set):
         assert len(trained_on) == 2
 
 
+@pytest.mark.slow
 def test_training_frames_draws_a_fixed_number_from_the_training_set(tmp_path):
     text = SMALL_JOB.replace(
         "epochs = 1", 'epochs = 1\ntraining_set = "archive"\ntraining_frames = 50'
@@ -177,6 +179,7 @@ def test_surprise_is_reconstruction_error():
     np.testing.assert_allclose(latents, z.numpy(), rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_surprise_is_only_used_after_the_first_training(tmp_path):
     job = parse_job(SMALL_JOB.replace("train_interval = 2", "train_interval = 3"))
     env = HardMaze(**job.environment.options)
