@@ -3,7 +3,7 @@
 # coverage at the generations given, from taxons status --json --at, beside NT and NS.
 at() { .venv/bin/taxons status "$1" --json $(for g in $2; do echo --at $g; done) | python3 -c "import json,sys; print(' / '.join(f\"{p['coverage']:.2f}\" for p in json.load(sys.stdin)['at']))"; }
 A=store/archive-300/lin-archive/taxons; B=store/maze-baselines/maze
-for s in 0 1 2 3; do
+for s in 0 1 2 3 4; do
   G="300 500 700 1000"
   echo "| $s | ${G// / \/ } | $(at $A/seed-$s "$G") | $(at $B/nt/seed-$s "$G") | $(at $B/ns/seed-$s "$G") |"
 done
