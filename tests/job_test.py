@@ -33,9 +33,10 @@ def test_defaults_are_the_paper_settings():
     maze = load_job(ROOT / "jobs" / "maze.toml")
     assert maze.autoencoder.code_activation == "linear"
     assert maze.autoencoder.training_set == "archive"
-    assert replace(
-        maze.autoencoder, code_activation="selu", training_set="buffer"
-    ) == defaults.autoencoder
+    assert (
+        replace(maze.autoencoder, code_activation="selu", training_set="buffer")
+        == defaults.autoencoder
+    )
     assert replace(maze, autoencoder=defaults.autoencoder, name="x") == defaults
     from taxons.maze import HardMaze
 

@@ -70,6 +70,11 @@ def screenshot(display: str, recording: Path, out: Path) -> np.ndarray:
         text=True,
         timeout=300,
     )
+    if result.returncode and any(
+        word in result.stderr for word in ("WGPU", "adapter", "Adapter", "Vulkan", "DISPLAY")
+    ):
+        # the machine's graphics, not the recording: no usable adapter on this X screen
+        pytest.skip(f"the viewer cannot draw here: {result.stderr.strip().splitlines()[-1]}")
     assert result.returncode == 0 and out.exists(), result.stderr[-2000:]
     return np.asarray(Image.open(out).convert("RGB")).astype(int)
 
