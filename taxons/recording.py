@@ -44,6 +44,7 @@ from taxons.search import GenerationReport, Search
 __all__ = [
     "Recorder",
     "finalise_recordings",
+    "flush_recording",
     "import_rerun",
     "log_world",
     "recording_path",
@@ -131,6 +132,17 @@ def finalise_recordings(store: Path) -> list[Path]:
     return finalised
 
 
+def _world_view(layer: str, name: str):
+    """A view of ``world/LAYER`` over the map and axes."""
+    import rerun.blueprint as rrb
+
+    # the root as origin: a view's origin is its frame of reference, so a flip logged on world
+    # itself would not apply
+    return rrb.Spatial2DView(
+        origin="/", contents=["/world/map", "/world/axes/**", f"/world/{layer}"], name=name
+    )
+
+
 def _blueprint():
     import rerun.blueprint as rrb
 
@@ -154,13 +166,7 @@ def _blueprint():
         rrb.Horizontal(
             rrb.Vertical(*progress, *selection),
             rrb.Vertical(
-                rrb.Spatial2DView(
-                    # the root as origin: a view's origin is its frame of reference, so a flip
-                    # logged on world itself would not apply
-                    origin="/",
-                    contents=["/world/map", "/world/axes/**", "/world/repertoire"],
-                    name="repertoire (ground truth)",
-                ),
+                _world_view("repertoire", "repertoire (ground truth)"),
                 rrb.Spatial2DView(origin="latent/pca", name="outcome space (PCA)"),
                 rrb.BarChartView(
                     origin="latent/spread", name="code spread (std of each dimension)"
@@ -168,13 +174,7 @@ def _blueprint():
             ),
             rrb.Vertical(
                 rrb.Spatial2DView(origin="frames", name="final frames | reconstructions"),
-                rrb.Spatial2DView(
-                    # the root as origin: a view's origin is its frame of reference, so a flip
-                    # logged on world itself would not apply
-                    origin="/",
-                    contents=["/world/map", "/world/axes/**", "/world/coverage"],
-                    name="coverage grid (cells reached)",
-                ),
+                _world_view("coverage", "coverage grid (cells reached)"),
             ),
             column_shares=[2, 2, 1],
         ),
@@ -229,8 +229,8 @@ class Recorder:
             float(np.max(self.bounds[:, 1] - self.bounds[:, 0])) if self.bounds is not None else 1
         )
         self.point_radius = span / 300
-        self._log_map(environment)
         if self.bounds is not None:
+            log_world(self.stream, rr, environment, self.bounds)
             (x0, x1), (y0, y1) = self.bounds
             # the grid's cells in world units, on the map
             self.stream.log(
@@ -242,11 +242,6 @@ class Recorder:
             )
         # the metric a generation chose is a choice, not a quantity: points, not a ramp
         self.stream.log("selection/metric", rr.SeriesPoints(marker_sizes=[3.0]), static=True)
-
-    def _log_map(self, environment: str) -> None:
-        if self.bounds is None:
-            return
-        log_world(self.stream, self.rr, environment, self.bounds)
 
     def log(self, search: Search, report: GenerationReport, *, last: bool = False) -> None:
         """Logs generation ``report.generation`` of ``search``."""
@@ -308,22 +303,31 @@ class Recorder:
                 interpreter exit and, its writer gone, most often waits there for ever (11 of
                 15 processes in a test of it).
         """
-        try:
-            # a bound on the wait, which by default is for ever: when the disk fills, rerun 0.46
-            # sometimes waits for ever on its stopped writer (2 of 3 processes in a test) where
-            # it most often says at once that the writer stopped; a few kB reach a working disk
-            # within seconds
-            self.stream.flush(timeout_sec=FLUSH_TIMEOUT)
-        except RuntimeError as exc:
-            # rerun says only that its writer stopped, not why; a full disk is the usual cause
-            # ("Flush timed out" or "File-writer thread shut down prematurely")
-            if shutil.disk_usage(self.path.parent).free < 1 << 20:
-                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self.path)) from exc
-            raise OSError(f"writing the recording {self.path} failed: {exc}") from exc
+        flush_recording(self.stream, self.path)
 
     def close(self) -> None:
         self.flush()
         self.stream.disconnect()
+
+
+def flush_recording(stream, path: Path) -> None:
+    """Waits until ``path`` holds everything ``stream`` logged; see :meth:`Recorder.flush`.
+
+    Raises:
+        OSError: rerun's file writer for ``path`` has stopped (``ENOSPC`` when its disk is full).
+    """
+    try:
+        # a bound on the wait, which by default is for ever: when the disk fills, rerun 0.46
+        # sometimes waits for ever on its stopped writer (2 of 3 processes in a test) where
+        # it most often says at once that the writer stopped; a few kB reach a working disk
+        # within seconds
+        stream.flush(timeout_sec=FLUSH_TIMEOUT)
+    except RuntimeError as exc:
+        # rerun says only that its writer stopped, not why; a full disk is the usual cause
+        # ("Flush timed out" or "File-writer thread shut down prematurely")
+        if shutil.disk_usage(path.parent).free < 1 << 20:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path)) from exc
+        raise OSError(f"writing the recording {path} failed: {exc}") from exc
 
 
 def log_world(stream, rr, environment: str, bounds: np.ndarray, root: str = "world") -> None:
@@ -436,10 +440,7 @@ def write_replay(
         for t, point in enumerate(trajectory):
             stream.set_time("step", sequence=t)
             stream.log("replay/world/position", rr.Points2D([point], radii=radius))
-    try:
-        stream.flush(timeout_sec=FLUSH_TIMEOUT)
-    except RuntimeError as exc:  # rerun's file writer stopped: the recording is incomplete
-        raise OSError(f"writing {path} failed ({exc}); is its disk full?") from exc
+    flush_recording(stream, path)
     stream.disconnect()
 
 
