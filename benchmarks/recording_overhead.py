@@ -20,9 +20,9 @@ import numpy as np
 
 from taxons.job import load_job
 from taxons.maze import HardMaze
+from taxons.pool import InProcessPool
 from taxons.recording import Recorder
-from taxons.search import Search
-from taxons.store import Store
+from taxons.run import start_run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -36,30 +36,28 @@ def main() -> None:
     steps, logs = [], []
     with (
         tempfile.TemporaryDirectory() as tmp,
-        Store.create(Path(tmp) / "s", job=job, spec=env.spec) as store,
+        start_run(job, env, Path(tmp) / "s") as run,
     ):
-        search = Search(
-            job=job,
-            spec=env.spec,
-            evaluate=env.evaluate,
-            store=store,
-            initial_params=env.initial_params,
-        )
         recorder = Recorder(
-            store=store.path,
-            run_id=store.run_id,
+            store=run.path,
+            run_id=run.store.run_id,
             environment="maze",
             bounds=env.spec.bounds,
             grid=job.coverage.grid,
+            reconstruct=run.state.autoencoder.reconstruct,
         )
-        for g in range(args.generations):
-            t0 = time.perf_counter()
-            report = search.step()
+        since = [time.perf_counter()]
+
+        def log(report) -> None:
+            # a generation's time: from the end of the last log to this call
             t1 = time.perf_counter()
-            recorder.log(search, report, last=g == args.generations - 1)
+            recorder.log(report, run.state.archive, last=report.generation + 1 == job.generations)
             t2 = time.perf_counter()
-            steps.append(t1 - t0)
+            steps.append(t1 - since[0])
             logs.append(t2 - t1)
+            since[0] = t2
+
+        run.execute(InProcessPool(env), on_generation=log)
         recorder.close()
         size = recorder.path.stat().st_size
     steps, logs = np.array(steps), np.array(logs)

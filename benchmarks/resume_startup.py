@@ -3,9 +3,10 @@
     .venv/bin/python -m benchmarks.resume_startup store/maze
 
 Works on a copy of the store (in a temporary directory), so the store itself is not touched.
-Prints the seconds spent validating and loading the checkpoint, reopening and cutting back the
-store, and rebuilding the search (reading the archive and the training buffer), beside the
-median time of one generation of that run, as a ratio.
+Prints the seconds :func:`taxons.run.resume_run` takes (checking the lock and every chunk,
+validating the job, loading the checkpoint, reopening and cutting back the store, and
+rebuilding the search's state from the archive and the training buffer), beside the median
+time of one generation of that run, as a ratio.
 """
 
 from __future__ import annotations
@@ -18,9 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from taxons.checkpoint import CHECKPOINT_DIR, load_autoencoder, load_checkpoint
-from taxons.cli import check_environment
-from taxons.search import Search
+from taxons.run import resume_run
 from taxons.store import Store
 
 
@@ -29,38 +28,17 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         store_dir = Path(tmp) / "store"
         shutil.copytree(source, store_dir, ignore=shutil.ignore_patterns("lock"))
-        t0 = time.perf_counter()
         with Store.open(store_dir) as existing:
-            job = existing.job
             history = existing.history()
-        checkpoint = load_checkpoint(store_dir / CHECKPOINT_DIR)
-        ae_state = load_autoencoder(store_dir / CHECKPOINT_DIR, checkpoint.autoencoder_file)
-        env = check_environment(job, str(store_dir))
-        t1 = time.perf_counter()
-        store = Store.reopen(
-            store_dir,
-            generation=checkpoint.generation,
-            archive_size=checkpoint.archive_size,
-            latents=checkpoint.latents,
-            job_toml=job.to_toml(),
-        )
-        t2 = time.perf_counter()
-        Search.resume(
-            job=job,
-            spec=env.spec,
-            evaluate=env.evaluate,
-            store=store,
-            checkpoint=checkpoint,
-            autoencoder_state=ae_state,
-        )
-        t3 = time.perf_counter()
-        store.close()
+            generations = existing.generations_done
+        t0 = time.perf_counter()
+        # a budget past the run's, so that a finished run resumes too
+        with resume_run(store_dir, generations=generations + 1) as run:
+            t1 = time.perf_counter()
+            archive_size = len(run.state.archive)
     generation = np.median(np.diff(history["wall_time"]))
-    total = t3 - t0
-    print(f"store: {checkpoint.generation} generations, archive {checkpoint.archive_size}")
-    print(f"validate and load checkpoint   {t1 - t0:7.3f} s")
-    print(f"reopen and cut back the store  {t2 - t1:7.3f} s")
-    print(f"rebuild the search             {t3 - t2:7.3f} s")
+    total = t1 - t0
+    print(f"store: {generations} generations, archive {archive_size}")
     print(
         f"resume start-up, total         {total:7.3f} s "
         f"= {total / generation:.1f} x the median generation ({generation:.3f} s)"

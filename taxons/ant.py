@@ -77,6 +77,9 @@ class Ant:
         integrator: ``"rk4"`` (the standard ant's) or ``"euler"`` (MuJoCo's default).
     """
 
+    #: positions in metres, y up (as the top camera shows them)
+    position_units = "m"
+
     def __init__(
         self,
         *,

@@ -7,7 +7,6 @@ environment options included, has been validated.
 
 from __future__ import annotations
 
-import inspect
 import json
 import math
 import os
@@ -23,25 +22,23 @@ import numpy as np
 from tqdm import tqdm
 
 from taxons import __version__
-from taxons.checkpoint import (
-    CHECKPOINT_DIR,
-    CheckpointError,
-    MissingCheckpointError,
-    load_autoencoder,
-    load_checkpoint,
-)
-from taxons.environment import (
-    UnknownEnvironmentError,
-    make_environment,
-    resolve_environment,
-)
-from taxons.job import BACKENDS, METHODS, NAME_PATTERN, Job, JobError, load_job, parse_job
+from taxons.job import BACKENDS, METHODS, NAME_PATTERN, Job, JobError, load_job
+from taxons.methods import METHODS as METHOD_TABLE
+from taxons.methods import METRIC_NAMES
 from taxons.pool import EvaluatorPool, PoolError
-from taxons.ray_pool import RayEvaluatorPool, RayMissingError, require_ray
+from taxons.ray_pool import RayEvaluatorPool
 from taxons.recording import Recorder, finalise_recordings
-from taxons.resources import check_resources
-from taxons.search import METRIC_NAMES, GenerationReport, Search
-from taxons.store import ARCHIVE_FILE, Store, StoreError, StoreLock
+from taxons.run import (
+    Run,
+    RunComplete,
+    RunError,
+    check_environment,
+    resume_run,
+    start_run,
+    validate,
+)
+from taxons.search import GenerationReport
+from taxons.store import ARCHIVE_FILE, Store, StoreError
 
 __all__ = ["main"]
 
@@ -63,55 +60,11 @@ def _fail_now(message: str, code: int = 1) -> None:
     os._exit(code)
 
 
-def _check_backend(job: Job, address: str | None = None) -> None:
-    """Fails before anything is written when the job's backend cannot run here."""
-    if address and job.backend != "ray":
-        raise JobError("--address: a Ray cluster's address, only with --backend ray")
-    if job.backend == "ray":
-        require_ray()
-
-
 def _workers_text(job: Job, workers: int | None) -> str:
     if job.backend == "ray":
         where = job.ray_address or "a Ray instance on this machine"
         return f"Ray actors ({workers or 'one per CPU'}) on {where}"
     return f"{workers or os.cpu_count() or 1} workers"
-
-
-def check_environment(job: Job, source: str):
-    """Builds the job's environment in this process to validate its options.
-
-    Raises:
-        JobError: the environment is unknown or rejects its options.
-    """
-    env = job.environment
-    try:
-        cls = resolve_environment(env.name)
-    except UnknownEnvironmentError as exc:
-        raise JobError(f"{source}: environment.name: {exc}") from None
-    known = [
-        p.name
-        for p in inspect.signature(cls).parameters.values()
-        if p.kind is inspect.Parameter.KEYWORD_ONLY
-    ]
-    params = inspect.signature(cls).parameters.values()
-    open_ended = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params)
-    unknown = [] if open_ended else sorted(set(env.options) - set(known))
-    if unknown:
-        raise JobError(
-            f"{source}: environment.{unknown[0]}: unknown option for {env.name!r} "
-            f"(known: {', '.join(known)})"
-        )
-    try:
-        environment = make_environment(env.name, env.options)
-    except (TypeError, ValueError) as exc:
-        raise JobError(f"{source}: {exc}") from None
-    if job.method == "ns" and environment.spec.bounds is None:
-        raise JobError(
-            f"{source}: method: 'ns' searches on the ground-truth position, which "
-            f"{env.name!r} does not give (set environment.position)"
-        )
-    return environment
 
 
 workers_option = click.option(
@@ -238,65 +191,39 @@ def start(
         job = load_job(job_file).with_overrides(
             seed=seed, generations=generations, method=method, backend=backend, ray_address=address
         )
-        environment = check_environment(job, str(job_file))
-        _check_backend(job, address)
-        check_resources(job, environment.spec, str(job_file), workers=workers)
-    except (JobError, RayMissingError) as exc:
+    except JobError as exc:
         _fail(str(exc))
     store_dir = store_dir or DEFAULT_STORE_ROOT / job.name
-    _start_run(
-        job,
-        environment,
-        store_dir,
-        workers,
-        quiet,
-        worker_timeout,
-        force=force,
-        viewer=_viewer(viewer, viewer_address),
-    )
-
-
-def _start_run(
-    job: Job,
-    environment,
-    store_dir: Path,
-    workers: int | None,
-    quiet: bool,
-    worker_timeout: float,
-    *,
-    force: bool,
-    viewer: str | None = None,
-) -> None:
     try:
-        store = Store.create(store_dir, job=job, spec=environment.spec, force=force)
-    except StoreError as exc:
-        _fail(str(exc))
-    except OSError as exc:
-        _fail(f"{store_dir}: cannot create the store: {exc.strerror or exc}")
+        environment = validate(job, str(job_file), workers=workers, address=address)
+        run = start_run(job, environment, store_dir, force=force)
+    except RunError as exc:
+        _fail(exc.message, exc.code)
+    _announce(run, workers)
+    _execute(run, workers, quiet, worker_timeout, viewer=_viewer(viewer, viewer_address))
+
+
+def _announce(run: Run, workers: int | None) -> None:
+    job = run.job
+    if run.started_at:
+        click.echo(
+            f"taxons {__version__}: resuming {run.path} at generation {run.started_at} "
+            f"of {job.generations}, {_workers_text(job, workers)}",
+            err=True,
+        )
+        return
     click.echo(
         f"taxons {__version__}: job {job.name!r} ({job.method} on {job.environment.name}, "
-        f"seed {job.seed}, {job.generations} generations) into {store_dir}, "
+        f"seed {job.seed}, {job.generations} generations) into {run.path}, "
         f"{_workers_text(job, workers)}",
         err=True,
     )
-    if environment.spec.bounds is None:
+    if run.environment.spec.bounds is None:
         click.echo(
             f"taxons: note: {job.environment.name} gives no ground-truth position "
             "(no environment.position), so this run reports no coverage",
             err=True,
         )
-
-    def build(pool: EvaluatorPool) -> Search:
-        return Search(
-            job=job,
-            spec=environment.spec,
-            evaluate=pool.evaluate,
-            store=store,
-            initial_params=environment.initial_params,
-            faults=lambda: pool.faults,
-        )
-
-    _run(job, store, build, workers, quiet, worker_timeout, viewer=viewer)
 
 
 @main.command(
@@ -329,110 +256,20 @@ def resume(
 ) -> None:
     """Continue the run in STORE_DIR from its last checkpoint, exactly."""
     try:
-        # before reading its checkpoint: a live run moves it on (and removes old files)
-        StoreLock.check_free(store_dir)
-        with Store.open(store_dir) as existing:
-            job_text = existing.job_text
-            empty = existing.generations_done == 0
-            # every chunk read before anything is written: a damaged store stays as it was
-            damage = existing.damaged()
-            if damage:
-                raise StoreError(
-                    f"{damage[0]}{f' (and {len(damage) - 1} more)' if len(damage) > 1 else ''};"
-                    f" 'taxons verify {store_dir}' lists every problem"
-                )
-        job = parse_job(job_text, f"{store_dir}/{ARCHIVE_FILE} (job attribute)")
-        # where evaluations run does not change what they give: any backend resumes any run
-        job = job.with_overrides(backend=backend, ray_address=address)
-        _check_backend(job, address)
-        try:
-            checkpoint = load_checkpoint(store_dir / CHECKPOINT_DIR)
-        except MissingCheckpointError:
-            if not empty:
-                raise
-            # stopped before its first checkpoint: nothing to keep, so begin it again
-            job = job.with_overrides(generations=generations)
-            environment = check_environment(job, str(store_dir))
-            check_resources(job, environment.spec, str(store_dir), workers=workers)
-            checkpoint = None
-    except (StoreError, CheckpointError, JobError, RayMissingError) as exc:
-        _fail(str(exc))
-    if checkpoint is None:
-        _start_run(
-            job,
-            environment,
+        run = resume_run(
             store_dir,
-            workers,
-            quiet,
-            worker_timeout,
-            force=True,
-            viewer=_viewer(viewer, viewer_address),
+            generations=generations,
+            backend=backend,
+            address=address,
+            workers=workers,
         )
+    except RunComplete as exc:
+        click.echo(str(exc))
         return
-    try:
-        if generations is not None and generations < checkpoint.generation:
-            raise JobError(
-                f"--generations {generations}: the run already has {checkpoint.generation}"
-            )
-        job = job.with_overrides(generations=generations)
-        environment = check_environment(job, str(store_dir))
-        check_resources(job, environment.spec, str(store_dir), workers=workers)
-        autoencoder_state = load_autoencoder(
-            store_dir / CHECKPOINT_DIR, checkpoint.autoencoder_file
-        )
-    except (StoreError, CheckpointError, JobError) as exc:
-        _fail(str(exc))
-    if checkpoint.generation >= job.generations:
-        try:
-            Store.settle(store_dir)
-        except StoreError as exc:
-            _fail(str(exc))
-        click.echo(
-            f"{store_dir}: the run is complete ({checkpoint.generation} generations); "
-            "use --generations to extend it"
-        )
-        return
-    try:
-        store = Store.reopen(
-            store_dir,
-            generation=checkpoint.generation,
-            archive_size=checkpoint.archive_size,
-            latents=checkpoint.latents,
-            job_toml=job.to_toml(),
-        )
-    except StoreError as exc:
-        _fail(str(exc))
-    except OSError as exc:
-        _fail(f"{store_dir}: cannot open the store for writing: {exc.strerror or exc}")
-    click.echo(
-        f"taxons {__version__}: resuming {store_dir} at generation {checkpoint.generation} "
-        f"of {job.generations}, {_workers_text(job, workers)}",
-        err=True,
-    )
-
-    def build(pool: EvaluatorPool) -> Search:
-        pool.faults = checkpoint.faults
-        return Search.resume(
-            job=job,
-            spec=environment.spec,
-            evaluate=pool.evaluate,
-            store=store,
-            checkpoint=checkpoint,
-            autoencoder_state=autoencoder_state,
-            initial_params=environment.initial_params,
-            faults=lambda: pool.faults,
-        )
-
-    _run(
-        job,
-        store,
-        build,
-        workers,
-        quiet,
-        worker_timeout,
-        done=checkpoint.generation,
-        viewer=_viewer(viewer, viewer_address),
-    )
+    except RunError as exc:
+        _fail(exc.message, exc.code)
+    _announce(run, workers)
+    _execute(run, workers, quiet, worker_timeout, viewer=_viewer(viewer, viewer_address))
 
 
 class _StopRequest:
@@ -474,42 +311,42 @@ def _pool(job: Job, workers: int | None, timeout: float):
     return EvaluatorPool(**options, workers=workers, timeout=timeout)
 
 
-def _run(
-    job: Job,
-    store: Store,
-    build,
-    workers: int | None,
-    quiet: bool,
-    worker_timeout: float,
-    done: int = 0,
-    viewer: str | None = None,
+def _execute(
+    run: Run, workers: int | None, quiet: bool, worker_timeout: float, viewer: str | None
 ) -> None:
-    stop = _StopRequest()
+    """Runs ``run`` with a progress bar and a recording, until its budget or a signal."""
+    job, stop = run.job, _StopRequest()
     try:
-        with store, _pool(job, workers, worker_timeout) as pool:
+        with run, _pool(job, workers, worker_timeout) as pool:
             # after the pool: ray.init installs signal handlers of its own, which ours
             # replace; restored only once the pool and the store are closed, so that a second
             # Ctrl-C during their shutdown still stops at once with 130, not "Aborted!"
             stop.install()
-            search = build(pool)
-            if done:
+            if run.started_at:
                 # an earlier session killed mid-run left its recording without a footer
-                finalise_recordings(store.path)
+                finalise_recordings(run.path)
+            uses_autoencoder = METHOD_TABLE[job.method].uses_autoencoder
             recorder = Recorder(
-                store=store.path,
-                run_id=store.run_id,
+                store=run.path,
+                run_id=run.store.run_id,
                 environment=job.environment.name,
-                bounds=search.spec.bounds,
+                bounds=run.environment.spec.bounds,
                 grid=job.coverage.grid,
                 viewer=viewer,
+                reconstruct=run.state.autoencoder.reconstruct if uses_autoencoder else None,
             )
             bar = tqdm(
-                total=job.generations, initial=done, disable=quiet, unit="gen", dynamic_ncols=True
+                total=job.generations,
+                initial=run.started_at,
+                disable=quiet,
+                unit="gen",
+                dynamic_ncols=True,
             )
-            started, first = time.perf_counter(), search.evaluations
+            started, first = time.perf_counter(), run.state.evaluations
 
             def show(report: GenerationReport) -> None:
-                recorder.log(search, report, last=report.generation + 1 >= job.generations)
+                last = report.generation + 1 >= job.generations
+                recorder.log(report, run.state.archive, last=last)
                 bar.update(1)
                 rate = (report.evaluations - first) / (time.perf_counter() - started)
                 bar.set_postfix_str(
@@ -517,25 +354,22 @@ def _run(
                     f"coverage {_percent(report.coverage)}, {METRIC_NAMES[report.metric]}"
                 )
 
-            finished = search.run(
-                job.generations, on_generation=show, should_stop=lambda: stop.signal is not None
+            finished = run.execute(
+                pool, on_generation=show, should_stop=lambda: stop.signal is not None
             )
             bar.close()
             recorder.close()
-            summary = store.summary()
-    except PoolError as exc:
-        _fail(
-            f"{exc}; the store keeps every checkpointed generation: "
-            f"'taxons resume {store.path}' continues",
-            code=1,
-        )
-    except OSError as exc:
-        message = (
-            f"writing {store.path} failed: {exc}; the store keeps every checkpointed "
-            f"generation: free space or fix the cause, then 'taxons resume {store.path}'"
-        )
+            summary = run.store.summary()
+    except PoolError as exc:  # raised while the pool starts, before the run steps
+        _fail(f"{exc}", code=1)
+    except RunError as exc:
         # the pool is shut down and the store's lock released by now (the with block)
-        _fail_now(message)
+        (_fail_now if exc.abrupt else _fail)(exc.message, exc.code)
+    except OSError as exc:  # the recording's writer
+        _fail_now(
+            f"writing {run.path} failed: {exc}; the store keeps every checkpointed "
+            f"generation: free space or fix the cause, then 'taxons resume {run.path}'"
+        )
     except StoreError as exc:
         _fail(str(exc))
     finally:
@@ -543,14 +377,14 @@ def _run(
     if not finished:
         click.echo(
             f"stopped after generation {summary['generation']}; continue with: "
-            f"taxons resume {store.path}",
+            f"taxons resume {run.path}",
             err=True,
         )
         sys.exit(128 + stop.signal)
     click.echo(
         f"done: {summary['generation']} generations, {summary['evaluations']} evaluations, "
         f"archive {summary['archive_size']}, coverage {_percent(summary['coverage'])} "
-        f"in {store.path}"
+        f"in {run.path}"
     )
 
 
@@ -960,7 +794,8 @@ def reach(
 ) -> None:
     """Goal reaching (the paper's Section VI): pick the archived policy whose outcome
     descriptor is nearest the goal observation's, and replay it."""
-    from taxons.repertoire import _save_png, load_goal_image
+    from taxons.figures import save_png
+    from taxons.repertoire import load_goal_image
 
     if sum(x is not None and x is not False for x in (goal, goal_position, grid_eval)) != 1:
         _fail("give exactly one of --goal IMAGE, --goal-position X Y, --evaluate")
@@ -971,7 +806,7 @@ def reach(
         if grid_eval:
             result = rep.evaluate_reaching(cells)
             errors = result["errors"]
-            from taxons.report import heatmap_figure
+            from taxons.figures import heatmap_figure
 
             heatmap_figure(
                 positions=result["goals"],
@@ -1008,8 +843,8 @@ def reach(
     except (ValueError, OSError) as exc:
         _fail(str(exc))
     saved = out / f"reached-{result.index}.png"
-    _save_png(saved, result.frame)
-    _save_png(out / "goal.png", frame)
+    save_png(saved, result.frame)
+    save_png(out / "goal.png", frame)
     x, y = result.reached
     missed = ""
     if result.goal is not None:

@@ -9,34 +9,30 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["coverage", "coverage_grid", "ground_truth_axes", "uniformity"]
+__all__ = ["coverage", "coverage_grid", "uniformity"]
 
 
-def ground_truth_axes(environment: str) -> tuple[str, bool]:
-    """The units of an environment's ground-truth (x, y) and whether y points down.
-
-    The maze's positions are in its image's coordinates (y down, world units); the ant's and
-    the kuka's in metres with y up, as their frames show them. Plots and recordings draw every
-    position and grid with it, so that they match the frames.
-    """
-    if environment == "maze":
-        return "world units", True
-    return ("m" if environment in ("ant", "kuka") else "ground-truth units"), False
-
-
-def coverage_grid(positions: np.ndarray, bounds: np.ndarray, grid: int = 50) -> np.ndarray:
+def coverage_grid(
+    positions: np.ndarray, bounds: np.ndarray, grid: int = 50, *, weights: np.ndarray | None = None
+) -> np.ndarray:
     """Counts of outcomes per cell, int64 (grid, grid), indexed [x cell, y cell].
 
     Args:
         positions: (N, 2) ground-truth (x, y) outcomes.
         bounds: ((x_min, x_max), (y_min, y_max)).
         grid: cells along each axis.
+        weights: (N,) values summed per cell instead of counts (float64 then), binned
+            exactly as the counts are.
     """
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     bounds = np.asarray(bounds, dtype=np.float64)
     lo, hi = bounds[:, 0], bounds[:, 1]
     cells = np.floor((positions - lo) / (hi - lo) * grid).astype(np.int64)
     cells = np.clip(cells, 0, grid - 1)
+    if weights is not None:
+        sums = np.zeros((grid, grid), dtype=np.float64)
+        np.add.at(sums, (cells[:, 0], cells[:, 1]), np.asarray(weights, dtype=np.float64))
+        return sums
     counts = np.zeros((grid, grid), dtype=np.int64)
     np.add.at(counts, (cells[:, 0], cells[:, 1]), 1)
     return counts

@@ -11,6 +11,23 @@ whose options are keyword-only constructor arguments (the job's ``[environment]`
 registered under a name (``register("my-env", "my_package.module:MyEnv")``) or named directly in
 the job file as ``"my_package.module:MyEnv"``. Environments are built inside the workers from that
 name and the job's options, never pickled, so they may hold simulator handles.
+
+Beyond what the search needs, an environment may declare what else it can do, as optional
+members of :class:`Environment` (the tools that use them ask for them, never for a name):
+
+- ``position_units`` and ``y_down`` (class attributes): the ground truth's units and whether
+  its y axis points down, as in an image (the maze), so that plots match the frames;
+- ``obstacle_map(size)`` (static): the fixed obstacles over the bounds as a (size, size) float
+  array of coverage in [0, 1], rows along y from the bounds' first y, drawn under plots;
+- ``reachable(points)`` (static): which ground-truth (x, y) points an episode can end at by
+  construction (the maze's robot cannot end inside a wall), for goal-reaching grids;
+- ``rollout(params, record=True)``: the final states and each episode's (x, y) trajectory
+  (B, T, 2), for replays;
+- ``render_goal(position)``: the final frame of an episode ending at ``position``, for goal
+  reaching.
+
+The class-level ones are read from the class (:func:`environment_class`), so the main process
+need not build a simulator to draw a plot.
 """
 
 from __future__ import annotations
@@ -27,7 +44,11 @@ __all__ = [
     "EnvironmentSpec",
     "Outcome",
     "UnknownEnvironmentError",
+    "environment_class",
+    "ground_truth_axes",
     "make_environment",
+    "obstacle_map",
+    "reachable",
     "register",
     "registered_environments",
     "resolve_environment",
@@ -89,6 +110,10 @@ class Environment(Protocol):
         """Runs one episode per row of ``params`` (float32 (B, P)) and returns the outcomes."""
         ...
 
+    # Optional members (module docstring): position_units, y_down, obstacle_map(size),
+    # reachable(points), rollout(params, record=True), render_goal(position). A Protocol
+    # cannot mark members optional, so they are documented here and looked up with getattr.
+
 
 _REGISTRY: dict[str, str] = {
     "maze": "taxons.maze:HardMaze",
@@ -138,3 +163,33 @@ def make_environment(name: str, options: dict[str, Any] | None = None) -> Enviro
     """
     cls = resolve_environment(name)
     return cls(**(options or {}))
+
+
+def environment_class(name: str) -> type | None:
+    """The class of environment ``name``, or None where it cannot be loaded here (a store
+    made with an environment this machine lacks still reports, without its extras)."""
+    try:
+        return resolve_environment(name)
+    except UnknownEnvironmentError:
+        return None
+
+
+def ground_truth_axes(name: str) -> tuple[str, bool]:
+    """The units of environment ``name``'s ground-truth (x, y), and whether y points down."""
+    cls = environment_class(name)
+    return getattr(cls, "position_units", "ground-truth units"), bool(getattr(cls, "y_down", False))
+
+
+def obstacle_map(name: str, size: int) -> np.ndarray | None:
+    """Environment ``name``'s fixed obstacles over its bounds, (size, size) in [0, 1] with
+    rows along y, or None where it declares none."""
+    draw = getattr(environment_class(name), "obstacle_map", None)
+    return None if draw is None else np.asarray(draw(size), dtype=np.float64)
+
+
+def reachable(name: str, points: np.ndarray) -> np.ndarray:
+    """Which of ``points`` (N, 2) an episode of environment ``name`` can end at (all, where
+    it declares nothing)."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    check = getattr(environment_class(name), "reachable", None)
+    return np.ones(len(points), bool) if check is None else np.asarray(check(points), bool)

@@ -277,7 +277,7 @@ def parse_job(text: str, source: str = "job") -> Job:
     """Parses and validates TOML ``text``; ``source`` names it in error messages.
 
     The environment's own options are checked when the environment is built (see
-    :func:`taxons.cli.check_environment`), which ``taxons start`` does before writing.
+    :func:`taxons.run.validate`), which ``taxons start`` does before writing.
     """
     try:
         raw = tomllib.loads(text)

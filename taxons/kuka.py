@@ -114,6 +114,9 @@ class Kuka:
         spread: radians a gene of 5 moves a joint away from the ready pose.
     """
 
+    #: positions in metres, y up (as the top camera shows them)
+    position_units = "m"
+
     def __init__(
         self, *, steps: int = 400, frame_skip: int = 5, waypoints: int = 3, spread: float = 0.8
     ):

@@ -286,6 +286,20 @@ class HardMaze:
         init_std: standard deviation of the normal prior of the initial policy parameters.
     """
 
+    #: positions are in the maze image's coordinates: world units, y down
+    position_units = "world units"
+    y_down = True
+
+    @staticmethod
+    def obstacle_map(size: int) -> np.ndarray:
+        """The walls over the 600-unit square, (size, size) coverage sampled at pixel centres."""
+        return wall_mask(size)
+
+    @staticmethod
+    def reachable(points: np.ndarray) -> np.ndarray:
+        """The points where the robot's centre can be: farther than its radius from a wall."""
+        return distance_to_walls(points) > ROBOT_RADIUS
+
     def __init__(self, *, steps: int = 2000, draw_radius: float = 40.0, init_std: float = 1.0):
         if not isinstance(steps, int) or steps < 1:
             raise ValueError(f"environment.steps must be a positive integer, got {steps!r}")

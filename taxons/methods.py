@@ -14,6 +14,11 @@ archive sizes. They differ in:
   archived code is re-encoded), and whether the population is **mutated** or drawn afresh from
   the prior every generation.
 
+Each :class:`Method` carries the first two as functions (``describe`` and ``choose_metric``),
+so the search loop calls them and never branches on a method's name. Every random draw they
+make comes from the generator the loop hands them, in a fixed order, so that a method's runs
+stay reproducible.
+
 ===========  ===========  ========  =======  ======================================
 method       descriptor   metric    trains   population
 ===========  ===========  ========  =======  ======================================
@@ -31,12 +36,90 @@ method       descriptor   metric    trains   population
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-__all__ = ["METHODS", "RANDOM_DESCRIPTOR_DIM", "Method", "descriptor_dim"]
+import numpy as np
+
+if TYPE_CHECKING:
+    from taxons.autoencoder import Autoencoder
+    from taxons.environment import Outcome
+
+__all__ = [
+    "METHODS",
+    "METRIC_NAMES",
+    "NOVELTY",
+    "RANDOM",
+    "RANDOM_DESCRIPTOR_DIM",
+    "SURPRISE",
+    "Method",
+    "descriptor_dim",
+]
+
+#: The selection metrics, in the order of their codes in the store (``archive/metric``,
+#: ``history/metric``).
+METRIC_NAMES = ("novelty", "surprise", "random")
+NOVELTY, SURPRISE, RANDOM = range(len(METRIC_NAMES))
 
 #: Dimension of ``rns``'s random descriptors (the paper's 10-D space).
 RANDOM_DESCRIPTOR_DIM = 10
+
+#: ``describe(outcome, params, autoencoder, rng)`` -> (descriptors float32 (M, D), surprise
+#: (M,) or None): the outcome descriptors of one evaluated population.
+Describe = Callable[
+    ["Outcome", np.ndarray, "Autoencoder", np.random.Generator],
+    tuple[np.ndarray, np.ndarray | None],
+]
+#: ``choose_metric(rng, trainings)`` -> the generation's metric (:data:`NOVELTY`, ...).
+ChooseMetric = Callable[[np.random.Generator, int], int]
+
+
+def _by_autoencoder(outcome, params, autoencoder, rng):
+    return autoencoder.describe(outcome.frames)
+
+
+def _by_position(outcome, params, autoencoder, rng):
+    return outcome.positions.astype(np.float32), None
+
+
+def _by_params(outcome, params, autoencoder, rng):
+    return params.copy(), None
+
+
+def _at_random(outcome, params, autoencoder, rng):
+    return rng.random((len(params), RANDOM_DESCRIPTOR_DIM)).astype(np.float32), None
+
+
+def _none(outcome, params, autoencoder, rng):
+    return np.full((len(params), 1), np.nan, np.float32), None
+
+
+def _mixed(rng: np.random.Generator, trainings: int) -> int:
+    # a random network's reconstruction error says nothing of how often an outcome was seen:
+    # novelty only until the first training; the coin is drawn all the same, so that the
+    # metric stream does not depend on the training schedule
+    coin = rng.random() < 0.5
+    return SURPRISE if coin and trainings > 0 else NOVELTY
+
+
+def _always(metric: int) -> ChooseMetric:
+    return lambda rng, trainings: metric
+
+
+_DESCRIBE: dict[str, Describe] = {
+    "autoencoder": _by_autoencoder,
+    "position": _by_position,
+    "params": _by_params,
+    "random": _at_random,
+    "none": _none,
+}
+_CHOOSE: dict[str, ChooseMetric] = {
+    "mixed": _mixed,
+    "novelty": _always(NOVELTY),
+    "surprise": _always(SURPRISE),
+    "random": _always(RANDOM),
+}
 
 
 @dataclass(frozen=True)
@@ -47,8 +130,14 @@ class Method:
         name: the job file's ``method``.
         descriptor: ``"autoencoder"``, ``"position"``, ``"params"``, ``"random"`` or ``"none"``.
         metric: ``"mixed"``, ``"novelty"``, ``"surprise"`` or ``"random"``.
-        trains: the autoencoder is trained on the buffer every ``train_interval`` generations.
+        trains: the autoencoder is trained every ``train_interval`` generations.
         random_policies: the population is drawn afresh from the prior every generation.
+
+    The descriptor and the metric name the behaviour that :attr:`describe` and
+    :attr:`choose_metric` carry out. ``describe`` draws from the generator it is given only
+    for ``random`` descriptors; ``choose_metric`` draws one number a generation for ``mixed``
+    and none otherwise. A ``random`` metric scores with the loop's random stream instead of
+    novelty.
     """
 
     name: str
@@ -60,6 +149,18 @@ class Method:
     @property
     def uses_autoencoder(self) -> bool:
         return self.descriptor == "autoencoder"
+
+    @property
+    def describe(self) -> Describe:
+        return _DESCRIBE[self.descriptor]
+
+    @property
+    def choose_metric(self) -> ChooseMetric:
+        return _CHOOSE[self.metric]
+
+    def __post_init__(self) -> None:
+        if self.descriptor not in _DESCRIBE or self.metric not in _CHOOSE:
+            raise ValueError(f"method {self.name!r}: unknown descriptor or metric")
 
 
 METHODS: dict[str, Method] = {

@@ -37,7 +37,7 @@ import numpy as np
 
 from taxons.environment import Environment, Outcome, make_environment
 
-__all__ = ["EvaluatorPool", "PoolError", "gather", "split", "worker_environment"]
+__all__ = ["EvaluatorPool", "InProcessPool", "PoolError", "gather", "split", "worker_environment"]
 
 
 class PoolError(RuntimeError):
@@ -113,6 +113,25 @@ def split(n: int, chunks: int) -> list[slice]:
     chunks = max(1, min(chunks, n))
     bounds = np.linspace(0, n, chunks + 1).round().astype(int)
     return [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
+
+
+class InProcessPool:
+    """Evaluates in this process, with one environment: for tests, benchmarks and scripts
+    that drive a run (:meth:`taxons.run.Run.execute`) without worker processes. Results are
+    the same as an :class:`EvaluatorPool`'s, whatever its worker count."""
+
+    def __init__(self, environment: Environment):
+        self.environment = environment
+        self.faults = 0
+
+    def evaluate(self, params: np.ndarray) -> Outcome:
+        return self.environment.evaluate(params)
+
+    def __enter__(self) -> InProcessPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
 
 
 class EvaluatorPool:

@@ -34,12 +34,14 @@ import errno
 import os
 import shutil
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from taxons.coverage import coverage_grid, ground_truth_axes
-from taxons.search import GenerationReport, Search
+from taxons.coverage import coverage_grid
+from taxons.environment import ground_truth_axes, obstacle_map
+from taxons.search import Archive, GenerationReport
 
 __all__ = [
     "Recorder",
@@ -195,6 +197,8 @@ class Recorder:
         viewer: None (file only), ``"spawn"`` (start a viewer), or a ``rerun+http://`` address
             of a running viewer; the file is written in every case.
         every: generations between two logs of the archive, projection, grid and frames.
+        reconstruct: the run's autoencoder's reconstruction of a batch of frames, shown under
+            them; None for methods without an autoencoder.
     """
 
     def __init__(
@@ -207,8 +211,10 @@ class Recorder:
         grid: int,
         viewer: str | None = None,
         every: int = 10,
+        reconstruct: Callable[[np.ndarray], np.ndarray] | None = None,
     ):
         rr = import_rerun()
+        self.reconstruct = reconstruct
 
         self.rr = rr
         self.path = recording_path(store)
@@ -243,8 +249,8 @@ class Recorder:
         # the metric a generation chose is a choice, not a quantity: points, not a ramp
         self.stream.log("selection/metric", rr.SeriesPoints(marker_sizes=[3.0]), static=True)
 
-    def log(self, search: Search, report: GenerationReport, *, last: bool = False) -> None:
-        """Logs generation ``report.generation`` of ``search``."""
+    def log(self, report: GenerationReport, archive: Archive, *, last: bool = False) -> None:
+        """Logs generation ``report.generation``, whose repertoire is ``archive``."""
         rr, log = self.rr, self.stream.log
         self.stream.set_time("generation", sequence=report.generation)
         log("metrics/coverage", rr.Scalars(report.coverage))
@@ -258,11 +264,11 @@ class Recorder:
                 log(f"selection/{name}/mean", rr.Scalars(float(np.mean(values))))
                 log(f"selection/{name}/max", rr.Scalars(float(np.max(values))))
         if report.generation % self.every == 0 or last:
-            self._log_archive(search, report)
+            self._log_archive(archive, report)
 
-    def _log_archive(self, search: Search, report: GenerationReport) -> None:
+    def _log_archive(self, archive: Archive, report: GenerationReport) -> None:
         rr, log = self.rr, self.stream.log
-        positions = search.archive.all_positions()
+        positions = archive.all_positions()
         if self.bounds is not None and len(positions):
             log(
                 "world/repertoire",
@@ -274,7 +280,7 @@ class Recorder:
             overlay = np.zeros((*cells.shape, 4), np.uint8)
             overlay[cells] = (40, 170, 60, 170)
             log("world/coverage", rr.Image(overlay))
-        latents = search.archive.latents
+        latents = archive.latents
         finite = latents[np.isfinite(latents).all(axis=1)] if len(latents) else latents
         if len(finite) >= 3 and finite.shape[1] >= 2:
             centred = finite - finite.mean(axis=0)
@@ -286,8 +292,8 @@ class Recorder:
         if report.frames is not None:
             shown = report.frames[:FRAMES_SHOWN]
             rows = [np.concatenate(list(shown), axis=1)]
-            if search.method.uses_autoencoder:
-                rows.append(np.concatenate(list(search.autoencoder.reconstruct(shown)), axis=1))
+            if self.reconstruct is not None:
+                rows.append(np.concatenate(list(self.reconstruct(shown)), axis=1))
             log("frames/comparison", rr.Image(np.concatenate(rows, axis=0)))
         # the file writer runs on its own thread and a failed write only shows here: at every
         # archive log (a few kB queued, so waiting for it costs little), not at the end of the run
@@ -343,11 +349,21 @@ def log_world(stream, rr, environment: str, bounds: np.ndarray, root: str = "wor
     units, y_down = ground_truth_axes(environment)
     if not y_down:
         stream.log(root, rr.Transform3D(scale=[1, -1, 1]), static=True)
-    if environment == "maze":
-        from taxons.maze import WORLD_SIZE, wall_mask
-
-        walls = wall_mask(int(WORLD_SIZE))
-        image = np.where(walls[:, :, None], 40, 245).astype(np.uint8).repeat(3, axis=2)
+    # one pixel per ground-truth unit where the bounds are that large (the maze: positions
+    # fall on the picture as they are), else 500 pixels placed over the bounds
+    span = max(x1 - x0, y1 - y0)
+    side = int(round(span)) if span >= 100 else 500
+    walls = obstacle_map(environment, side)
+    if walls is not None:
+        image = np.where(walls[:, :, None] > 0, 40, 245).astype(np.uint8).repeat(3, axis=2)
+        if side != span or x0 != 0 or y0 != 0:
+            stream.log(
+                f"{root}/map",
+                rr.Transform3D(
+                    translation=[x0, y0, 0], scale=[(x1 - x0) / side, (y1 - y0) / side, 1]
+                ),
+                static=True,
+            )
         stream.log(f"{root}/map", rr.Image(image), static=True)
     else:
         stream.log(

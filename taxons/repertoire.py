@@ -20,10 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from taxons.checkpoint import CHECKPOINT_DIR, load_autoencoder, load_checkpoint
-from taxons.environment import FRAME_SHAPE, make_environment
+from taxons.environment import FRAME_SHAPE, make_environment, reachable
+from taxons.figures import contact_sheet, save_png
 from taxons.job import Job
-from taxons.methods import METHODS
-from taxons.store import METRIC_NAMES, Store
+from taxons.methods import METHODS, METRIC_NAMES
+from taxons.store import Store
 
 __all__ = ["EXPORT_OUTPUTS", "ReachResult", "Repertoire", "load_goal_image"]
 
@@ -55,12 +56,6 @@ def load_goal_image(path: Path, notes: list[str] | None = None) -> np.ndarray:
             )
             image = image.resize((FRAME_SHAPE[1], FRAME_SHAPE[0]), Image.Resampling.BOX)
         return np.array(image, dtype=np.uint8)  # a writable copy: torch reads it
-
-
-def _save_png(path: Path, image: np.ndarray) -> None:
-    from PIL import Image
-
-    Image.fromarray(image).save(path)
 
 
 class Repertoire:
@@ -95,11 +90,11 @@ class Repertoire:
     def autoencoder(self):
         """The autoencoder of the last checkpoint (None for methods without one)."""
         if self._autoencoder is None and self.method.uses_autoencoder:
-            from taxons.search import _autoencoder
+            from taxons.search import make_autoencoder
 
             directory = self.path / CHECKPOINT_DIR
             checkpoint = load_checkpoint(directory)
-            self._autoencoder = _autoencoder(self.job, seed=0)
+            self._autoencoder = make_autoencoder(self.job)
             self._autoencoder.load_state_dict(
                 load_autoencoder(directory, checkpoint.autoencoder_file)
             )
@@ -118,17 +113,15 @@ class Repertoire:
         env = self.environment
         outcome = env.evaluate(params)
         trajectory = None
-        if hasattr(env, "rollout"):
-            try:
-                _, track = env.rollout(params, record=True)
-                trajectory = np.asarray(track[0], dtype=np.float64)
-            except TypeError:
-                trajectory = None
+        rollout = getattr(env, "rollout", None)  # optional (taxons.environment)
+        if rollout is not None:
+            _, track = rollout(params, record=True)
+            trajectory = np.asarray(track[0], dtype=np.float64)
         return outcome.positions[0], outcome.frames[0], trajectory
 
     def goal_frame(self, position: np.ndarray) -> np.ndarray:
         env = self.environment
-        if not hasattr(env, "render_goal"):
+        if getattr(env, "render_goal", None) is None:  # optional (taxons.environment)
             raise ValueError(
                 f"environment {self.job.environment.name!r} cannot render a goal for a position"
             )
@@ -163,17 +156,14 @@ class Repertoire:
         """Goal reaching over a cells x cells grid of goal positions over the bounds: the
         distance between each goal and the position its pick reached.
 
-        Goals the environment cannot reach by construction (inside the maze's walls) are
-        left out.
+        Goals the environment declares it cannot reach (``reachable``: inside the maze's
+        walls) are left out.
         """
         (x0, x1), (y0, y1) = self.bounds
         xs = x0 + (np.arange(cells) + 0.5) * (x1 - x0) / cells
         ys = y0 + (np.arange(cells) + 0.5) * (y1 - y0) / cells
         goals = np.array([(x, y) for y in ys for x in xs])
-        if self.job.environment.name == "maze":
-            from taxons.maze import ROBOT_RADIUS, distance_to_walls
-
-            goals = goals[distance_to_walls(goals) > ROBOT_RADIUS]
+        goals = goals[reachable(self.job.environment.name, goals)]
         frames = np.stack([self.goal_frame(g) for g in goals])
         indices, _ = self.nearest(frames)
         reached = self.archive["positions"][indices].astype(np.float64)
@@ -220,12 +210,12 @@ class Repertoire:
         frames_dir = out / "frames"
         frames_dir.mkdir(exist_ok=True)
         for i in chosen:
-            _save_png(frames_dir / f"{int(i):06d}.png", arc["frames"][i])
+            save_png(frames_dir / f"{int(i):06d}.png", arc["frames"][i])
         if len(chosen):
-            _save_png(out / "contact_sheet.png", _contact_sheet(arc["frames"][chosen]))
+            save_png(out / "contact_sheet.png", contact_sheet(arc["frames"][chosen]))
         wrote_heatmap = False
         if not np.isnan(self.bounds).any() and len(chosen):
-            from taxons.report import heatmap_figure
+            from taxons.figures import heatmap_figure
 
             heatmap_figure(
                 positions=arc["positions"][chosen],
@@ -250,18 +240,6 @@ EXPORT_OUTPUTS = (
     "coverage.png",
     "README",
 )
-
-
-def _contact_sheet(frames: np.ndarray, gap: int = 2) -> np.ndarray:
-    n = len(frames)
-    cols = int(np.ceil(np.sqrt(n)))
-    rows = int(np.ceil(n / cols))
-    h, w = FRAME_SHAPE[:2]
-    sheet = np.full((rows * (h + gap) - gap, cols * (w + gap) - gap, 3), 255, np.uint8)
-    for k, frame in enumerate(frames):
-        r, c = divmod(k, cols)
-        sheet[r * (h + gap) : r * (h + gap) + h, c * (w + gap) : c * (w + gap) + w] = frame
-    return sheet
 
 
 def _export_readme(rep: Repertoire, chosen: np.ndarray, width: int, heatmap: bool) -> str:

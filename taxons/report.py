@@ -34,7 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from taxons.coverage import coverage_grid, ground_truth_axes, uniformity
+from taxons.coverage import uniformity
+from taxons.figures import coverage_figure, final_figure, heatmap_figure
 from taxons.methods import METHODS
 from taxons.store import Store
 
@@ -262,112 +263,6 @@ def _markdown_tables(
     return coverage_table, out.getvalue()
 
 
-def _plots(out: Path, group: str, methods, by_method, finals, heatmap_run: RunResult) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    for m in methods:
-        runs = by_method[m]
-        n = min(r.generations for r in runs)
-        curves = np.stack([r.coverage[:n] for r in runs])
-        x = runs[0].archive_size[:n]
-        mean = curves.mean(axis=0)
-        (line,) = ax.plot(x, mean, label=f"{m} ({len(runs)})")
-        if len(runs) > 1:
-            std = curves.std(axis=0, ddof=1)
-            ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
-    ax.set_xlabel("policies in the repertoire")
-    ax.set_ylabel("coverage (%)")
-    ax.set_title(f"{group}: coverage, mean and one std over seeds")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    for ext in ("png", "svg"):
-        fig.savefig(out / f"{group}-coverage.{ext}", dpi=120)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    data = [[c for c, _ in finals[m]] for m in methods]
-    ax.boxplot(data, tick_labels=methods, showfliers=False)
-    rng = np.random.default_rng(0)  # jitter of the dots only
-    for i, values in enumerate(data, start=1):
-        ax.scatter(i + rng.uniform(-0.12, 0.12, len(values)), values, s=12, alpha=0.7)
-    ax.set_ylabel("final coverage (%)")
-    ax.set_title(f"{group}: final coverage per method")
-    ax.grid(alpha=0.3, axis="y")
-    fig.tight_layout()
-    for ext in ("png", "svg"):
-        fig.savefig(out / f"{group}-final.{ext}", dpi=120)
-    plt.close(fig)
-
-    r = heatmap_run
-    heatmap_figure(
-        positions=r.positions,
-        bounds=r.bounds,
-        grid=r.grid,
-        environment=r.environment,
-        title=f"{group}: {r.method} seed {r.seed}, coverage {float(r.coverage[-1]):.1f}%",
-        path=out / f"{group}-heatmap.png",
-    )
-
-
-def heatmap_figure(
-    *,
-    positions: np.ndarray,
-    bounds: np.ndarray,
-    grid: int,
-    environment: str,
-    title: str,
-    path: Path,
-    values: np.ndarray | None = None,
-    label: str = "archived policies per cell",
-) -> None:
-    """Draws the coverage grid of ``positions`` (or the mean of ``values`` per cell) to
-    ``path``; the maze's walls are drawn underneath."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    counts = coverage_grid(positions, bounds, grid).astype(np.float64)
-    if values is not None:
-        sums = np.zeros_like(counts)
-        lo, hi = bounds[:, 0], bounds[:, 1]
-        cells = np.clip(np.floor((positions - lo) / (hi - lo) * grid).astype(int), 0, grid - 1)
-        np.add.at(sums, (cells[:, 0], cells[:, 1]), values)
-        counts = np.divide(sums, counts, out=np.full_like(sums, np.nan), where=counts > 0)
-    fig, ax = plt.subplots(figsize=(5, 4.5))
-    (x0, x1), (y0, y1) = bounds
-    shown = np.where(
-        np.isnan(counts) | (counts == 0) if values is None else np.isnan(counts), np.nan, counts
-    ).T
-    units, y_down = ground_truth_axes(environment or "")
-    if environment == "maze":
-        from taxons.maze import wall_mask
-
-        # the walls underneath, in the maze image's own frame (y down)
-        ax.imshow(wall_mask(200), extent=(x0, x1, y1, y0), cmap="Greys", alpha=0.35)
-    image = ax.imshow(shown, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis")
-    if y_down:
-        ax.set_ylim(y1, y0)
-        units += ", y down"
-    ax.set_xlabel(f"x ({units})")
-    ax.set_ylabel(f"y ({units})")
-    bar = fig.colorbar(image, ax=ax, label=label)
-    if values is None:
-        from matplotlib.ticker import MaxNLocator
-
-        bar.locator = MaxNLocator(integer=True)  # counts: no ticks at 1.25
-        bar.update_ticks()
-    ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 def write_report(
     stores: list[Path], out: Path, heatmap: Path | None = None, compare: str | None = None
 ) -> Path:
@@ -410,7 +305,17 @@ def write_report(
             pick = by_method["taxons"] if "taxons" in by_method else by_method[methods[0]]
             pick = sorted(pick, key=lambda r: r.coverage[generations - 1])
             target = pick[(len(pick) - 1) // 2]
-        _plots(out, group, methods, by_method, finals, target)
+        coverage_figure(out, group, methods, by_method)
+        final_figure(out, group, methods, finals)
+        r = target
+        heatmap_figure(
+            positions=r.positions,
+            bounds=r.bounds,
+            grid=r.grid,
+            environment=r.environment,
+            title=f"{group}: {r.method} seed {r.seed}, coverage {float(r.coverage[-1]):.1f}%",
+            path=out / f"{group}-heatmap.png",
+        )
         sections.append(
             f"## {group}\n\n![coverage]({group}-coverage.png)\n\n![final]({group}-final.png)\n\n"
             f"![heatmap]({group}-heatmap.png)\n\n{table_md}\n{tests_md}"

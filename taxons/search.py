@@ -27,6 +27,13 @@ Random state is explicit: a :class:`numpy.random.SeedSequence` from the job's se
 generator per purpose (initial population, mutation, metric choice, training order, network
 initialisation, and the random descriptors, scores and policies of ``rns`` and ``rs``).
 Nothing random happens in the workers, so results do not depend on how many there are.
+
+The loop is pure: :meth:`Search.step` returns what the generation produced (a
+:class:`~taxons.store.GenerationRecord` and a :class:`GenerationReport`) and writes nothing.
+Its state is one :class:`SearchState`, built fresh (:meth:`SearchState.fresh`) or from a
+checkpoint (:meth:`SearchState.restored`), and mirrored into a checkpoint by
+:meth:`SearchState.to_checkpoint`. The store, the checkpoint files and the order they are
+written in belong to :mod:`taxons.run`.
 """
 
 from __future__ import annotations
@@ -38,34 +45,32 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from taxons.autoencoder import Autoencoder
-from taxons.checkpoint import (
-    CHECKPOINT_DIR,
-    Checkpoint,
-    fault_point,
-    remove_stale_autoencoders,
-    save_autoencoder,
-    save_checkpoint,
-)
+from taxons.checkpoint import Checkpoint, autoencoder_file
 from taxons.coverage import coverage
 from taxons.environment import EnvironmentSpec, Outcome
 from taxons.job import Job
-from taxons.methods import METHODS, RANDOM_DESCRIPTOR_DIM, descriptor_dim
+from taxons.methods import METHODS, RANDOM, SURPRISE, descriptor_dim
 from taxons.novelty import NoveltyIndex, novelty
-from taxons.store import METRIC_NAMES, GenerationRecord, Store
+from taxons.store import GenerationRecord
 
 __all__ = [
-    "NOVELTY",
-    "RANDOM",
-    "SURPRISE",
+    "Archive",
+    "GenerationReport",
     "Search",
+    "SearchState",
+    "make_autoencoder",
     "mutate",
     "novelty",
     "select",
 ]
 
-NOVELTY, SURPRISE, RANDOM = (METRIC_NAMES.index(n) for n in ("novelty", "surprise", "random"))
-
 Evaluator = Callable[[np.ndarray], Outcome]
+
+#: The generators a search draws from, spawned in this order from the job's seed (the
+#: initial population's and the network's are used once, at the start). Spawned children
+#: depend only on their index, so a stream added at the end leaves every earlier stream (and
+#: every earlier run) unchanged.
+STREAMS = ("init", "mutation", "metric", "training", "torch", "random")
 
 
 def mutate(
@@ -85,7 +90,9 @@ def select(scores: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
     return order[:q], order[len(order) - q :]
 
 
-def _autoencoder(job: Job, *, seed: int) -> Autoencoder:
+def make_autoencoder(job: Job, *, seed: int = 0) -> Autoencoder:
+    """The job's autoencoder, its weights drawn from ``seed`` (load a state over them to
+    restore one)."""
     a = job.autoencoder
     return Autoencoder(
         seed=seed,
@@ -102,7 +109,8 @@ def _autoencoder(job: Job, *, seed: int) -> Autoencoder:
 
 @dataclass
 class Archive:
-    """The repertoire in memory (the store holds the same rows on disk)."""
+    """The repertoire in memory (the store holds the same rows on disk), one entry of
+    ``params``, ``frames`` and ``positions`` per generation."""
 
     params: list[np.ndarray] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)
@@ -119,9 +127,149 @@ class Archive:
         return np.concatenate(self.positions) if self.positions else np.zeros((0, 2), np.float32)
 
 
+@dataclass
+class SearchState:
+    """Everything that carries a search from one generation to the next.
+
+    Both ways of building one (:meth:`fresh`, :meth:`restored`) and its mirror
+    (:meth:`to_checkpoint`) name every field: the dataclass has no defaults, so a field
+    added here and forgotten on one path fails at once rather than drifting.
+
+    Attributes:
+        generation: generations done.
+        evaluations: episodes run so far.
+        elapsed: seconds of search in the sessions before this one.
+        population: float32 (M, P), the population the next generation mutates.
+        archive: the repertoire, with every archived latent code.
+        rngs: the generators still drawn from (mutation, metric, training, random).
+        autoencoder: the network, with its optimiser and its count of trainings.
+        buffer: the final frames of each generation since the last training (methods that
+            train), oldest first.
+        last_training: generation index of the last training, -1 before the first.
+        faults: worker faults so far (the pool's count, restored with the run).
+    """
+
+    generation: int
+    evaluations: int
+    elapsed: float
+    population: np.ndarray
+    archive: Archive
+    rngs: dict[str, np.random.Generator]
+    autoencoder: Autoencoder
+    buffer: list[np.ndarray]
+    last_training: int
+    faults: int
+
+    @classmethod
+    def fresh(
+        cls,
+        job: Job,
+        spec: EnvironmentSpec,
+        initial_params: Callable[[np.random.Generator, int], np.ndarray],
+    ) -> SearchState:
+        """The state before the first generation, drawn from the job's seed."""
+        seeds = dict(
+            zip(STREAMS, np.random.SeedSequence(job.seed).spawn(len(STREAMS)), strict=True)
+        )
+        width = descriptor_dim(
+            job.method, latent_dim=job.autoencoder.latent_dim, param_count=spec.param_count
+        )
+        return cls(
+            generation=0,
+            evaluations=0,
+            elapsed=0.0,
+            population=initial_params(np.random.default_rng(seeds["init"]), job.search.population),
+            archive=Archive(latents=np.zeros((0, width), np.float32)),
+            rngs={
+                name: np.random.default_rng(seeds[name])
+                for name in ("mutation", "metric", "training", "random")
+            },
+            autoencoder=make_autoencoder(job, seed=int(seeds["torch"].generate_state(1)[0])),
+            buffer=[],
+            last_training=-1,
+            faults=0,
+        )
+
+    @classmethod
+    def restored(
+        cls,
+        job: Job,
+        checkpoint: Checkpoint,
+        *,
+        autoencoder_state: dict,
+        archive_rows: dict[str, np.ndarray],
+        buffered: np.ndarray,
+    ) -> SearchState:
+        """The state a checkpoint describes, exactly as it was.
+
+        Args:
+            job: the run's job.
+            checkpoint: the run's last checkpoint.
+            autoencoder_state: the state in the checkpoint's autoencoder file.
+            archive_rows: the store's archive, cut back to the checkpoint
+                (:meth:`taxons.store.Store.archive` after :meth:`~taxons.store.Store.reopen`).
+            buffered: the store's buffered frames of the generations since the last training
+                (:meth:`taxons.store.Store.buffer`).
+        """
+        rngs = {}
+        for name, state in checkpoint.rng.items():
+            rng = np.random.default_rng()
+            rng.bit_generator.state = state
+            rngs[name] = rng
+        if "random" not in rngs:  # a checkpoint of a taxons run before rns and rs existed
+            seeds = np.random.SeedSequence(job.seed).spawn(len(STREAMS))
+            rngs["random"] = np.random.default_rng(seeds[STREAMS.index("random")])
+        autoencoder = make_autoencoder(job)
+        autoencoder.load_state_dict(autoencoder_state)
+        q, m = job.search.archive_per_generation, job.search.population
+
+        def per_generation(values: np.ndarray, size: int) -> list[np.ndarray]:
+            return [values[i : i + size] for i in range(0, len(values), size)]
+
+        return cls(
+            generation=checkpoint.generation,
+            evaluations=checkpoint.evaluations,
+            elapsed=checkpoint.elapsed,
+            population=checkpoint.population.copy(),
+            archive=Archive(
+                params=per_generation(archive_rows["params"], q),
+                frames=per_generation(archive_rows["frames"], q),
+                positions=per_generation(archive_rows["positions"], q),
+                latents=checkpoint.latents.copy(),
+            ),
+            rngs=rngs,
+            autoencoder=autoencoder,
+            buffer=per_generation(buffered, m),
+            last_training=checkpoint.last_training,
+            faults=checkpoint.faults,
+        )
+
+    @property
+    def autoencoder_file(self) -> str:
+        """The checkpoint directory's file for the autoencoder as it is now."""
+        return autoencoder_file(self.autoencoder.trainings)
+
+    def to_checkpoint(self, *, elapsed: float, faults: int) -> Checkpoint:
+        """The checkpoint of this state (``elapsed``: seconds of search over every session;
+        ``faults``: the pool's count now)."""
+        return Checkpoint(
+            generation=self.generation,
+            evaluations=self.evaluations,
+            elapsed=elapsed,
+            archive_size=len(self.archive),
+            population=self.population,
+            latents=self.archive.latents,
+            rng={name: rng.bit_generator.state for name, rng in self.rngs.items()},
+            trainings=self.autoencoder.trainings,
+            last_training=self.last_training,
+            autoencoder_file=self.autoencoder_file,
+            faults=faults,
+        )
+
+
 @dataclass(frozen=True)
 class GenerationReport:
-    """What :meth:`Search.step` returns, for progress display."""
+    """What :meth:`Search.step` returns for display (progress bar, recording)."""
 
     generation: int
     metric: int
@@ -138,21 +286,18 @@ class GenerationReport:
 
 
 class Search:
-    """One TAXONS run: the population, the archive, the autoencoder and the random streams.
+    """One TAXONS run: Algorithm 1 over a :class:`SearchState`.
 
     Args:
         job: the validated job.
         spec: the environment's static facts.
+        state: where the search starts (:meth:`SearchState.fresh` or
+            :meth:`SearchState.restored`); the search advances it in place.
         evaluate: maps a (M, P) float32 population to its :class:`Outcome` (usually
             :meth:`taxons.pool.EvaluatorPool.evaluate`).
-        store: where each generation is written.
-        initial_params: a callable drawing the initial population from a generator (the
-            environment's ``initial_params``).
+        initial_params: draws policies from the environment's prior (``rs`` draws a new
+            population every generation).
         faults: returns the evaluator's fault count so far (for the history).
-
-    Every generation ends with a checkpoint (every ``job.checkpoint_interval``), and
-    :meth:`resume` continues from one exactly: the random streams, the autoencoder and its
-    optimiser, the buffer and the archive are restored, not recomputed.
     """
 
     def __init__(
@@ -160,242 +305,111 @@ class Search:
         *,
         job: Job,
         spec: EnvironmentSpec,
+        state: SearchState,
         evaluate: Evaluator,
-        store: Store,
         initial_params: Callable[[np.random.Generator, int], np.ndarray],
         faults: Callable[[], int] = lambda: 0,
     ):
         self.job = job
         self.spec = spec
+        self.state = state
         self.evaluate = evaluate
-        self.store = store
+        self.initial_params = initial_params
         self.faults = faults
         self.method = METHODS[job.method]
-        self.initial_params = initial_params
-        # spawned children depend only on their index, so a stream added at the end leaves
-        # every earlier stream (and every earlier run) unchanged
-        seeds = np.random.SeedSequence(job.seed).spawn(6)
-        init_rng, mutation_seed, metric_seed, training_seed, torch_seed, random_seed = seeds
-        self.rngs = {
-            "mutation": np.random.default_rng(mutation_seed),
-            "metric": np.random.default_rng(metric_seed),
-            "training": np.random.default_rng(training_seed),
-            "random": np.random.default_rng(random_seed),
-        }
-        self.autoencoder = _autoencoder(job, seed=int(torch_seed.generate_state(1)[0]))
-        self.population = initial_params(np.random.default_rng(init_rng), job.search.population)
-        width = descriptor_dim(
-            job.method, latent_dim=job.autoencoder.latent_dim, param_count=spec.param_count
-        )
-        self.archive = Archive(latents=np.zeros((0, width), np.float32))
         # the archive's k-d tree, kept between generations (rebuilt after a re-encoding)
         self.novelty_index = NoveltyIndex(k=job.search.novelty_k)
-        self.buffer: list[np.ndarray] = []
-        self.generation = 0
-        self.evaluations = 0
-        self.last_training = -1
-        self.checkpointed = 0
-        self.elapsed_before = 0.0
+        self.elapsed_before = state.elapsed
         self.started = time.perf_counter()
-        self.checkpoint_dir = store.path / CHECKPOINT_DIR
-        self.autoencoder_file = save_autoencoder(
-            self.checkpoint_dir, 0, self.autoencoder.state_dict()
-        )
-        self.checkpoint()  # generation 0: a run killed before its first generation resumes
 
-    @classmethod
-    def resume(
-        cls,
-        *,
-        job: Job,
-        spec: EnvironmentSpec,
-        evaluate: Evaluator,
-        store: Store,
-        checkpoint: Checkpoint,
-        autoencoder_state: dict,
-        initial_params: Callable[[np.random.Generator, int], np.ndarray] | None = None,
-        faults: Callable[[], int] = lambda: 0,
-    ) -> Search:
-        """A search continuing from ``checkpoint``, exactly as if it had never stopped.
-
-        ``store`` must have been reopened at the checkpoint (:meth:`Store.reopen`).
-        ``initial_params`` is needed by ``rs``, which draws new policies every generation.
-        """
-        self = cls.__new__(cls)
-        self.method = METHODS[job.method]
-        self.initial_params = initial_params
-        self.job, self.spec, self.evaluate, self.store, self.faults = (
-            job,
-            spec,
-            evaluate,
-            store,
-            faults,
-        )
-        self.rngs = {}
-        for name, state in checkpoint.rng.items():
-            rng = np.random.default_rng()
-            rng.bit_generator.state = state
-            self.rngs[name] = rng
-        if "random" not in self.rngs:  # a checkpoint of a taxons run before rns and rs existed
-            self.rngs["random"] = np.random.default_rng(
-                np.random.SeedSequence(job.seed).spawn(6)[5]
-            )
-        self.autoencoder = _autoencoder(job, seed=0)
-        self.autoencoder.load_state_dict(autoencoder_state)
-        self.population = checkpoint.population.copy()
-        rows = store.archive()
-        q = job.search.archive_per_generation
-        self.archive = Archive(
-            params=[rows["params"][i : i + q] for i in range(0, len(rows["params"]), q)],
-            frames=[rows["frames"][i : i + q] for i in range(0, len(rows["frames"]), q)],
-            positions=[rows["positions"][i : i + q] for i in range(0, len(rows["positions"]), q)],
-            latents=checkpoint.latents.copy(),
-        )
-        self.novelty_index = NoveltyIndex(k=job.search.novelty_k)
-        self.generation = checkpoint.generation
-        self.evaluations = checkpoint.evaluations
-        self.last_training = checkpoint.last_training
-        buffered = store.buffer(range(checkpoint.last_training + 1, checkpoint.generation))
-        m = job.search.population
-        self.buffer = [buffered[i : i + m] for i in range(0, len(buffered), m)]
-        self.checkpointed = checkpoint.generation
-        self.elapsed_before = checkpoint.elapsed
-        self.started = time.perf_counter()
-        self.checkpoint_dir = store.path / CHECKPOINT_DIR
-        self.autoencoder_file = checkpoint.autoencoder_file
-        return self
+    # the state's parts most readers want
+    archive = property(lambda self: self.state.archive)
+    autoencoder = property(lambda self: self.state.autoencoder)
+    population = property(lambda self: self.state.population)
+    generation = property(lambda self: self.state.generation)
+    evaluations = property(lambda self: self.state.evaluations)
+    last_training = property(lambda self: self.state.last_training)
 
     def elapsed(self) -> float:
         """Seconds of search so far, over every session of this run."""
         return self.elapsed_before + time.perf_counter() - self.started
 
-    def checkpoint(self) -> None:
-        """Writes the checkpoint of the generations done so far (see ``taxons.checkpoint``)."""
-        fault_point("checkpoint", self.generation - 1)
-        save_checkpoint(
-            self.checkpoint_dir,
-            Checkpoint(
-                generation=self.generation,
-                evaluations=self.evaluations,
-                elapsed=self.elapsed(),
-                archive_size=len(self.archive),
-                population=self.population,
-                latents=self.archive.latents,
-                rng={name: rng.bit_generator.state for name, rng in self.rngs.items()},
-                trainings=self.autoencoder.trainings,
-                last_training=self.last_training,
-                autoencoder_file=self.autoencoder_file,
-                faults=self.faults(),
-            ),
-        )
-        remove_stale_autoencoders(self.checkpoint_dir, keep=self.autoencoder_file)
-        self.checkpointed = self.generation
+    def checkpoint(self) -> Checkpoint:
+        """The checkpoint of the generations done so far."""
+        return self.state.to_checkpoint(elapsed=self.elapsed(), faults=self.faults())
 
-    def step(self) -> GenerationReport:
-        """Runs one generation and writes it to the store."""
-        s, a, method = self.job.search, self.job.autoencoder, self.method
+    def step(self) -> tuple[GenerationRecord, GenerationReport]:
+        """Runs one generation; returns what the store keeps of it and what is shown."""
+        st, s, a, method = self.state, self.job.search, self.job.autoencoder, self.method
         t0 = time.perf_counter()
+        # 1. mutate (or, for rs, draw a new population)
         if method.random_policies:
-            self.population = self.initial_params(self.rngs["random"], s.population)
+            st.population = self.initial_params(st.rngs["random"], s.population)
         else:
-            self.population = mutate(
-                self.population,
-                self.rngs["mutation"],
+            st.population = mutate(
+                st.population,
+                st.rngs["mutation"],
                 rate=s.mutation_rate,
                 sigma=s.mutation_sigma,
                 limit=self.spec.param_limit,
             )
+        # 2. evaluate
         faults_before = self.faults()
-        outcome = self.evaluate(self.population)
-        self.evaluations += len(self.population)
+        outcome = self.evaluate(st.population)
+        st.evaluations += len(st.population)
         t1 = time.perf_counter()
 
-        surprise = None
-        if method.uses_autoencoder:
-            latents, surprise = self.autoencoder.describe(outcome.frames)
-        elif method.descriptor == "position":
-            latents = outcome.positions.astype(np.float32)
-        elif method.descriptor == "params":
-            latents = self.population.copy()
-        elif method.descriptor == "random":
-            latents = self.rngs["random"].random((s.population, RANDOM_DESCRIPTOR_DIM))
-            latents = latents.astype(np.float32)
-        else:
-            latents = np.full((s.population, 1), np.nan, np.float32)
+        # 3. describe
+        latents, surprise = method.describe(
+            outcome, st.population, st.autoencoder, st.rngs["random"]
+        )
         if method.trains:
-            self.buffer.append(outcome.frames)
+            st.buffer.append(outcome.frames)
         t2 = time.perf_counter()
 
+        # 4. score
+        metric = method.choose_metric(st.rngs["metric"], st.autoencoder.trainings)
         novelty_scores = None
-        if method.metric == "random":
-            metric, scores = RANDOM, self.rngs["random"].random(s.population)
+        if metric == RANDOM:
+            scores = st.rngs["random"].random(s.population)
         else:
-            if method.metric == "mixed":
-                coin = self.rngs["metric"].random() < 0.5
-                # a random network's reconstruction error says nothing of how often an
-                # outcome was seen: novelty only until the first training
-                metric = SURPRISE if coin and self.autoencoder.trainings > 0 else NOVELTY
-            else:
-                metric = SURPRISE if method.metric == "surprise" else NOVELTY
             # novelty is computed in surprise generations too: the recordings show both
-            novelty_scores = self.novelty_index.novelty(latents, self.archive.latents)
+            novelty_scores = self.novelty_index.novelty(latents, st.archive.latents)
             scores = surprise if metric == SURPRISE else novelty_scores
+
+        # 5. select into the archive, and replace the worst
         best, worst = select(scores, s.archive_per_generation)
-        self.archive.params.append(self.population[best].copy())
-        self.archive.frames.append(outcome.frames[best])
-        self.archive.positions.append(outcome.positions[best])
-        self.archive.latents = np.concatenate([self.archive.latents, latents[best]])
-        self.population[worst] = self.population[best]
+        st.archive.params.append(st.population[best].copy())
+        st.archive.frames.append(outcome.frames[best])
+        st.archive.positions.append(outcome.positions[best])
+        st.archive.latents = np.concatenate([st.archive.latents, latents[best]])
+        st.population[worst] = st.population[best]
         t3 = time.perf_counter()
 
+        # 6. every I generations, train and re-encode the archive
         loss = float("nan")
-        retrained = method.trains and (self.generation + 1) % a.train_interval == 0
+        retrained = method.trains and (st.generation + 1) % a.train_interval == 0
         if retrained:
-            # the buffer is the population's last I generations, bunched where it is now;
-            # the archive is spread over every place the search has been (docs/results.md)
-            training_frames = np.concatenate(
-                {
-                    "buffer": self.buffer,
-                    "buffer+archive": self.buffer + self.archive.frames,
-                    "archive": self.archive.frames,
-                }[a.training_set]
-            )
-            if a.training_frames:
-                # a fixed size whatever the set's: the cost of a training stays the paper's
-                # (M x I frames), and a small archive is seen as often as a full buffer
-                draw = self.rngs["training"].integers(0, len(training_frames), a.training_frames)
-                training_frames = training_frames[np.sort(draw)]
-            report = self.autoencoder.train(
-                training_frames, epochs=a.epochs, rng=self.rngs["training"]
-            )
-            loss = report.epoch_losses[-1]
-            self.buffer.clear()
-            self.last_training = self.generation
-            self.archive.latents = self.autoencoder.encode(self.archive.all_frames())
-            self.novelty_index.invalidate()
-            # a new name, written before the checkpoint that points at it
-            self.autoencoder_file = save_autoencoder(
-                self.checkpoint_dir, self.autoencoder.trainings, self.autoencoder.state_dict()
-            )
+            loss = self._train()
         t4 = time.perf_counter()
 
         q = len(best)
-        cov = coverage(self.archive.all_positions(), self.spec.bounds, self.job.coverage.grid)
+        cov = coverage(st.archive.all_positions(), self.spec.bounds, self.job.coverage.grid)
         record = GenerationRecord(
-            params=self.archive.params[-1],
-            frames=self.archive.frames[-1],
-            latents=self.archive.latents[-q:],
-            positions=self.archive.positions[-1],
+            params=st.archive.params[-1],
+            frames=st.archive.frames[-1],
+            latents=st.archive.latents[-q:],
+            positions=st.archive.positions[-1],
             score=scores[best].astype(np.float32),
             metric=metric,
-            relabelled=self.archive.latents[:-q] if retrained else None,
+            relabelled=st.archive.latents[:-q] if retrained else None,
             buffer_frames=outcome.frames,
             history={
-                "generation": self.generation,
+                "generation": st.generation,
                 "coverage": cov,
-                "archive_size": len(self.archive),
+                "archive_size": len(st.archive),
                 "metric": metric,
-                "evaluations": self.evaluations,
+                "evaluations": st.evaluations,
                 "ae_loss": loss,
                 "wall_time": self.elapsed_before + t4 - self.started,
                 "faults": self.faults() - faults_before,
@@ -404,14 +418,12 @@ class Search:
                 "time_novelty": t3 - t2,
             },
         )
-        self.generation += 1
-        due = self.generation % self.job.checkpoint_interval == 0
-        self.store.append(record, checkpoint=self.checkpoint if due else None)
-        return GenerationReport(
-            generation=self.generation - 1,
+        st.generation += 1
+        report = GenerationReport(
+            generation=st.generation - 1,
             metric=metric,
-            archive_size=len(self.archive),
-            evaluations=self.evaluations,
+            archive_size=len(st.archive),
+            evaluations=st.evaluations,
             coverage=cov,
             ae_loss=loss,
             seconds=time.perf_counter() - t0,
@@ -419,23 +431,29 @@ class Search:
             novelty=novelty_scores,
             surprise=surprise,
         )
+        return record, report
 
-    def run(
-        self,
-        generations: int,
-        on_generation: Callable[[GenerationReport], None] | None = None,
-        should_stop: Callable[[], bool] = lambda: False,
-    ) -> bool:
-        """Runs generations until ``generations`` are done in total or ``should_stop()`` says
-        so between two generations; the last generation is always checkpointed.
-
-        Returns:
-            True when all ``generations`` are done.
-        """
-        while self.generation < generations and not should_stop():
-            report = self.step()
-            if on_generation is not None:
-                on_generation(report)
-        if self.checkpointed < self.generation:
-            self.checkpoint()
-        return self.generation >= generations
+    def _train(self) -> float:
+        """Trains the autoencoder on the job's training set, empties the buffer and re-encodes
+        the archive; returns the last epoch's loss."""
+        st, a = self.state, self.job.autoencoder
+        # the buffer is the population's last I generations, bunched where it is now;
+        # the archive is spread over every place the search has been (docs/results.md)
+        frames = np.concatenate(
+            {
+                "buffer": st.buffer,
+                "buffer+archive": st.buffer + st.archive.frames,
+                "archive": st.archive.frames,
+            }[a.training_set]
+        )
+        if a.training_frames:
+            # a fixed size whatever the set's: the cost of a training stays the paper's
+            # (M x I frames), and a small archive is seen as often as a full buffer
+            draw = st.rngs["training"].integers(0, len(frames), a.training_frames)
+            frames = frames[np.sort(draw)]
+        report = st.autoencoder.train(frames, epochs=a.epochs, rng=st.rngs["training"])
+        st.buffer.clear()
+        st.last_training = st.generation
+        st.archive.latents = st.autoencoder.encode(st.archive.all_frames())
+        self.novelty_index.invalidate()
+        return report.epoch_losses[-1]

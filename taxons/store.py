@@ -51,7 +51,6 @@ import os
 import re
 import time
 import uuid
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -62,14 +61,13 @@ from taxons import __version__
 from taxons.checkpoint import CHECKPOINT_DIR, fault_point
 from taxons.environment import FRAME_SHAPE, EnvironmentSpec
 from taxons.job import Job, parse_job
-from taxons.methods import descriptor_dim
+from taxons.methods import METRIC_NAMES, descriptor_dim
 
 __all__ = [
     "ARCHIVE_FIELDS",
     "ARCHIVE_FILE",
     "FORMAT_VERSION",
     "HISTORY_FIELDS",
-    "METRIC_NAMES",
     "GenerationRecord",
     "Store",
     "StoreError",
@@ -78,7 +76,6 @@ __all__ = [
 
 ARCHIVE_FILE = "archive.h5"
 FORMAT_VERSION = 1
-METRIC_NAMES = ("novelty", "surprise", "random")
 
 ARCHIVE_FIELDS = ("params", "frames", "latents", "positions", "generation", "score", "metric")
 
@@ -620,10 +617,8 @@ class Store:
         parts = [self._read("buffer/frames", g % slots) for g in generations]
         return np.concatenate(parts) if parts else np.zeros((0, *FRAME_SHAPE), np.uint8)
 
-    def append(
-        self, record: GenerationRecord, checkpoint: Callable[[], None] | None = None
-    ) -> None:
-        """Writes one generation, then calls ``checkpoint``.
+    def append(self, record: GenerationRecord) -> None:
+        """Writes one generation and makes it durable.
 
         A failed write (a full disk, an I/O error) raises ``OSError`` with the cause's errno,
         whichever layer met it (h5py raises ``RuntimeError`` from a flush), and marks the
@@ -633,13 +628,14 @@ class Store:
         disk, and ``taxons resume`` continues from the checkpoint.
 
         Order: relabelled latents, new archive rows and the buffer slot, the history row;
-        flush and fsync; then the checkpoint. A kill at any point leaves the store readable
-        and the checkpoint at this generation or the one before, whose rows are all here.
-        The history row's ``time_store`` and ``time_checkpoint`` are filled in afterwards, in
-        place, and reach the disk with the next generation's flush.
+        flush and fsync. The run (:mod:`taxons.run`) writes the checkpoint only after this
+        returns, so a kill at any point leaves the store readable and the checkpoint at this
+        generation or the one before, whose rows are all here. The history row's
+        ``time_store`` is filled in afterwards, in place, as is ``time_checkpoint`` by
+        :meth:`note_checkpoint`; both reach the disk with the next generation's flush.
         """
         try:
-            self._append(record, checkpoint)
+            self._append(record)
         except RuntimeError as exc:
             self.broken = True
             raise _os_error(exc) from None
@@ -647,7 +643,7 @@ class Store:
             self.broken = True
             raise
 
-    def _append(self, record: GenerationRecord, checkpoint: Callable[[], None] | None) -> None:
+    def _append(self, record: GenerationRecord) -> None:
         start = time.perf_counter()
         g = int(record.history["generation"])
         ds_ = self._datasets()
@@ -692,11 +688,16 @@ class Store:
         ds[row] = history["generation"]
         self.file.flush()
         _fsync(self.file)
-        stored = time.perf_counter()
-        if checkpoint is not None:
-            checkpoint()
-        ds_["history/time_store"][row] = stored - start
-        ds_["history/time_checkpoint"][row] = time.perf_counter() - stored
+        ds_["history/time_store"][row] = time.perf_counter() - start
+
+    def note_checkpoint(self, seconds: float) -> None:
+        """Records the time the checkpoint after the last generation took, in its history
+        row (in place: it reaches the disk with the next flush)."""
+        try:
+            self._datasets()["history/time_checkpoint"][self.generations_done - 1] = seconds
+        except RuntimeError as exc:
+            self.broken = True
+            raise _os_error(exc) from None
 
     @property
     def job_text(self) -> str:

@@ -69,14 +69,18 @@ def run_taxons(*args, timeout: float = 300, **kwargs):
     )
 
 
-def make_search(job, env, store):
-    """A search evaluating in this process."""
-    from taxons.search import Search
+def make_run(job, env, path):
+    """A new run in ``path`` (:func:`taxons.run.start_run`), to execute in this process:
+    ``run.execute(InProcessPool(env), generations=N)``."""
+    from taxons.run import start_run
 
-    return Search(
-        job=job,
-        spec=env.spec,
-        evaluate=env.evaluate,
-        store=store,
-        initial_params=env.initial_params,
-    )
+    return start_run(job, env, path)
+
+
+def run_generations(job, env, path, generations):
+    """A run of ``generations`` in this process; returns it, its store still open."""
+    from taxons.pool import InProcessPool
+
+    run = make_run(job, env, path)
+    run.execute(InProcessPool(env), generations=generations)
+    return run

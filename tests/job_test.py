@@ -117,7 +117,7 @@ def test_backend_keys_round_trip():
     ids=lambda p: str(p.relative_to(ROOT / "jobs")),
 )
 def test_every_shipped_job_file_is_valid(path):
-    from taxons.cli import check_environment
+    from taxons.run import check_environment
 
     job = load_job(path)
     if job.environment.name == "gym":

@@ -7,11 +7,11 @@ import torch
 import taxons.search as search_module
 from taxons.job import parse_job
 from taxons.maze import HardMaze
-from taxons.methods import METHODS, descriptor_dim
+from taxons.methods import METHODS, NOVELTY, RANDOM, SURPRISE, descriptor_dim
 from taxons.novelty import NoveltyIndex
-from taxons.search import NOVELTY, RANDOM, SURPRISE, novelty
-from taxons.store import Store
-from tests.conftest import make_search
+from taxons.pool import InProcessPool
+from taxons.search import novelty
+from tests.conftest import make_run
 from tests.search_test import SMALL_JOB
 
 GENERATIONS = 6  # three trainings at train_interval = 2
@@ -20,13 +20,11 @@ GENERATIONS = 6  # three trainings at train_interval = 2
 def run(tmp_path, method, monkeypatch=None, generations=GENERATIONS):
     job = parse_job(SMALL_JOB).with_overrides(method=method)
     env = HardMaze(**job.environment.options)
-    store = Store.create(tmp_path / method, job=job, spec=env.spec)
-    search = make_search(job, env, store)
-    initial_state = {k: v.clone() for k, v in search.autoencoder.net.state_dict().items()}
-    search.run(generations)
-    history, archive = store.history(), store.archive()
-    store.close()
-    return search, env, history, archive, initial_state
+    with make_run(job, env, tmp_path / method) as r:
+        initial_state = {k: v.clone() for k, v in r.state.autoencoder.net.state_dict().items()}
+        r.execute(InProcessPool(env), generations=generations)
+        history, archive = r.store.history(), r.store.archive()
+    return r.state, env, history, archive, initial_state
 
 
 def weights_equal(a, b):
@@ -134,8 +132,8 @@ def test_rs_ignores_every_score_and_draws_new_policies(tmp_path, monkeypatch):
 
 def test_ns_needs_ground_truth():
     pytest.importorskip("gymnasium")
-    from taxons.cli import check_environment
     from taxons.job import JobError
+    from taxons.run import check_environment
 
     job = parse_job('name = "x"\nmethod = "ns"\n[environment]\nname = "gym"\nid = "Reacher-v5"\n')
     with pytest.raises(JobError, match="'ns' searches on the ground-truth position"):

@@ -5,7 +5,8 @@ import sys
 
 import pytest
 
-from tests.conftest import TINY_JOB, make_search, run_taxons
+from taxons.pool import InProcessPool
+from tests.conftest import TINY_JOB, make_run, run_taxons
 
 pytest.importorskip("rerun")
 
@@ -71,26 +72,31 @@ def test_recorder_logs_each_generation(tmp_path):
     from taxons.job import parse_job
     from taxons.maze import HardMaze
     from taxons.recording import Recorder, recording_path
-    from taxons.store import Store
 
     job = parse_job(TINY_JOB)
     env = HardMaze(steps=100)
-    with Store.create(tmp_path / "s", job=job, spec=env.spec) as store:
-        search = make_search(job, env, store)
+    with make_run(job, env, tmp_path / "s") as run:
         recorder = Recorder(
-            store=store.path,
-            run_id=str(store.file.attrs["run_id"]),
+            store=run.path,
+            run_id=run.store.run_id,
             environment="maze",
             bounds=env.spec.bounds,
             grid=50,
             every=2,
+            reconstruct=run.state.autoencoder.reconstruct,
         )
-        for _ in range(3):
-            report = search.step()
-            assert report.novelty is not None and report.surprise is not None
-            assert np.isfinite(report.novelty).all()
-            recorder.log(search, report)
+        reports = []
+
+        def log(report):
+            reports.append(report)
+            recorder.log(report, run.state.archive)
+
+        run.execute(InProcessPool(env), generations=3, on_generation=log)
         recorder.close()
+    assert len(reports) == 3
+    for report in reports:
+        assert report.novelty is not None and report.surprise is not None
+        assert np.isfinite(report.novelty).all()
     assert recorder.path == tmp_path / "s" / "run.rrd"
     assert recording_path(tmp_path / "s") == tmp_path / "s" / "run-2.rrd"
     assert rrd("verify", recorder.path).returncode == 0

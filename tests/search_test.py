@@ -4,9 +4,10 @@ import pytest
 from taxons.autoencoder import Autoencoder
 from taxons.job import parse_job
 from taxons.maze import HardMaze
-from taxons.search import NOVELTY, SURPRISE, Search, mutate, novelty, select
-from taxons.store import Store
-from tests.conftest import make_search
+from taxons.methods import NOVELTY, SURPRISE
+from taxons.pool import InProcessPool
+from taxons.search import mutate, novelty, select
+from tests.conftest import make_run, run_generations
 
 
 def test_mutation_statistics():
@@ -63,29 +64,28 @@ steps = 50
 def small_search(tmp_path):
     job = parse_job(SMALL_JOB)
     env = HardMaze(**job.environment.options)
-    store = Store.create(tmp_path / "run", job=job, spec=env.spec)
-    search = Search(
-        job=job,
-        spec=env.spec,
-        evaluate=env.evaluate,
-        store=store,
-        initial_params=env.initial_params,
-    )
-    yield search
-    store.close()
+    run = make_run(job, env, tmp_path / "run")
+    yield run, InProcessPool(env)
+    run.close()
+
+
+def step(run, pool):
+    """One more generation of ``run``, stored and checkpointed."""
+    run.execute(pool, generations=run.state.generation + 1)
 
 
 def test_generation_archives_q_best_and_replaces_q_worst(small_search, monkeypatch):
-    search = small_search
+    run, pool = small_search
     seen = {}
-    original = search.evaluate
+    original = pool.evaluate
 
     def spy(params):
         seen["params"] = params.copy()
         return original(params)
 
-    monkeypatch.setattr(search, "evaluate", spy)
-    search.step()
+    monkeypatch.setattr(pool, "evaluate", spy)
+    step(run, pool)
+    search = run.state
     evaluated = seen["params"]
     outcome = original(evaluated)
     latents, _ = search.autoencoder.describe(outcome.frames)
@@ -95,20 +95,21 @@ def test_generation_archives_q_best_and_replaces_q_worst(small_search, monkeypat
     assert np.array_equal(search.population[worst], evaluated[best])
     keep = np.setdiff1d(np.arange(12), worst)
     assert np.array_equal(search.population[keep], evaluated[keep])
-    assert search.store.file["history/metric"][0] == NOVELTY
+    assert run.store.file["history/metric"][0] == NOVELTY
 
 
 def test_latents_always_match_the_current_autoencoder(small_search):
-    search = small_search
+    run, pool = small_search
+    search = run.state
     for _ in range(6):
-        search.step()
+        step(run, pool)
         codes = search.autoencoder.encode(search.archive.all_frames())
         np.testing.assert_allclose(search.archive.latents, codes, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(
-            search.store.file["archive/latents"][()], codes, rtol=1e-6, atol=1e-6
+            run.store.file["archive/latents"][()], codes, rtol=1e-6, atol=1e-6
         )
     assert search.autoencoder.trainings == 3
-    history = search.store.history()
+    history = run.store.history()
     assert np.isnan(history["ae_loss"]).tolist() == [True, False] * 3
 
 
@@ -118,8 +119,8 @@ def test_training_set_is_the_buffer_the_archive_or_both(tmp_path, training_set):
     option = f'training_set = "{training_set}"'
     job = parse_job(SMALL_JOB.replace("epochs = 1", f"epochs = 1\n{option}"))
     env = HardMaze(**job.environment.options)
-    with Store.create(tmp_path / "run", job=job, spec=env.spec) as store:
-        search = make_search(job, env, store)
+    with make_run(job, env, tmp_path / "run") as run:
+        store, search, pool = run.store, run.state, InProcessPool(env)
         trained_on = []
         original = search.autoencoder.train
 
@@ -129,7 +130,7 @@ def test_training_set_is_the_buffer_the_archive_or_both(tmp_path, training_set):
 
         search.autoencoder.train = spy
         for _ in range(4):
-            search.step()
+            step(run, pool)
             if search.last_training == search.generation - 1:
                 buffer = store.buffer(range(search.generation - 2, search.generation))
                 archive = search.archive.all_frames()  # the frames just archived included
@@ -149,15 +150,14 @@ def test_training_frames_draws_a_fixed_number_from_the_training_set(tmp_path):
     )
     job = parse_job(text)
     env = HardMaze(**job.environment.options)
-    with Store.create(tmp_path / "run", job=job, spec=env.spec) as store:
-        search = make_search(job, env, store)
+    with make_run(job, env, tmp_path / "run") as run:
+        search = run.state
         trained_on = []
         original = search.autoencoder.train
         search.autoencoder.train = lambda frames, **kw: (
             trained_on.append(frames.copy()) or original(frames, **kw)
         )
-        search.step()
-        search.step()
+        run.execute(InProcessPool(env), generations=2)
         (frames,) = trained_on
         archive = search.archive.all_frames()  # 6 frames, each drawn about 8 times
         assert len(frames) == 50
@@ -183,16 +183,8 @@ def test_surprise_is_reconstruction_error():
 def test_surprise_is_only_used_after_the_first_training(tmp_path):
     job = parse_job(SMALL_JOB.replace("train_interval = 2", "train_interval = 3"))
     env = HardMaze(**job.environment.options)
-    with Store.create(tmp_path / "run", job=job, spec=env.spec) as store:
-        search = Search(
-            job=job,
-            spec=env.spec,
-            evaluate=env.evaluate,
-            store=store,
-            initial_params=env.initial_params,
-        )
-        search.run(24)
-        metric = store.history()["metric"]
+    with run_generations(job, env, tmp_path / "run", 24) as run:
+        metric = run.store.history()["metric"]
     assert (metric[:3] == NOVELTY).all()
     later = metric[3:]
     assert (later == SURPRISE).sum() >= 5 and (later == NOVELTY).sum() >= 5

@@ -7,16 +7,14 @@ import pytest
 from taxons.job import parse_job
 from taxons.maze import HardMaze
 from taxons.store import Store, StoreError
-from tests.conftest import TINY_JOB, make_search
+from tests.conftest import TINY_JOB, run_generations
 
 
 @pytest.fixture
 def written(tmp_path, maze_bitmap):
     job = parse_job(TINY_JOB)
     env = HardMaze(steps=100)
-    store = Store.create(tmp_path / "run", job=job, spec=env.spec)
-    make_search(job, env, store).run(2)
-    return store
+    return run_generations(job, env, tmp_path / "run", 2).store
 
 
 def test_every_dataset_has_checksums(written):

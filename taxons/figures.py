@@ -1,0 +1,146 @@
+"""Every figure taxons draws: report plots, coverage heatmaps, frames as PNG files.
+
+Built on :func:`taxons.coverage.coverage_grid`, so a heatmap bins positions exactly as the
+coverage metric counts them, and on the environments' declared extras
+(:func:`taxons.environment.ground_truth_axes`, :func:`~taxons.environment.obstacle_map`), so
+that a plot is drawn the way the environment's frames show it. matplotlib is imported when a
+figure is drawn, with its non-interactive back end.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from taxons.coverage import coverage_grid
+from taxons.environment import FRAME_SHAPE, ground_truth_axes, obstacle_map
+
+__all__ = [
+    "contact_sheet",
+    "coverage_figure",
+    "final_figure",
+    "heatmap_figure",
+    "save_png",
+]
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_png(path: Path, image: np.ndarray) -> None:
+    """Writes a uint8 (H, W, 3) image to ``path``."""
+    from PIL import Image
+
+    Image.fromarray(image).save(path)
+
+
+def contact_sheet(frames: np.ndarray, gap: int = 2) -> np.ndarray:
+    """The frames (N, 64, 64, 3) tiled row by row on a white sheet, ``gap`` pixels apart."""
+    n = len(frames)
+    cols = int(np.ceil(np.sqrt(n)))
+    rows = int(np.ceil(n / cols))
+    h, w = FRAME_SHAPE[:2]
+    sheet = np.full((rows * (h + gap) - gap, cols * (w + gap) - gap, 3), 255, np.uint8)
+    for k, frame in enumerate(frames):
+        r, c = divmod(k, cols)
+        sheet[r * (h + gap) : r * (h + gap) + h, c * (w + gap) : c * (w + gap) + w] = frame
+    return sheet
+
+
+def coverage_figure(out: Path, group: str, methods, by_method) -> None:
+    """``out/<group>-coverage.{png,svg}``: each method's mean coverage over its seeds against
+    the repertoire's size, with one standard deviation around it."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for m in methods:
+        runs = by_method[m]
+        n = min(r.generations for r in runs)
+        curves = np.stack([r.coverage[:n] for r in runs])
+        x = runs[0].archive_size[:n]
+        mean = curves.mean(axis=0)
+        (line,) = ax.plot(x, mean, label=f"{m} ({len(runs)})")
+        if len(runs) > 1:
+            std = curves.std(axis=0, ddof=1)
+            ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+    ax.set_xlabel("policies in the repertoire")
+    ax.set_ylabel("coverage (%)")
+    ax.set_title(f"{group}: coverage, mean and one std over seeds")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    for ext in ("png", "svg"):
+        fig.savefig(out / f"{group}-coverage.{ext}", dpi=120)
+    plt.close(fig)
+
+
+def final_figure(out: Path, group: str, methods, finals) -> None:
+    """``out/<group>-final.{png,svg}``: the final coverages per method, a box and the seeds."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    data = [[c for c, _ in finals[m]] for m in methods]
+    ax.boxplot(data, tick_labels=methods, showfliers=False)
+    rng = np.random.default_rng(0)  # jitter of the dots only
+    for i, values in enumerate(data, start=1):
+        ax.scatter(i + rng.uniform(-0.12, 0.12, len(values)), values, s=12, alpha=0.7)
+    ax.set_ylabel("final coverage (%)")
+    ax.set_title(f"{group}: final coverage per method")
+    ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    for ext in ("png", "svg"):
+        fig.savefig(out / f"{group}-final.{ext}", dpi=120)
+    plt.close(fig)
+
+
+def heatmap_figure(
+    *,
+    positions: np.ndarray,
+    bounds: np.ndarray,
+    grid: int,
+    environment: str,
+    title: str,
+    path: Path,
+    values: np.ndarray | None = None,
+    label: str = "archived policies per cell",
+) -> None:
+    """Draws the coverage grid of ``positions`` (or the mean of ``values`` per cell) to
+    ``path``, over the environment's obstacles where it declares them (the maze's walls)."""
+    plt = _pyplot()
+    counts = coverage_grid(positions, bounds, grid).astype(np.float64)
+    if values is not None:
+        sums = coverage_grid(positions, bounds, grid, weights=values)
+        counts = np.divide(sums, counts, out=np.full_like(sums, np.nan), where=counts > 0)
+    fig, ax = plt.subplots(figsize=(5, 4.5))
+    (x0, x1), (y0, y1) = bounds
+    shown = np.where(
+        np.isnan(counts) | (counts == 0) if values is None else np.isnan(counts), np.nan, counts
+    ).T
+    units, y_down = ground_truth_axes(environment or "")
+    walls = obstacle_map(environment or "", 200)
+    if walls is not None:
+        # rows along y from y0: drawn with y0 on top, then the axis is set the way y points
+        ax.imshow(walls, extent=(x0, x1, y1, y0), cmap="Greys", alpha=0.35)
+    image = ax.imshow(shown, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis")
+    if y_down:
+        ax.set_ylim(y1, y0)
+        units += ", y down"
+    else:
+        ax.set_ylim(y0, y1)
+    ax.set_xlabel(f"x ({units})")
+    ax.set_ylabel(f"y ({units})")
+    bar = fig.colorbar(image, ax=ax, label=label)
+    if values is None:
+        from matplotlib.ticker import MaxNLocator
+
+        bar.locator = MaxNLocator(integer=True)  # counts: no ticks at 1.25
+        bar.update_ticks()
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

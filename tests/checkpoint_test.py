@@ -1,0 +1,151 @@
+"""Checkpoint files: written whole or not at all, read back exactly, refused when damaged."""
+
+import dataclasses
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from taxons.checkpoint import (
+    STATE_FILE,
+    Checkpoint,
+    CheckpointError,
+    MissingCheckpointError,
+    atomic_write,
+    load_autoencoder,
+    load_checkpoint,
+    remove_stale_autoencoders,
+    save_autoencoder,
+    save_checkpoint,
+)
+from taxons.job import parse_job
+from taxons.maze import HardMaze
+from taxons.search import SearchState
+from tests.conftest import TINY_JOB
+
+
+def a_checkpoint(**changes) -> Checkpoint:
+    rng = np.random.default_rng(3)
+    fields = dict(
+        generation=7,
+        evaluations=140,
+        elapsed=12.5,
+        archive_size=35,
+        population=rng.normal(size=(20, 42)).astype(np.float32),
+        latents=rng.normal(size=(35, 10)).astype(np.float32),
+        rng={"mutation": rng.bit_generator.state},
+        trainings=3,
+        last_training=5,
+        autoencoder_file="autoencoder-3.pt",
+        faults=1,
+    )
+    return Checkpoint(**{**fields, **changes})
+
+
+def assert_same(a: Checkpoint, b: Checkpoint) -> None:
+    for f in dataclasses.fields(Checkpoint):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray):
+            assert x.dtype == y.dtype and np.array_equal(x, y), f.name
+        else:
+            assert x == y, f.name
+
+
+def test_a_checkpoint_reads_back_exactly(tmp_path):
+    saved = a_checkpoint()
+    save_checkpoint(tmp_path, saved)
+    assert_same(load_checkpoint(tmp_path), saved)
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_a_write_that_fails_leaves_the_old_file_whole(tmp_path, monkeypatch):
+    save_checkpoint(tmp_path, a_checkpoint(generation=7))
+
+    def killed(src, dst):
+        raise OSError("killed before the rename")
+
+    monkeypatch.setattr(os, "replace", killed)
+    with pytest.raises(OSError):
+        save_checkpoint(tmp_path, a_checkpoint(generation=8))
+    monkeypatch.undo()
+    assert load_checkpoint(tmp_path).generation == 7
+
+
+def test_atomic_write_replaces_the_whole_file(tmp_path):
+    path = tmp_path / "f"
+    atomic_write(path, b"old" * 1000)
+    atomic_write(path, b"new")
+    assert path.read_bytes() == b"new"
+
+
+@pytest.mark.parametrize(
+    "damage, error, message",
+    [
+        (lambda p: p.unlink(), MissingCheckpointError, "no checkpoint"),
+        (
+            lambda p: p.write_bytes(p.read_bytes()[: p.stat().st_size // 2]),
+            CheckpointError,
+            "unreadable checkpoint",
+        ),
+        (lambda p: p.write_bytes(b"garbage"), CheckpointError, "unreadable checkpoint"),
+    ],
+    ids=["missing", "truncated", "garbage"],
+)
+def test_a_damaged_checkpoint_is_one_error_naming_the_file(tmp_path, damage, error, message):
+    save_checkpoint(tmp_path, a_checkpoint())
+    damage(tmp_path / STATE_FILE)
+    with pytest.raises(error, match=message) as caught:
+        load_checkpoint(tmp_path)
+    assert str(tmp_path / STATE_FILE) in str(caught.value)
+
+
+def test_another_version_is_refused(tmp_path, monkeypatch):
+    import taxons.checkpoint as checkpoint
+
+    monkeypatch.setattr(checkpoint, "STATE_VERSION", 99)
+    save_checkpoint(tmp_path, a_checkpoint())
+    monkeypatch.undo()
+    with pytest.raises(CheckpointError, match="checkpoint version 99"):
+        load_checkpoint(tmp_path)
+
+
+def test_autoencoder_files_round_trip_and_old_ones_go(tmp_path):
+    state = {"net": {"w": torch.arange(6.0)}, "trainings": 2}
+    for k in (1, 2):
+        assert save_autoencoder(tmp_path, k, state) == f"autoencoder-{k}.pt"
+    (tmp_path / "autoencoder-3.pt.tmp").write_bytes(b"torn")
+    loaded = load_autoencoder(tmp_path, "autoencoder-2.pt")
+    assert torch.equal(loaded["net"]["w"], state["net"]["w"])
+    remove_stale_autoencoders(tmp_path, keep="autoencoder-2.pt")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["autoencoder-2.pt"]
+    with pytest.raises(CheckpointError, match="autoencoder file is missing"):
+        load_autoencoder(tmp_path, "autoencoder-1.pt")
+    (tmp_path / "autoencoder-2.pt").write_bytes(b"damaged")
+    with pytest.raises(CheckpointError, match="unreadable autoencoder state"):
+        load_autoencoder(tmp_path, "autoencoder-2.pt")
+
+
+def test_a_search_state_and_its_checkpoint_mirror_each_other():
+    # every field of the state has no default: a path that forgets one fails at once
+    assert all(
+        f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        for f in dataclasses.fields(SearchState)
+    )
+    job = parse_job(TINY_JOB)
+    env = HardMaze(steps=100)
+    state = SearchState.fresh(job, env.spec, env.initial_params)
+    checkpoint = state.to_checkpoint(elapsed=1.0, faults=0)
+    frames = np.zeros((0, 64, 64, 3), np.uint8)
+    rows = {"params": state.population[:0], "frames": frames, "positions": np.zeros((0, 2))}
+    back = SearchState.restored(
+        job,
+        checkpoint,
+        autoencoder_state=state.autoencoder.state_dict(),
+        archive_rows=rows,
+        buffered=frames,
+    )
+    assert_same(back.to_checkpoint(elapsed=1.0, faults=0), checkpoint)
+    # the restored generators continue the same streams
+    for name, rng in state.rngs.items():
+        assert np.array_equal(rng.random(4), back.rngs[name].random(4)), name
