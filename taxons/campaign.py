@@ -11,8 +11,13 @@ A campaign file (TOML):
     seeds = 20                       # seeds 0..19, or a list such as [0, 3, 7]
     generations = 1000               # optional: overrides the jobs' budget
     workers_per_run = 1              # evaluator processes of each run
-    parallel = 0                     # runs at once; 0: cores // workers_per_run
+    parallel = 0                     # runs at once; 0: cores // workers_per_run (local only)
+    threads_per_run = 0              # torch threads of each run; 0: cores // parallel
+                                     # (local), workers_per_run (ray)
     store = "store/paper-maze"       # optional; default store/<name>, relative to the cwd
+    backend = "local"                # or "ray": each run a Ray actor (taxons.ray_campaign)
+    ray_address = ""                 # with "ray": the cluster; empty starts Ray here
+    max_failures = 3                 # ray: a run whose actor dies more often is given up
 
 Runs live in ``STORE/<job name>/<method>/seed-<seed>`` with their output in
 ``STORE/logs/``. Runs are started seed by seed (every method of seed 0, then of seed 1, ...),
@@ -21,10 +26,11 @@ campaign skips finished runs and resumes unfinished ones from their checkpoints
 (``taxons resume``), so its results do not depend on how often it was interrupted.
 
 Each run is a ``taxons`` child process; with several at once, each gets
-``cores // parallel`` threads for torch (``OMP_NUM_THREADS``), so they do not fight over cores.
-The autoencoder's floating-point sums depend on the thread count, so a campaign's run is
-bit-identical to a ``taxons start`` of the same job and seed run with the same
-``OMP_NUM_THREADS``, not necessarily to one run with all cores.
+``cores // parallel`` threads for torch (``OMP_NUM_THREADS``; ``threads_per_run`` sets it), so
+they do not fight over cores. The autoencoder's floating-point sums depend on the thread count,
+so a campaign's run is bit-identical to a ``taxons start`` of the same job and seed run with
+the same ``OMP_NUM_THREADS``, not necessarily to one run with all cores; on the Ray backend
+too, where the same ``threads_per_run`` gives the same stores.
 """
 
 from __future__ import annotations
@@ -44,9 +50,23 @@ from pathlib import Path
 from taxons.job import JobError, load_job, unknown_key_hint
 from taxons.methods import METHODS
 
-__all__ = ["Campaign", "CampaignRun", "load_campaign", "run_campaign"]
+__all__ = ["Campaign", "CampaignRun", "generations_done", "load_campaign", "run_campaign"]
 
-_KEYS = {"name", "jobs", "methods", "seeds", "generations", "workers_per_run", "parallel", "store"}
+_KEYS = {
+    "name",
+    "jobs",
+    "methods",
+    "seeds",
+    "generations",
+    "workers_per_run",
+    "parallel",
+    "threads_per_run",
+    "store",
+    "backend",
+    "ray_address",
+    "max_failures",
+}
+BACKENDS = ("local", "ray")
 
 
 @dataclass(frozen=True)
@@ -73,16 +93,35 @@ class Campaign:
     store: Path
     workers_per_run: int
     parallel: int
+    threads_per_run: int = 0
+    backend: str = "local"
+    ray_address: str = ""
+    max_failures: int = 3
+
+    def threads(self, cores: int | None = None) -> int:
+        """Torch threads of each run: ``threads_per_run``, else ``cores // parallel`` on
+        this machine (local) or ``workers_per_run`` (ray, where a run has that many CPUs)."""
+        if self.threads_per_run:
+            return self.threads_per_run
+        if self.backend == "ray":
+            return self.workers_per_run
+        return max(1, (cores or os.cpu_count() or 1) // self.parallel)
 
 
 def load_campaign(
-    path: str | Path, *, generations: int | None = None, seeds: int | None = None
+    path: str | Path,
+    *,
+    generations: int | None = None,
+    seeds: int | None = None,
+    backend: str | None = None,
+    address: str | None = None,
 ) -> Campaign:
     """Reads and checks a campaign file, and every job file it names.
 
     ``generations`` and ``seeds`` (a count: seeds 0 to seeds - 1) override the file's: a
     campaign run first at a smaller budget, then again at the file's, extends the same stores
     (``taxons resume --generations``), which gives the same runs as the full budget at once.
+    ``backend`` and ``address`` override the file's ``backend`` and ``ray_address``.
 
     Raises:
         JobError: the file is missing or malformed, or one of its jobs is (the message names
@@ -143,6 +182,20 @@ def load_campaign(
     if not isinstance(parallel, int) or parallel < 0:
         raise JobError(f"{src}: parallel: expected 0 or a positive integer, got {parallel!r}")
     parallel = parallel or max(1, cores // workers)
+    threads = raw.get("threads_per_run", 0)
+    if not isinstance(threads, int) or isinstance(threads, bool) or threads < 0:
+        raise JobError(f"{src}: threads_per_run: expected 0 or a positive integer, got {threads!r}")
+    backend = backend if backend is not None else raw.get("backend", "local")
+    if backend not in BACKENDS:
+        raise JobError(f"{src}: backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
+    ray_address = address if address is not None else raw.get("ray_address", "")
+    if not isinstance(ray_address, str):
+        raise JobError(f"{src}: ray_address: expected a string, got {ray_address!r}")
+    if ray_address and backend != "ray":
+        raise JobError(f"{src}: ray_address: a Ray cluster's address, only with backend 'ray'")
+    max_failures = raw.get("max_failures", 3)
+    if not isinstance(max_failures, int) or isinstance(max_failures, bool) or max_failures < 1:
+        raise JobError(f"{src}: max_failures: expected a positive integer, got {max_failures!r}")
     store = Path(raw.get("store", Path("store") / name))
     runs = []
     loaded = []
@@ -171,6 +224,10 @@ def load_campaign(
         store=store,
         workers_per_run=workers,
         parallel=parallel,
+        threads_per_run=threads,
+        backend=backend,
+        ray_address=ray_address,
+        max_failures=max_failures,
     )
 
 
@@ -231,8 +288,7 @@ def run_campaign(
         f"campaign {campaign.name!r}: {len(campaign.runs)} runs, {len(finished)} finished, "
         f"{len(todo)} to run, {campaign.parallel} at once, into {campaign.store}"
     )
-    cores = os.cpu_count() or 1
-    threads = str(max(1, cores // campaign.parallel))
+    threads = str(campaign.threads())
     env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads}
     lock = threading.Lock()
     children: set[subprocess.Popen] = set()

@@ -26,7 +26,7 @@ from taxons.job import BACKENDS, METHODS, NAME_PATTERN, Job, JobError, load_job
 from taxons.methods import METHODS as METHOD_TABLE
 from taxons.methods import METRIC_NAMES
 from taxons.pool import EvaluatorPool, PoolError
-from taxons.ray_pool import RayEvaluatorPool
+from taxons.ray_pool import RayEvaluatorPool, RayMissingError, require_ray
 from taxons.recording import Recorder, finalise_recordings
 from taxons.run import (
     Run,
@@ -533,7 +533,12 @@ def verify(store_dir: Path, replay: int, seed: int) -> None:
     )
 
 
-@main.command(epilog="Example: taxons campaign jobs/campaigns/paper-maze.toml --seeds 5")
+@main.command(
+    epilog=(
+        "Examples: taxons campaign jobs/campaigns/paper-maze.toml --seeds 5 ; "
+        "taxons campaign jobs/campaigns/paper-maze.toml --backend ray --address auto"
+    )
+)
 @click.argument("campaign_file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option(
     "--generations",
@@ -547,21 +552,58 @@ def verify(store_dir: Path, replay: int, seed: int) -> None:
     default=None,
     help="Override the number of seeds (0 to N-1).",
 )
-def campaign(campaign_file: Path, generations: int | None, seeds: int | None) -> None:
+@click.option(
+    "--backend",
+    type=click.Choice(("local", "ray")),
+    default=None,
+    help="Where runs go: this machine's processes, or one Ray actor per run on a cluster "
+    "(pip install 'taxons[ray]') [default: the campaign's backend, local].",
+)
+@click.option(
+    "--address",
+    default=None,
+    metavar="ADDR",
+    help="With --backend ray, the cluster: auto, HOST:PORT or ray://HOST:10001 [default: the "
+    "campaign's ray_address; none starts Ray on this machine].",
+)
+def campaign(
+    campaign_file: Path,
+    generations: int | None,
+    seeds: int | None,
+    backend: str | None,
+    address: str | None,
+) -> None:
     """Run every method x seed x job of CAMPAIGN_FILE, one store each; run it again to resume.
 
     Finished runs are skipped and unfinished ones resumed from their checkpoints. Ctrl-C or
-    SIGTERM stop every run after its generation in flight (exit 130 or 143).
+    SIGTERM stop every run after its generation in flight (exit 130 or 143). On Ray, a run
+    whose node is lost resumes from its checkpoint on another node.
     """
     from taxons.campaign import load_campaign, run_campaign
 
     try:
-        plan = load_campaign(campaign_file, generations=generations, seeds=seeds)
+        plan = load_campaign(
+            campaign_file, generations=generations, seeds=seeds, backend=backend, address=address
+        )
         for job_file in dict.fromkeys(r.job_file for r in plan.runs):
             check_environment(load_job(job_file), str(job_file))
-    except JobError as exc:
+        if plan.backend == "ray":
+            require_ray()
+    except (JobError, RayMissingError) as exc:
         _fail(str(exc))
-    finished, failed, stopped = run_campaign(plan, echo=lambda line: click.echo(line, err=True))
+    echo = lambda line: click.echo(line, err=True)  # noqa: E731
+    if plan.backend == "ray":
+        from taxons.ray_campaign import SharedStoreError, run_campaign_on_ray
+
+        try:
+            finished, given_up, stopped = run_campaign_on_ray(plan, echo=echo)
+        except SharedStoreError as exc:
+            _fail(str(exc))
+        for run, why in given_up:
+            click.echo(f"{run.label}: {why}", err=True)
+        failed = [run for run, _ in given_up]
+    else:
+        finished, failed, stopped = run_campaign(plan, echo=echo)
     if stopped is not None:
         click.echo(f"stopped; continue with: taxons campaign {campaign_file}", err=True)
         sys.exit(128 + stopped)
