@@ -84,3 +84,25 @@ def run_generations(job, env, path, generations):
     run = make_run(job, env, path)
     run.execute(InProcessPool(env), generations=generations)
     return run
+
+
+def wait_for_generation(store: Path, generation: int, proc, timeout: float = 300) -> None:
+    """Waits until the store at ``store`` holds ``generation`` generations, failing with the
+    process's output if ``proc`` ends first."""
+    import time
+
+    from taxons.store import Store
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            output = (proc.stderr or proc.stdout).read()
+            raise AssertionError(f"the process ended (exit {proc.returncode}): {output}")
+        try:
+            with Store.open(store) as s:
+                if s.generations_done >= generation:
+                    return
+        except Exception:  # not created yet, or between two writes
+            pass
+        time.sleep(0.1)
+    raise AssertionError(f"{store} never reached generation {generation}")

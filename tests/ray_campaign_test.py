@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from taxons.store import ARCHIVE_FIELDS, Store
-from tests.conftest import ROOT, TINY_JOB
+from tests.conftest import ROOT, TINY_JOB, wait_for_generation
 
 pytestmark = [pytest.mark.ray, pytest.mark.slow]
 
@@ -95,20 +95,6 @@ def test_a_ray_campaign_gives_the_local_campaign_s_stores(cluster, local, tmp_pa
     assert done.returncode == 0, out
     assert "on Ray (3 nodes, 2 CPUs)" in out and "done: 4 runs" in out
     assert_same_stores(local, tmp_path / "stores" / "tiny", RUNS)
-
-
-def wait_for_generation(store: Path, generation: int, driver, timeout: float = 300) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        assert driver.poll() is None, driver.stdout.read()
-        try:
-            with Store.open(store) as s:
-                if s.generations_done >= generation:
-                    return
-        except Exception:
-            pass
-        time.sleep(0.2)
-    raise AssertionError(f"{store} never reached generation {generation}")
 
 
 def test_a_killed_run_resumes_on_its_own_and_ends_the_same(cluster, local, tmp_path):

@@ -16,7 +16,7 @@ import pytest
 
 from taxons.store import Store
 
-from .conftest import SMOKE_JOB
+from .conftest import SMOKE_JOB, wait_for_generation
 
 pytestmark = pytest.mark.slow
 
@@ -76,20 +76,6 @@ def reference(tmp_path_factory) -> Path:
     result = finish("start", SMOKE_JOB, "--store", store, "--workers", 2, "--quiet")
     assert result.returncode == 0, result.stderr
     return store
-
-
-def wait_for_generation(store: Path, generation: int, proc: subprocess.Popen) -> None:
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline:
-        assert proc.poll() is None, proc.stderr.read()
-        try:
-            with Store.open(store) as s:
-                if s.generations_done >= generation:
-                    return
-        except Exception:
-            pass
-        time.sleep(0.1)
-    raise AssertionError("the run did not get there")
 
 
 def rrd_verifies(path: Path) -> bool:
