@@ -43,6 +43,7 @@ BENCHMARKS = [
     Benchmark("overlap", ("benchmarks.overlap",)),
     Benchmark("novelty", ("benchmarks.novelty_scale",)),
     Benchmark("ray", ("benchmarks.ray_backend",)),
+    Benchmark("campaign-backends", ("benchmarks.campaign_backends",)),
     Benchmark("recording", ("benchmarks.recording_overhead", "--generations", "40")),
     Benchmark("store-checksums", ("benchmarks.store_checksums", "--dir", "store")),
     Benchmark("maze-run", ("benchmarks.generation_split", "store/maze"), "store/maze"),
