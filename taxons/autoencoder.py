@@ -27,6 +27,12 @@ from taxons.checkpoint import fault_point
 
 __all__ = ["Autoencoder", "AutoencoderNet", "TrainingReport", "resolve_precision"]
 
+#: Added to each pixel's standard deviation with ``input_normalisation = "per-pixel"``: a
+#: pixel that never changed in the training frames (std 0) then scales by 10, not by
+#: infinity, when an outcome first changes it, and a pixel that changed in a few frames
+#: weighs at most 10 times an ordinary one.
+INPUT_STD_FLOOR = 0.1
+
 
 class AutoencoderNet(nn.Module):
     """The network alone: ``encode`` (B, 3, 64, 64) -> (B, latent) and ``decode`` back.
@@ -40,10 +46,17 @@ class AutoencoderNet(nn.Module):
             (not after the output layer), with the convolutions' biases dropped, as in the
             paper's code (its text does not mention it). Descriptors are always taken in
             eval mode, so with BatchNorm they use the running statistics of the trainings.
+        output_activation: "relu" (the paper's: frames in [0, 1]) or "linear" (for
+            standardised frames, which are negative where a pixel is darker than its mean).
     """
 
     def __init__(
-        self, *, latent_dim: int = 10, code_activation: str = "selu", batch_norm: bool = False
+        self,
+        *,
+        latent_dim: int = 10,
+        code_activation: str = "selu",
+        batch_norm: bool = False,
+        output_activation: str = "relu",
     ):
         super().__init__()
         if code_activation not in ("selu", "linear"):
@@ -77,7 +90,7 @@ class AutoencoderNet(nn.Module):
             *conv(nn.ConvTranspose2d, 64, 32),
             *conv(nn.ConvTranspose2d, 32, 32),
             nn.ConvTranspose2d(32, 3, 4, 2, 1),
-            nn.ReLU(),
+            nn.ReLU() if output_activation == "relu" else nn.Identity(),
         )
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
@@ -144,6 +157,15 @@ class Autoencoder:
             (:class:`AutoencoderNet`).
         output_bias: "default" (PyTorch's initialisation) or "frame-mean": at the first
             training, the output layer's bias is set to the training frames' mean colour.
+        input_normalisation: "none" (the paper) or "per-pixel": at every training, the mean
+            and standard deviation of each pixel and colour over the training frames are
+            taken, and from then on the network sees each frame standardised by them,
+            ``(x - mean) / (std + INPUT_STD_FLOOR)``, and reconstructs it so. The parts of
+            the frame that never change (a maze's walls, an arena's floor) become zero, so the
+            reconstruction loss, the surprise and the code are about what changes from one
+            outcome to another; a pixel seldom covered in the training frames weighs more when
+            it is. Computed from the run's own frames, with nothing known of the environment.
+            Before the first training the frames are left as they are.
     """
 
     def __init__(
@@ -158,7 +180,16 @@ class Autoencoder:
         code_activation: str = "selu",
         batch_norm: bool = False,
         output_bias: str = "default",
+        input_normalisation: str = "none",
     ):
+        if input_normalisation not in ("none", "per-pixel"):
+            raise ValueError(
+                f"input_normalisation must be 'none' or 'per-pixel', got {input_normalisation!r}"
+            )
+        self.input_normalisation = input_normalisation
+        # identity until the first training sets them (per-pixel only)
+        self.input_mean: torch.Tensor | None = None
+        self.input_scale: torch.Tensor | None = None
         if output_bias not in ("default", "frame-mean"):
             raise ValueError(f"output_bias must be 'default' or 'frame-mean', got {output_bias!r}")
         self.output_bias = output_bias
@@ -175,7 +206,10 @@ class Autoencoder:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             self.net = AutoencoderNet(
-                latent_dim=latent_dim, code_activation=code_activation, batch_norm=batch_norm
+                latent_dim=latent_dim,
+                code_activation=code_activation,
+                batch_norm=batch_norm,
+                output_activation="linear" if input_normalisation == "per-pixel" else "relu",
             )
         # channels_last: oneDNN's convolutions run 1.1-2.2x faster in it on CPU (NHWC frames
         # also arrive in it for free); benchmarks/autoencoder_speed.py measures the whole net
@@ -194,7 +228,27 @@ class Autoencoder:
     def _to_input(self, frames: np.ndarray) -> torch.Tensor:
         x = torch.from_numpy(np.ascontiguousarray(frames)).to(self.device)
         x = x.permute(0, 3, 1, 2).float().div_(255.0)
+        if self.input_mean is not None:
+            x = (x - self.input_mean) / self.input_scale
         return x.contiguous(memory_format=self.memory_format)
+
+    @torch.no_grad()
+    def _set_input_normalisation(self, frames: np.ndarray) -> None:
+        """The per-pixel mean and scale of ``frames`` (float64 sums, in slices of 1024)."""
+        total = np.zeros(frames.shape[1:], np.float64)
+        squares = np.zeros(frames.shape[1:], np.float64)
+        for start in range(0, len(frames), 1024):
+            part = frames[start : start + 1024].astype(np.float64) / 255.0
+            total += part.sum(axis=0)
+            squares += (part * part).sum(axis=0)
+        mean = total / max(len(frames), 1)
+        std = np.sqrt(np.maximum(squares / max(len(frames), 1) - mean * mean, 0.0))
+
+        def tensor(hwc: np.ndarray) -> torch.Tensor:
+            return torch.as_tensor(hwc, dtype=torch.float32).permute(2, 0, 1)[None].to(self.device)
+
+        self.input_mean = tensor(mean)
+        self.input_scale = tensor(std + INPUT_STD_FLOOR)
 
     def _inputs(self, frames: np.ndarray):
         """The frames as network inputs, one minibatch at a time."""
@@ -236,7 +290,10 @@ class Autoencoder:
         self.net.eval()
         with self._autocast():
             y = self.net(self._to_input(frames))
-        y = y.float().clamp(0.0, 1.0).mul(255.0).round().to(torch.uint8)
+        y = y.float()
+        if self.input_mean is not None:
+            y = y * self.input_scale + self.input_mean
+        y = y.clamp(0.0, 1.0).mul(255.0).round().to(torch.uint8)
         return y.permute(0, 2, 3, 1).cpu().numpy()
 
     def train(self, frames: np.ndarray, *, epochs: int, rng: np.random.Generator) -> TrainingReport:
@@ -250,6 +307,8 @@ class Autoencoder:
         Returns:
             The mean loss of each epoch and each epoch's order.
         """
+        if self.input_normalisation == "per-pixel":
+            self._set_input_normalisation(frames)
         if self.trainings == 0 and self.output_bias == "frame-mean":
             self._set_output_bias(frames)
         self.net.train()
@@ -286,16 +345,25 @@ class Autoencoder:
         first seven trainings learning the background (docs/results.md).
         """
         mean = frames.reshape(-1, frames.shape[-1]).mean(axis=0, dtype=np.float64) / 255.0
+        if self.input_mean is not None:
+            mean = np.zeros_like(mean)  # standardised frames have a mean of 0 everywhere
         self.net.decoder[-2].bias.copy_(torch.as_tensor(mean, dtype=torch.float32))
 
     def state_dict(self) -> dict:
-        return {
+        state = {
             "net": self.net.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "trainings": self.trainings,
         }
+        if self.input_mean is not None:
+            state["input_mean"] = self.input_mean.cpu()
+            state["input_scale"] = self.input_scale.cpu()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
         self.net.load_state_dict(state["net"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.trainings = int(state["trainings"])
+        if "input_mean" in state:
+            self.input_mean = state["input_mean"].to(self.device)
+            self.input_scale = state["input_scale"].to(self.device)

@@ -30,6 +30,7 @@ __all__ = [
     "BACKENDS",
     "METHODS",
     "NAME_PATTERN",
+    "INPUT_NORMALISATIONS",
     "TRAINING_SETS",
     "AutoencoderConfig",
     "CoverageConfig",
@@ -74,6 +75,7 @@ class AutoencoderConfig:
     training_set: str = "buffer"
     training_frames: int = 0
     output_bias: str = "default"
+    input_normalisation: str = "none"
 
 
 @dataclass(frozen=True)
@@ -146,6 +148,9 @@ NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9._-]*"
 #: final frames (the paper's text), the buffer and every archived frame (the paper's code), or
 #: the archive alone (see docs/results.md)
 TRAINING_SETS = ("buffer", "buffer+archive", "archive")
+#: "none": the frames as they are (the paper); "per-pixel": each pixel and colour standardised
+#: by the training frames' mean and standard deviation (taxons.autoencoder)
+INPUT_NORMALISATIONS = ("none", "per-pixel")
 
 #: where evaluations run: this machine's worker processes, or the actors of a Ray cluster
 BACKENDS = ("local", "ray")
@@ -253,6 +258,12 @@ def _check_values(job: Job, source: str) -> None:
         a.output_bias in ("default", "frame-mean"),
         at + "autoencoder.output_bias",
         f"must be 'default' or 'frame-mean', got {a.output_bias!r}",
+    )
+    _require(
+        a.input_normalisation in INPUT_NORMALISATIONS,
+        at + "autoencoder.input_normalisation",
+        f"must be one of {', '.join(map(repr, INPUT_NORMALISATIONS))}, "
+        f"got {a.input_normalisation!r}",
     )
     _require(
         a.training_set in TRAINING_SETS,

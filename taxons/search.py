@@ -104,6 +104,7 @@ def make_autoencoder(job: Job, *, seed: int = 0) -> Autoencoder:
         code_activation=a.code_activation,
         batch_norm=a.batch_norm,
         output_bias=a.output_bias,
+        input_normalisation=a.input_normalisation,
     )
 
 

@@ -180,3 +180,30 @@ def test_encode_gives_describes_codes_to_the_bit():
     codes, _ = ae.describe(frames)
     assert np.array_equal(ae.encode(frames), codes)
     assert ae.encode(frames[:0]).shape == (0, 10)
+
+
+def test_per_pixel_normalisation_standardises_by_the_training_frames():
+    rng = np.random.default_rng(0)
+    frames = np.full((24, 64, 64, 3), 230, np.uint8)  # a static floor
+    frames[:, 10:14, 20:24] = rng.integers(0, 256, (24, 4, 4, 3))  # a part that varies
+    ae = Autoencoder(seed=0, batch_size=8, input_normalisation="per-pixel")
+    assert isinstance(ae.net.decoder[-1], nn.Identity)  # standardised frames go below 0
+    before = ae._to_input(frames[:2]).numpy()
+    np.testing.assert_allclose(before, frames[:2].transpose(0, 3, 1, 2) / 255.0, rtol=1e-6)
+    ae.train(frames, epochs=1, rng=np.random.default_rng(0))
+    x = ae._to_input(frames).numpy()
+    # the static floor is zero everywhere; the varying part has mean 0 and about unit spread
+    assert np.abs(x[:, :, :10]).max() < 1e-5
+    part = x[:, :, 10:14, 20:24]
+    np.testing.assert_allclose(part.mean(axis=0), 0.0, atol=1e-5)
+    scale = ae.input_scale.numpy()[0, :, 10:14, 20:24]
+    assert (scale > 0.1).all() and np.allclose(ae.input_scale.numpy()[0, :, 0, 0], 0.1)
+    # kept with the network: a restored autoencoder describes to the bit
+    twin = Autoencoder(seed=1, batch_size=8, input_normalisation="per-pixel")
+    twin.load_state_dict(ae.state_dict())
+    for a, b in zip(ae.describe(frames), twin.describe(frames), strict=True):
+        assert np.array_equal(a, b)
+    shown = ae.reconstruct(frames[:2])
+    assert shown.dtype == np.uint8 and shown.shape == (2, 64, 64, 3)
+    with pytest.raises(ValueError, match="input_normalisation"):
+        Autoencoder(seed=0, input_normalisation="global")

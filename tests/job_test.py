@@ -79,6 +79,10 @@ def test_round_trip_through_toml():
             "autoencoder.training_set: must be one of 'buffer'",
         ),
         ('name = "x"\n[autoencoder]\noutput_bias = "zero"', "autoencoder.output_bias: must be"),
+        (
+            'name = "x"\n[autoencoder]\ninput_normalisation = "global"',
+            "autoencoder.input_normalisation: must be one of 'none', 'per-pixel'",
+        ),
         ('name = "x"\n[autoencoder]\ntraining_frames = -1', "autoencoder.training_frames"),
         ('name = "x"\nmethod = "taxonz"', "method: unknown method 'taxonz'"),
         ('name = "x"\nsearch = 3', "search: expected a table"),
@@ -128,6 +132,7 @@ def test_every_shipped_job_file_is_valid(path):
 def test_the_paper_job_keeps_the_papers_autoencoder():
     paper = load_job(ROOT / "jobs" / "maze-paper.toml")
     a = paper.autoencoder
+    assert a.input_normalisation == "none"
     assert (a.code_activation, a.batch_norm, a.output_bias, a.training_set) == (
         "selu",
         False,
