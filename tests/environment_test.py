@@ -101,3 +101,18 @@ def test_an_episode_does_not_depend_on_the_episodes_before_it(name, options, cou
         getattr(e, "close", lambda: None)()
     assert np.array_equal(forward.positions, backward.positions[::-1])
     assert np.array_equal(forward.frames, backward.frames[::-1])
+
+
+def test_environments_declare_their_extras_and_the_tools_ask_for_them():
+    from taxons.environment import ground_truth_axes, obstacle_map, reachable
+    from taxons.maze import ROBOT_RADIUS, distance_to_walls, wall_mask
+
+    assert ground_truth_axes("maze") == ("world units", True)
+    assert ground_truth_axes("ant") == ("m", False) == ground_truth_axes("kuka")
+    # an environment this machine cannot load still reports, without its extras
+    assert ground_truth_axes("no_such_module:Env") == ("ground-truth units", False)
+    assert np.array_equal(obstacle_map("maze", 50), wall_mask(50))
+    assert obstacle_map("ant", 50) is None and obstacle_map("no_such_module:Env", 50) is None
+    points = np.array([[300.0, 300.0], [0.0, 0.0], [100.0, 550.0]])
+    assert np.array_equal(reachable("maze", points), distance_to_walls(points) > ROBOT_RADIUS)
+    assert reachable("ant", points).all()
