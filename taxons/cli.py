@@ -361,7 +361,11 @@ def _execute(
             recorder.close()
             summary = run.store.summary()
     except PoolError as exc:  # raised while the pool starts, before the run steps
-        _fail(f"{exc}", code=1)
+        _fail(
+            f"{exc}; the store keeps every checkpointed generation: "
+            f"'taxons resume {run.path}' continues",
+            code=1,
+        )
     except RunError as exc:
         # the pool is shut down and the store's lock released by now (the with block)
         (_fail_now if exc.abrupt else _fail)(exc.message, exc.code)
