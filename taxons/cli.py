@@ -23,11 +23,10 @@ from tqdm import tqdm
 
 from taxons import __version__
 from taxons.job import BACKENDS, METHODS, NAME_PATTERN, Job, JobError, load_job
-from taxons.methods import METHODS as METHOD_TABLE
 from taxons.methods import METRIC_NAMES
 from taxons.pool import EvaluatorPool, PoolError
 from taxons.ray_pool import RayEvaluatorPool, RayMissingError, require_ray
-from taxons.recording import Recorder, finalise_recordings
+from taxons.recording import Recorder
 from taxons.run import (
     Run,
     RunComplete,
@@ -322,19 +321,7 @@ def _execute(
             # replace; restored only once the pool and the store are closed, so that a second
             # Ctrl-C during their shutdown still stops at once with 130, not "Aborted!"
             stop.install()
-            if run.started_at:
-                # an earlier session killed mid-run left its recording without a footer
-                finalise_recordings(run.path)
-            uses_autoencoder = METHOD_TABLE[job.method].uses_autoencoder
-            recorder = Recorder(
-                store=run.path,
-                run_id=run.store.run_id,
-                environment=job.environment.name,
-                bounds=run.environment.spec.bounds,
-                grid=job.coverage.grid,
-                viewer=viewer,
-                reconstruct=run.state.autoencoder.reconstruct if uses_autoencoder else None,
-            )
+            recorder = Recorder.for_run(run, viewer=viewer)
             bar = tqdm(
                 total=job.generations,
                 initial=run.started_at,
@@ -345,8 +332,7 @@ def _execute(
             started, first = time.perf_counter(), run.state.evaluations
 
             def show(report: GenerationReport) -> None:
-                last = report.generation + 1 >= job.generations
-                recorder.log(report, run.state.archive, last=last)
+                recorder.log_run(run, report)
                 bar.update(1)
                 rate = (report.evaluations - first) / (time.perf_counter() - started)
                 bar.set_postfix_str(

@@ -88,6 +88,7 @@ class RunActor:
     def _run(self, spec: dict, out) -> dict:
         from taxons.job import JobError, load_job
         from taxons.pool import EvaluatorPool
+        from taxons.recording import Recorder
         from taxons.run import RunComplete, RunError, resume_run, start_run, validate
 
         store = Path(spec["store"])
@@ -113,6 +114,7 @@ class RunActor:
         )
 
         def progress(report) -> None:
+            recorder.log_run(run, report)
             if (report.generation + 1) % 10 == 0:
                 out.write(
                     f"generation {report.generation + 1}: archive {report.archive_size}, "
@@ -129,7 +131,10 @@ class RunActor:
                     workers=spec["workers"],
                 ) as pool,
             ):
+                # the run's recording, as a local campaign's run writes it
+                recorder = Recorder.for_run(run)
                 finished = run.execute(pool, on_generation=progress, should_stop=self._stop.is_set)
+                recorder.close()
         except RunError as exc:
             out.write(f"taxons: error: {exc.message}\n")
             return {"status": "failed", "message": exc.message}

@@ -249,6 +249,32 @@ class Recorder:
         # the metric a generation chose is a choice, not a quantity: points, not a ramp
         self.stream.log("selection/metric", rr.SeriesPoints(marker_sizes=[3.0]), static=True)
 
+    @classmethod
+    def for_run(cls, run, *, viewer: str | None = None) -> Recorder:
+        """The recorder of an open :class:`taxons.run.Run`: its store's recording, the map of
+        its environment, its autoencoder's reconstructions where its method has one. A run
+        resumed after a kill first gets its earlier recording closed (a footer written)."""
+        from taxons.methods import METHODS
+
+        if run.started_at:
+            finalise_recordings(run.path)
+        job = run.job
+        return cls(
+            store=run.path,
+            run_id=run.store.run_id,
+            environment=job.environment.name,
+            bounds=run.environment.spec.bounds,
+            grid=job.coverage.grid,
+            viewer=viewer,
+            reconstruct=(
+                run.state.autoencoder.reconstruct if METHODS[job.method].uses_autoencoder else None
+            ),
+        )
+
+    def log_run(self, run, report: GenerationReport) -> None:
+        """Logs ``report``, a generation of ``run``."""
+        self.log(report, run.state.archive, last=report.generation + 1 >= run.job.generations)
+
     def log(self, report: GenerationReport, archive: Archive, *, last: bool = False) -> None:
         """Logs generation ``report.generation``, whose repertoire is ``archive``."""
         rr, log = self.rr, self.stream.log

@@ -95,6 +95,8 @@ def test_a_ray_campaign_gives_the_local_campaign_s_stores(cluster, local, tmp_pa
     assert done.returncode == 0, out
     assert "on Ray (3 nodes, 2 CPUs)" in out and "done: 4 runs" in out
     assert_same_stores(local, tmp_path / "stores" / "tiny", RUNS)
+    # each run records itself as a local campaign's does
+    assert all((tmp_path / "stores" / "tiny" / run / "run.rrd").stat().st_size for run in RUNS)
 
 
 def test_a_killed_run_resumes_on_its_own_and_ends_the_same(cluster, local, tmp_path):
