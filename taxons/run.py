@@ -200,8 +200,8 @@ class Run:
                 set here to the run's count so far).
             on_generation: called after each generation is stored and checkpointed.
             should_stop: asked before each generation.
-            generations: stop once this many are done in total (at most the job's budget;
-                None: the budget). A later call goes on exactly where this one stopped.
+            generations: stop once this many are done in total (None: the job's budget, which
+                it must not exceed). A later call goes on exactly where this one stopped.
 
         Returns:
             True when the budget is done.
@@ -210,7 +210,10 @@ class Run:
             RunError: the pool failed (code 1), or a write failed (code 1, abrupt).
         """
         budget = self.job.generations if generations is None else generations
-        budget = min(budget, self.job.generations)
+        if budget > self.job.generations:
+            raise ValueError(
+                f"generations={budget}: more than the job's budget of {self.job.generations}"
+            )
         pool.faults = self.state.faults
         self.search = search = Search(
             job=self.job,

@@ -18,7 +18,7 @@ GENERATIONS = 6  # three trainings at train_interval = 2
 
 
 def run(tmp_path, method, monkeypatch=None, generations=GENERATIONS):
-    job = parse_job(SMALL_JOB).with_overrides(method=method)
+    job = parse_job(SMALL_JOB).with_overrides(method=method, generations=generations)
     env = HardMaze(**job.environment.options)
     with make_run(job, env, tmp_path / method) as r:
         initial_state = {k: v.clone() for k, v in r.state.autoencoder.net.state_dict().items()}

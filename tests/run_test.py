@@ -117,3 +117,8 @@ def test_validate_turns_a_bad_option_into_one_run_error():
     with pytest.raises(RunError, match="draw_radius must be positive") as caught:
         validate(job, "tiny.toml")
     assert caught.value.code == 2
+
+
+def test_execute_refuses_a_budget_beyond_the_job_s(env, tmp_path):
+    with start_run(JOB, env, tmp_path / "r") as run, pytest.raises(ValueError, match="budget of 4"):
+        run.execute(InProcessPool(env), generations=5)

@@ -181,7 +181,8 @@ def test_surprise_is_reconstruction_error():
 
 @pytest.mark.slow
 def test_surprise_is_only_used_after_the_first_training(tmp_path):
-    job = parse_job(SMALL_JOB.replace("train_interval = 2", "train_interval = 3"))
+    text = SMALL_JOB.replace("train_interval = 2", "train_interval = 3")
+    job = parse_job(text).with_overrides(generations=24)
     env = HardMaze(**job.environment.options)
     with run_generations(job, env, tmp_path / "run", 24) as run:
         metric = run.store.history()["metric"]
