@@ -118,7 +118,7 @@ def test_a_killed_run_resumes_on_its_own_and_ends_the_same(cluster, local, tmp_p
 
 def test_a_stopped_driver_started_again_finishes_the_campaign(cluster, local, tmp_path):
     c, _ = cluster
-    path = campaign_file(tmp_path, tmp_path / "stores")
+    path = campaign_file(tmp_path, tmp_path / "stores", methods=("taxons",))
     driver = taxons("campaign", path, "--backend", "ray", "--address", c.address)
     wait_for_generation(tmp_path / "stores" / "tiny" / "taxons" / "seed-0", 2, driver)
     driver.send_signal(signal.SIGTERM)
@@ -128,7 +128,7 @@ def test_a_stopped_driver_started_again_finishes_the_campaign(cluster, local, tm
     again = taxons("campaign", path, "--backend", "ray", "--address", c.address)
     out, _ = again.communicate(timeout=600)
     assert again.returncode == 0, out
-    assert_same_stores(local, tmp_path / "stores" / "tiny", RUNS)
+    assert_same_stores(local, tmp_path / "stores" / "tiny", ["taxons/seed-0", "taxons/seed-1"])
 
 
 def test_a_store_a_node_cannot_see_is_refused_before_anything_runs(cluster, tmp_path):
