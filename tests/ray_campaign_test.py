@@ -6,6 +6,7 @@ Every test compares its stores, run for run, with the local campaign's, made onc
 
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -133,6 +134,8 @@ def test_a_stopped_driver_started_again_finishes_the_campaign(cluster, local, tm
 
 def test_a_store_a_node_cannot_see_is_refused_before_anything_runs(cluster, tmp_path):
     c, _ = cluster
+    if shutil.which("unshare") is None:
+        pytest.skip("no unshare here to start a node in a mount namespace of its own")
     stores = tmp_path / "stores"
     stores.mkdir()
     # a third node in a mount namespace of its own, where the store directory is an empty
