@@ -29,14 +29,15 @@ def test_paper_job_has_the_paper_settings():
 def test_defaults_are_the_paper_settings():
     defaults = parse_job('name = "x"\n[environment]\nsteps = 2000')
     assert defaults == load_job(ROOT / "jobs" / "maze-paper.toml").with_overrides(name="x")
-    # the maze job departs from them in two autoencoder keys only (docs/results.md, issue 13)
+    # the maze job departs from them in three autoencoder keys only (docs/results.md, issue 13)
     maze = load_job(ROOT / "jobs" / "maze.toml")
     assert maze.autoencoder.code_activation == "linear"
     assert maze.autoencoder.training_set == "archive"
-    assert (
-        replace(maze.autoencoder, code_activation="selu", training_set="buffer")
-        == defaults.autoencoder
+    assert maze.autoencoder.input_normalisation == "per-pixel"
+    paper = replace(
+        maze.autoencoder, code_activation="selu", training_set="buffer", input_normalisation="none"
     )
+    assert paper == defaults.autoencoder
     assert replace(maze, autoencoder=defaults.autoencoder, name="x") == defaults
     from taxons.maze import HardMaze
 
