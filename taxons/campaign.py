@@ -79,10 +79,20 @@ class CampaignRun:
     seed: int
     generations: int
     store: Path
+    #: the job's ``autoencoder.device``, read once with the job, for the Ray scheduler
+    device: str = "auto"
 
     @property
     def label(self) -> str:
         return f"{self.job_name} {self.method} seed {self.seed}"
+
+    @property
+    def resumes(self) -> bool:
+        return resumes(self.store)
+
+    @property
+    def wants_gpu(self) -> bool:
+        return self.device.startswith("cuda")
 
 
 @dataclass(frozen=True)
@@ -215,6 +225,7 @@ def load_campaign(
                         seed=seed,
                         generations=g,
                         store=store / job.name / method / f"seed-{seed}",
+                        device=job.autoencoder.device,
                     )
                 )
     return Campaign(
@@ -229,6 +240,15 @@ def load_campaign(
         ray_address=ray_address,
         max_failures=max_failures,
     )
+
+
+def resumes(store: Path) -> bool:
+    """Whether a campaign's run goes on from ``store`` rather than starting it: the one rule
+    both backends follow, the local one in its command line and the Ray actor where it runs.
+    A store with an archive file is resumed whatever state it is in, because ``resume_run``
+    is what sorts out a store stopped before its first checkpoint, a finished one or a
+    damaged one."""
+    return (store / "archive.h5").exists()
 
 
 def generations_done(store: Path) -> int | None:
@@ -248,7 +268,7 @@ def generations_done(store: Path) -> int | None:
 def _command(run: CampaignRun, workers: int) -> list[str]:
     taxons = [sys.executable, "-m", "taxons.cli"]
     common = ["--workers", str(workers), "--quiet"]
-    if (run.store / "archive.h5").exists():
+    if run.resumes:
         return [*taxons, "resume", str(run.store), "--generations", str(run.generations), *common]
     return [
         *taxons,

@@ -44,7 +44,7 @@ from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
-from taxons.campaign import Campaign, CampaignRun, generations_done
+from taxons.campaign import Campaign, CampaignRun, generations_done, resumes
 from taxons.ray_pool import require_ray
 
 __all__ = ["SharedStoreError", "check_shared_store", "run_campaign_on_ray"]
@@ -94,7 +94,7 @@ class RunActor:
         store = Path(spec["store"])
         host = f"{socket.gethostname()} (pid {os.getpid()})"
         try:
-            if (store / "archive.h5").exists():
+            if resumes(store):
                 run = resume_run(store, generations=spec["generations"], workers=spec["workers"])
             else:
                 job = load_job(spec["job_file"]).with_overrides(
@@ -220,13 +220,6 @@ def _tail(path: str, lines: int = LOG_TAIL) -> str:
     return "\n".join(f"    {line}" for line in text[-lines:]) or "    (empty log)"
 
 
-def _wants_gpu(run: CampaignRun) -> bool:
-    from taxons.job import load_job
-
-    device = load_job(run.job_file).autoencoder.device
-    return device.startswith("cuda")
-
-
 def run_campaign_on_ray(
     campaign: Campaign, *, echo: Callable[[str], None] = print
 ) -> tuple[list[CampaignRun], list[tuple[CampaignRun, str]], int | None]:
@@ -307,7 +300,7 @@ def _run(ray, campaign: Campaign, echo):
                         }
                     },
                 }
-                if _wants_gpu(run):
+                if run.wants_gpu:
                     options["num_gpus"] = 1
                 actor = actor_class.options(**options).remote()
                 active[actor.run.remote(_spec(campaign, run))] = (run, actor, time.monotonic())

@@ -47,6 +47,24 @@ def test_plan_is_seed_major_with_one_store_per_run(tiny, tmp_path):
     assert len(load_campaign(tiny, seeds=5, generations=9).runs) == 10
 
 
+def test_runs_carry_their_device_and_resume_once_their_store_exists(tiny, tmp_path):
+    gpu = TINY_JOB.replace('name = "tiny"', 'name = "gpu"')
+    (tmp_path / "gpu.toml").write_text(
+        gpu.replace("[autoencoder]", '[autoencoder]\ndevice = "cuda"')
+    )
+    tiny.write_text(
+        tiny.read_text().replace('jobs = ["tiny.toml"]', 'jobs = ["tiny.toml", "gpu.toml"]')
+    )
+    plan = load_campaign(tiny)
+    # the Ray scheduler asks for a GPU from the job read with the campaign, not a second read
+    assert {(r.job_name, r.wants_gpu) for r in plan.runs} == {("tiny", False), ("gpu", True)}
+    run = plan.runs[0]
+    assert not run.resumes
+    run.store.mkdir(parents=True)
+    (run.store / "archive.h5").write_bytes(b"")
+    assert run.resumes
+
+
 @pytest.mark.parametrize(
     "text, message",
     [
