@@ -619,7 +619,7 @@ def campaign(
     "--heatmap",
     type=click.Path(path_type=Path),
     default=None,
-    help="The store whose coverage grid is drawn [default: the median taxons run].",
+    help="The store (or run digest) whose coverage grid is drawn [default: the median taxons run].",
 )
 @click.option(
     "--compare",
@@ -630,8 +630,9 @@ def campaign(
 )
 def report(paths: tuple[Path, ...], out: Path, heatmap: Path | None, compare: str | None) -> None:
     """Figures, tables and statistics of the stores, campaign directories or campaign files
-    in PATHS."""
-    from taxons.report import find_stores, write_report
+    in PATHS, or of run digests (the runs/*.run.npz an earlier report wrote, one per run: a
+    report made again, or extended by new seeds, without the stores)."""
+    from taxons.report import ReportError, find_stores, write_report
 
     if compare is not None and not re.fullmatch(NAME_PATTERN, compare):
         _fail(
@@ -642,7 +643,7 @@ def report(paths: tuple[Path, ...], out: Path, heatmap: Path | None, compare: st
         if heatmap is not None and heatmap.resolve() not in {s.resolve() for s in stores}:
             raise JobError(f"--heatmap {heatmap}: not one of the stores in this report")
         written = write_report(stores, out, heatmap=heatmap, compare=compare)
-    except JobError as exc:
+    except (JobError, ReportError) as exc:
         _fail(str(exc))
     except (FileNotFoundError, StoreError) as exc:
         _fail(str(exc))

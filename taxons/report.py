@@ -20,6 +20,13 @@ group by method. For each group the report writes, into ``--out``:
 and ``report.md`` with every table and figure of every group. "Final" means after the number
 of generations that every run of the group has reached, so that an unfinished campaign still
 compares methods at equal archive sizes; the tables say which.
+
+It also writes ``runs/GROUP-METHOD-seed-S.run.npz``, one *run digest* per run: all that the
+report reads from a store (the coverage history, the archive's positions and generations, the
+bounds, the grid and the job), about 100 KB where the store is 170 MB. A digest is an input
+like a store, so a report can be made again, or extended with new seeds, without the stores:
+``taxons report docs/results/x/runs store/more-seeds --out ...``. Stores are where runs
+live; digests are what a results directory keeps of them.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import zipfile
 from collections import defaultdict
 from dataclasses import dataclass, replace
 from itertools import combinations
@@ -39,7 +47,24 @@ from taxons.figures import coverage_figure, final_figure, heatmap_figure
 from taxons.methods import METHODS
 from taxons.store import Store
 
-__all__ = ["PAPER_FINAL_COVERAGE", "RunResult", "find_stores", "holm", "load_run", "write_report"]
+__all__ = [
+    "DIGEST_SUFFIX",
+    "DigestError",
+    "PAPER_FINAL_COVERAGE",
+    "ReportError",
+    "RunResult",
+    "find_stores",
+    "holm",
+    "load_digest",
+    "load_run",
+    "save_digest",
+    "write_report",
+]
+
+#: The file name ending of a run digest.
+DIGEST_SUFFIX = ".run.npz"
+#: Bumped when a digest's fields change; an older taxons refuses a newer digest by name.
+DIGEST_VERSION = 1
 
 #: Final coverage (%) the paper's text gives (Section V); the others are only in its figures.
 PAPER_FINAL_COVERAGE = {
@@ -68,17 +93,35 @@ class RunResult:
     archive_generation: np.ndarray
     bounds: np.ndarray
     grid: int
+    job_toml: str = ""
 
     @property
     def generations(self) -> int:
         return len(self.coverage)
 
+    @property
+    def digest_name(self) -> str:
+        return f"{self.group}-{self.method}-seed-{self.seed}{DIGEST_SUFFIX}"
+
+
+class ReportError(ValueError):
+    """Inputs that cannot make one report (the message names them)."""
+
+
+class DigestError(ReportError):
+    """A run digest that cannot be read: damaged, not a digest, or from a newer taxons."""
+
+
+def _is_digest(path: Path) -> bool:
+    return path.name.endswith(DIGEST_SUFFIX)
+
 
 def find_stores(paths: list[Path]) -> list[Path]:
-    """Every run store at or under ``paths`` (a store, a campaign's directory or file).
+    """Every run at or under ``paths``: a store, a run digest, a campaign's directory or file,
+    or a directory of digests (a report's ``runs/``).
 
     Raises:
-        FileNotFoundError: a path does not exist or holds no store.
+        FileNotFoundError: a path does not exist or holds no store or digest.
     """
     from taxons.campaign import load_campaign
 
@@ -88,19 +131,32 @@ def find_stores(paths: list[Path]) -> list[Path]:
         if path.is_file() and path.suffix == ".toml":
             path = load_campaign(path).store
         if not path.exists():
-            raise FileNotFoundError(f"{path}: no such store or campaign")
-        found = (
-            [path]
-            if (path / "archive.h5").exists()
-            else sorted(p.parent for p in path.rglob("archive.h5"))
-        )
+            raise FileNotFoundError(f"{path}: no such store, run digest or campaign")
+        if path.is_file() and _is_digest(path):
+            found = [path]
+        elif (path / "archive.h5").exists():
+            found = [path]
+        else:
+            found = sorted(p.parent for p in path.rglob("archive.h5"))
+            found += sorted(path.rglob(f"*{DIGEST_SUFFIX}"))
         if not found:
-            raise FileNotFoundError(f"{path}: holds no run store (no archive.h5 under it)")
+            raise FileNotFoundError(
+                f"{path}: holds no run store (no archive.h5 under it) and no run digest "
+                f"(*{DIGEST_SUFFIX})"
+            )
         stores += found
     return list(dict.fromkeys(stores))
 
 
 def load_run(path: Path) -> RunResult:
+    """What the report reads of one run, from its store or its digest.
+
+    Raises:
+        StoreError: the store cannot be read.
+        DigestError: the digest cannot be read.
+    """
+    if _is_digest(Path(path)):
+        return load_digest(path)
     with Store.open(path) as store:
         job, identity = store.job, store.identity
         history = store.history()
@@ -117,7 +173,70 @@ def load_run(path: Path) -> RunResult:
             archive_generation=archive["generation"],
             bounds=store.bounds,
             grid=job.coverage.grid,
+            job_toml=store.job_text,
         )
+
+
+def save_digest(run: RunResult, path: Path) -> None:
+    """Writes ``run``'s digest to ``path`` (compressed npz; replaced atomically)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        np.savez_compressed(
+            f,
+            version=np.int64(DIGEST_VERSION),
+            group=np.str_(run.group),
+            environment=np.str_(run.environment),
+            method=np.str_(run.method),
+            seed=np.int64(run.seed),
+            archive_size=run.archive_size,
+            coverage=run.coverage,
+            positions=run.positions,
+            archive_generation=run.archive_generation,
+            bounds=run.bounds,
+            grid=np.int64(run.grid),
+            job=np.str_(run.job_toml),
+        )
+    tmp.replace(path)
+
+
+def load_digest(path: Path) -> RunResult:
+    """The :class:`RunResult` saved in a run digest, exactly as its store gave it.
+
+    Raises:
+        DigestError: the file is not a digest this taxons can read (the message says why).
+    """
+    path = Path(path)
+    try:
+        loaded = np.load(path, allow_pickle=False)
+        if not hasattr(loaded, "files"):  # a bare .npy array, not an archive of fields
+            raise ValueError("one array, not a digest's fields")
+        with loaded as d:
+            fields = {name: d[name] for name in d.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise DigestError(f"{path}: not a readable run digest ({exc})") from None
+    version = int(fields.get("version", -1))
+    if version != DIGEST_VERSION:
+        raise DigestError(
+            f"{path}: run digest version {version}, this taxons reads version {DIGEST_VERSION}"
+        )
+    try:
+        return RunResult(
+            store=path,
+            group=str(fields["group"]),
+            environment=str(fields["environment"]),
+            method=str(fields["method"]),
+            seed=int(fields["seed"]),
+            archive_size=fields["archive_size"],
+            coverage=fields["coverage"],
+            positions=fields["positions"],
+            archive_generation=fields["archive_generation"],
+            bounds=fields["bounds"],
+            grid=int(fields["grid"]),
+            job_toml=str(fields["job"]),
+        )
+    except KeyError as exc:
+        raise DigestError(f"{path}: run digest without its {exc.args[0]!r} field") from None
 
 
 def holm(pvalues: list[float]) -> list[float]:
@@ -272,8 +391,25 @@ def write_report(
     ``job:method``: variants of one experiment (job files that differ in an option) side by
     side, with the same tests as the methods of one job.
     """
-    out.mkdir(parents=True, exist_ok=True)
     runs = [load_run(s) for s in stores]
+    seen: dict[str, Path] = {}
+    for r in runs:
+        if r.digest_name in seen:
+            raise ReportError(
+                f"{seen[r.digest_name]} and {r.store}: the same run twice ({r.group} {r.method} "
+                f"seed {r.seed}); give each run once, as a store or as its digest"
+            )
+        seen[r.digest_name] = r.store
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "runs").mkdir(exist_ok=True)
+    for r in runs:
+        target = out / "runs" / r.digest_name
+        if not (target.exists() and target.resolve() == Path(r.store).resolve()):
+            save_digest(r, target)
+    # runs/ holds this report's runs only, so that a report made from it is this one
+    for stale in (out / "runs").glob(f"*{DIGEST_SUFFIX}"):
+        if stale.name not in seen:
+            stale.unlink()
     if compare is not None:
         runs = [replace(r, group=compare, method=f"{r.group}:{r.method}") for r in runs]
     groups: dict[str, list[RunResult]] = defaultdict(list)
@@ -323,6 +459,10 @@ def write_report(
     report = out / "report.md"
     listing = "\n".join(f"- `{s}`" for s in stores)
     report.write_text(
-        "# taxons report\n\n" + "\n\n".join(sections) + f"\n\nStores read:\n\n{listing}\n"
+        "# taxons report\n\n"
+        + "\n\n".join(sections)
+        + f"\n\nRuns read (stores and run digests):\n\n{listing}\n\n"
+        + f"Each run's digest is in `runs/`: `taxons report {out}/runs --out DIR` makes this "
+        "report again without the stores.\n"
     )
     return report

@@ -213,6 +213,20 @@ def test_report_writes_figures_tables_and_tests(tiny, tmp_path):
     assert not (out / "x").exists()
     elsewhere = taxons("report", tiny, "--out", out / "h", "--heatmap", tmp_path / "runs")
     assert elsewhere.returncode == 2 and "not one of the stores" in elsewhere.stderr
+    # the report keeps one digest per run, and makes the same tables from them without stores
+    assert len(list((out / "runs").glob("*.run.npz"))) == 4
+    again = taxons("report", out / "runs", "--out", out / "again")
+    assert again.returncode == 0, again.stderr
+    for name in ("tiny-table.csv", "tiny-tests.csv", "tiny-table.md", "tiny-tests.md"):
+        assert (out / "again" / name).read_text() == (out / name).read_text(), name
+    # a store beside its own digest is the same run twice: refused, nothing written
+    twice = taxons("report", tiny, out / "runs", "--out", out / "twice")
+    assert twice.returncode == 2 and "the same run twice" in twice.stderr
+    assert not (out / "twice").exists()
+    (out / "broken.run.npz").write_bytes(b"PK\x03\x04 cut short")
+    broken = taxons("report", out / "broken.run.npz", "--out", out / "again")
+    assert broken.returncode == 2 and "broken.run.npz: not a readable run digest" in broken.stderr
+    assert (out / "again" / "tiny-table.csv").read_text() == (out / "tiny-table.csv").read_text()
     # what a reader needs beside the numbers: the budget, and what 2 seeds can show
     table = (out / "tiny-table.md").read_text()
     assert "stop at 4 generations; the paper's column is its figure at its full budget" in table

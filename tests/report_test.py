@@ -37,3 +37,88 @@ def test_smallest_mann_whitney_p():
     for n in (2, 3, 5):
         separated = mannwhitneyu(range(n), range(10, 10 + n), alternative="two-sided").pvalue
         assert _smallest_p(n) == pytest.approx(separated)
+
+
+def _run(tmp_path, method="taxons", seed=0, generations=6):
+    from taxons.report import RunResult
+
+    rng = np.random.default_rng(seed)
+    positions = rng.uniform(0, 600, size=(5 * generations, 2))
+    return RunResult(
+        store=tmp_path / f"{method}-{seed}",
+        group="maze",
+        environment="maze",
+        method=method,
+        seed=seed,
+        archive_size=np.arange(1, generations + 1, dtype=np.int64) * 5,
+        coverage=np.sort(rng.uniform(0, 60, size=generations)),
+        positions=positions,
+        archive_generation=np.repeat(np.arange(generations), 5),
+        bounds=np.array([[0.0, 600.0], [0.0, 600.0]]),
+        grid=50,
+        job_toml='name = "maze"\n',
+    )
+
+
+def test_digest_keeps_every_field_exactly(tmp_path):
+    from taxons.report import load_digest, save_digest
+
+    run = _run(tmp_path)
+    path = tmp_path / run.digest_name
+    save_digest(run, path)
+    back = load_digest(path)
+    assert back.store == path
+    for field in ("group", "environment", "method", "seed", "grid", "job_toml"):
+        assert getattr(back, field) == getattr(run, field)
+    for field in ("archive_size", "coverage", "positions", "archive_generation", "bounds"):
+        a, b = getattr(run, field), getattr(back, field)
+        assert a.dtype == b.dtype and np.array_equal(a, b), field
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [(b"not a zip", "not a readable run digest"), (None, "version 99")],
+)
+def test_unreadable_digest_is_named(tmp_path, content, message):
+    from taxons.report import DigestError, load_digest, save_digest
+
+    path = tmp_path / "x.run.npz"
+    if content is None:  # a digest from a newer taxons
+        save_digest(_run(tmp_path), path)
+        with np.load(path) as d:
+            fields = dict(d)
+        fields["version"] = np.int64(99)
+        with open(path, "wb") as f:
+            np.savez(f, **fields)
+    else:
+        path.write_bytes(content)
+    with pytest.raises(DigestError, match=message) as info:
+        load_digest(path)
+    assert str(path) in str(info.value)
+
+
+def test_report_from_digests_alone_keeps_only_its_runs(tmp_path):
+    from taxons.report import ReportError, find_stores, save_digest, write_report
+
+    first = tmp_path / "first"
+    first.mkdir()
+    runs = [_run(tmp_path, m, s) for m in ("taxons", "nt") for s in (0, 1, 2)]
+    for r in runs:
+        save_digest(r, first / r.digest_name)
+    out = tmp_path / "out"
+    write_report(find_stores([first]), out)
+    assert sorted(p.name for p in (out / "runs").iterdir()) == sorted(r.digest_name for r in runs)
+    table = (out / "maze-table.csv").read_text()
+    # made again from its own runs/ into the same directory: the same tables
+    write_report(find_stores([out / "runs"]), out)
+    assert (out / "maze-table.csv").read_text() == table
+    # a smaller report into the same directory drops the digests it did not read
+    write_report([first / runs[0].digest_name, first / runs[3].digest_name], out)
+    assert len(list((out / "runs").iterdir())) == 2
+    # the same run twice (two copies of one digest) is refused before anything is written
+    twice = tmp_path / "twice"
+    twice.mkdir()
+    save_digest(runs[0], twice / runs[0].digest_name)
+    with pytest.raises(ReportError, match="the same run twice"):
+        write_report([first / runs[0].digest_name, twice / runs[0].digest_name], tmp_path / "new")
+    assert not (tmp_path / "new").exists()
