@@ -27,10 +27,10 @@ from taxons.checkpoint import fault_point
 
 __all__ = ["Autoencoder", "AutoencoderNet", "TrainingReport", "resolve_precision"]
 
-#: Added to each pixel's standard deviation with ``input_normalisation = "per-pixel"``: a
-#: pixel that never changed in the training frames (std 0) then scales by 10, not by
-#: infinity, when an outcome first changes it, and a pixel that changed in a few frames
-#: weighs at most 10 times an ordinary one.
+#: Added to each pixel's standard deviation with ``input_normalisation = "per-pixel"``
+#: (the default of ``input_std_floor``): a pixel that never changed in the training frames
+#: (std 0) then scales by 10, not by infinity, when an outcome first changes it, and a pixel
+#: that changed in a few frames weighs at most 10 times an ordinary one.
 INPUT_STD_FLOOR = 0.1
 
 
@@ -160,12 +160,16 @@ class Autoencoder:
         input_normalisation: "none" (the paper) or "per-pixel": at every training, the mean
             and standard deviation of each pixel and colour over the training frames are
             taken, and from then on the network sees each frame standardised by them,
-            ``(x - mean) / (std + INPUT_STD_FLOOR)``, and reconstructs it so. The parts of
+            ``(x - mean) / (std + input_std_floor)``, and reconstructs it so. The parts of
             the frame that never change (a maze's walls, an arena's floor) become zero, so the
             reconstruction loss, the surprise and the code are about what changes from one
             outcome to another; a pixel seldom covered in the training frames weighs more when
             it is. Computed from the run's own frames, with nothing known of the environment.
             Before the first training the frames are left as they are.
+        input_std_floor: added to each pixel's standard deviation with "per-pixel" (default
+            :data:`INPUT_STD_FLOOR`). It bounds how much a rarely changed pixel weighs, at
+            most ``(1 / floor)^2`` times in the loss: a larger floor trades the weight of
+            what is new for steadier trainings when the search first reaches a new region.
     """
 
     def __init__(
@@ -181,7 +185,11 @@ class Autoencoder:
         batch_norm: bool = False,
         output_bias: str = "default",
         input_normalisation: str = "none",
+        input_std_floor: float = INPUT_STD_FLOOR,
     ):
+        if not (np.isfinite(input_std_floor) and input_std_floor > 0):
+            raise ValueError(f"input_std_floor must be a finite number > 0, got {input_std_floor}")
+        self.input_std_floor = float(input_std_floor)
         if input_normalisation not in ("none", "per-pixel"):
             raise ValueError(
                 f"input_normalisation must be 'none' or 'per-pixel', got {input_normalisation!r}"
@@ -248,7 +256,7 @@ class Autoencoder:
             return torch.as_tensor(hwc, dtype=torch.float32).permute(2, 0, 1)[None].to(self.device)
 
         self.input_mean = tensor(mean)
-        self.input_scale = tensor(std + INPUT_STD_FLOOR)
+        self.input_scale = tensor(std + self.input_std_floor)
 
     def _inputs(self, frames: np.ndarray):
         """The frames as network inputs, one minibatch at a time."""

@@ -76,6 +76,7 @@ class AutoencoderConfig:
     training_frames: int = 0
     output_bias: str = "default"
     input_normalisation: str = "none"
+    input_std_floor: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -264,6 +265,11 @@ def _check_values(job: Job, source: str) -> None:
         at + "autoencoder.input_normalisation",
         f"must be one of {', '.join(map(repr, INPUT_NORMALISATIONS))}, "
         f"got {a.input_normalisation!r}",
+    )
+    _require(
+        math.isfinite(a.input_std_floor) and a.input_std_floor > 0,
+        at + "autoencoder.input_std_floor",
+        f"must be a finite number > 0, got {a.input_std_floor}",
     )
     _require(
         a.training_set in TRAINING_SETS,

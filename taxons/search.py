@@ -105,6 +105,7 @@ def make_autoencoder(job: Job, *, seed: int = 0) -> Autoencoder:
         batch_norm=a.batch_norm,
         output_bias=a.output_bias,
         input_normalisation=a.input_normalisation,
+        input_std_floor=a.input_std_floor,
     )
 
 

@@ -207,3 +207,19 @@ def test_per_pixel_normalisation_standardises_by_the_training_frames():
     assert shown.dtype == np.uint8 and shown.shape == (2, 64, 64, 3)
     with pytest.raises(ValueError, match="input_normalisation"):
         Autoencoder(seed=0, input_normalisation="global")
+
+
+@pytest.mark.parametrize("floor", [0.1, 0.3])
+def test_std_floor_bounds_the_weight_of_a_pixel_never_seen_changing(floor):
+    frames = np.full((16, 64, 64, 3), 200, np.uint8)
+    frames[:, 0:4, 0:4] = np.arange(16, dtype=np.uint8)[:, None, None, None] * 10
+    ae = Autoencoder(seed=0, batch_size=8, input_normalisation="per-pixel", input_std_floor=floor)
+    ae.train(frames, epochs=1, rng=np.random.default_rng(0))
+    new = frames[:1].copy()
+    new[0, 40:44, 40:44] = 0  # an outcome changes a pixel no training frame changed
+    x = ae._to_input(new).numpy()
+    # its input is the change over the floor: 200/255 / floor, and no more
+    np.testing.assert_allclose(x[0, :, 40:44, 40:44], -(200 / 255) / floor, rtol=1e-5)
+    assert np.abs(x[0, :, 20:30, 20:30]).max() < 1e-5
+    with pytest.raises(ValueError, match="input_std_floor"):
+        Autoencoder(seed=0, input_std_floor=0.0)

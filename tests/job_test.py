@@ -84,6 +84,10 @@ def test_round_trip_through_toml():
             'name = "x"\n[autoencoder]\ninput_normalisation = "global"',
             "autoencoder.input_normalisation: must be one of 'none', 'per-pixel'",
         ),
+        (
+            'name = "x"\n[autoencoder]\ninput_std_floor = 0',
+            "autoencoder.input_std_floor: must be a finite number > 0",
+        ),
         ('name = "x"\n[autoencoder]\ntraining_frames = -1', "autoencoder.training_frames"),
         ('name = "x"\nmethod = "taxonz"', "method: unknown method 'taxonz'"),
         ('name = "x"\nsearch = 3', "search: expected a table"),
