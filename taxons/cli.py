@@ -420,6 +420,12 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
     later = [g for g in at if g > done]
     if later:
         _fail(f"{store_dir}: --at {later[0]}: the store has {done} generations")
+    # where the search's time went, over every session (the history's per-generation parts)
+    parts = ("evaluate", "autoencoder", "novelty", "store", "checkpoint")
+    timing = {
+        "seconds": float(history["wall_time"][-1]) if done else 0.0,
+        **{part: float(np.sum(history[f"time_{part}"])) for part in parts},
+    }
     points = [
         {
             "generation": g,
@@ -434,7 +440,8 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
         for record in (summary, *points):
             if math.isnan(record["coverage"]):
                 record["coverage"] = None
-        click.echo(json.dumps({**summary, **detail, **({"at": points} if at else {})}))
+        extra = {"time": timing, **({"at": points} if at else {})}
+        click.echo(json.dumps({**summary, **detail, **extra}))
         return
     for p in points:
         click.echo(
@@ -446,6 +453,13 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
         f"generation {summary['generation']}, {summary['evaluations']} evaluations, "
         f"archive {summary['archive_size']}, coverage {_percent(summary['coverage'])}"
     )
+    if timing["seconds"] > 0:
+        shares = ", ".join(
+            f"{part} {100 * timing[part] / timing['seconds']:.1f} %"
+            for part in parts
+            if timing[part] > 0
+        )
+        click.echo(f"search time {timing['seconds']:.1f} s: {shares}")
 
 
 def _status_of_many(root: Path, stores: list[Path], as_json: bool) -> None:

@@ -99,8 +99,17 @@ def test_status(smoke_stores):
     assert status["archive_size"] == job.generations * job.search.archive_per_generation
     with h5py.File(smoke_stores[1] / "archive.h5") as f:
         assert status["coverage"] == pytest.approx(f["history/coverage"][-1])
+    # the time, in total and by part, is the history's (every session of the run)
+    with h5py.File(smoke_stores[1] / "archive.h5") as f:
+        assert status["time"]["seconds"] == pytest.approx(f["history/wall_time"][-1])
+        assert status["time"]["autoencoder"] == pytest.approx(
+            f["history/time_autoencoder"][()].sum()
+        )
+    parts = sum(status["time"][p] for p in ("evaluate", "autoencoder", "novelty", "store"))
+    assert 0 < parts <= status["time"]["seconds"] * 1.01
     text = CliRunner().invoke(main, ["status", str(smoke_stores[1])])
     assert text.exit_code == 0 and "coverage" in text.output and "generation 12" in text.output
+    assert "search time" in text.output and "autoencoder" in text.output
     at = CliRunner().invoke(
         main, ["status", str(smoke_stores[1]), "--json", "--at", "4", "--at", "12"]
     )
