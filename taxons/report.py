@@ -13,6 +13,8 @@ group by method. For each group the report writes, into ``--out``:
   uniformity of the archive (1 - Jensen-Shannon distance to the uniform distribution over the
   grid, :func:`taxons.coverage.uniformity`), beside the paper's final figures where it gives
   them;
+- ``GROUP-seeds.md`` / ``.csv``: each seed's final coverage, one column per method, so a
+  reader sees which seeds are out of order between two methods;
 - ``GROUP-tests.md`` / ``.csv``: two-sided Mann-Whitney U tests between every pair of methods
   on final coverage, with Holm's step-down correction over the group's pairs (the paper's code
   applied Sidak's correction under Holm-Bonferroni's name);
@@ -324,6 +326,26 @@ def _write_csv(path: Path, rows: list[dict], fields: list[str]) -> None:
         writer.writerows({k: tidy(v) for k, v in row.items()} for row in rows)
 
 
+def _seed_rows(methods: list[str], by_method, finals) -> list[dict]:
+    """One row per seed: each method's final coverage on it (blank where it has no run)."""
+    rows: dict[int, dict] = {}
+    for m in methods:
+        for run, (cov, _) in zip(by_method[m], finals[m], strict=True):
+            rows.setdefault(run.seed, {"seed": run.seed})[m] = cov
+    return [rows[seed] for seed in sorted(rows)]
+
+
+def _seeds_markdown(group: str, methods: list[str], rows: list[dict], note: str) -> str:
+    out = io.StringIO()
+    out.write(f"Final coverage (%) of `{group}` per seed, {note}\n\n")
+    out.write("| seed | " + " | ".join(methods) + " |\n")
+    out.write("| ---: | " + " | ".join("---:" for _ in methods) + " |\n")
+    for row in rows:
+        cells = [_fmt(row[m]) if m in row else "" for m in methods]
+        out.write(f"| {row['seed']} | " + " | ".join(cells) + " |\n")
+    return out.getvalue()
+
+
 def _smallest_p(n: int) -> float:
     """The smallest two-sided exact Mann-Whitney p with n runs on each side (complete
     separation): 2 / C(2n, n)."""
@@ -436,6 +458,10 @@ def write_report(
         table_md, tests_md = _markdown_tables(group, table, pairs, note, generations, budget)
         (out / f"{group}-table.md").write_text(table_md)
         (out / f"{group}-tests.md").write_text(tests_md)
+        seed_rows = _seed_rows(methods, by_method, finals)
+        _write_csv(out / f"{group}-seeds.csv", seed_rows, ["seed", *methods])
+        seeds_md = _seeds_markdown(group, methods, seed_rows, note)
+        (out / f"{group}-seeds.md").write_text(seeds_md)
         target = next((r for r in with_truth if chosen and r.store.resolve() == chosen), None)
         if target is None:
             pick = by_method["taxons"] if "taxons" in by_method else by_method[methods[0]]
@@ -454,7 +480,7 @@ def write_report(
         )
         sections.append(
             f"## {group}\n\n![coverage]({group}-coverage.png)\n\n![final]({group}-final.png)\n\n"
-            f"![heatmap]({group}-heatmap.png)\n\n{table_md}\n{tests_md}"
+            f"![heatmap]({group}-heatmap.png)\n\n{table_md}\n{tests_md}\n{seeds_md}"
         )
     report = out / "report.md"
     listing = "\n".join(f"- `{s}`" for s in stores)

@@ -181,6 +181,8 @@ def test_report_writes_figures_tables_and_tests(tiny, tmp_path):
         "tiny-table.csv",
         "tiny-tests.md",
         "tiny-tests.csv",
+        "tiny-seeds.md",
+        "tiny-seeds.csv",
         "report.md",
     ):
         if name.endswith(".csv"):  # a header and at least one row
@@ -195,6 +197,12 @@ def test_report_writes_figures_tables_and_tests(tiny, tmp_path):
         with Store.open(tmp_path / "runs" / "tiny" / "rs" / f"seed-{seed}") as s:
             finals.append(s.history()["coverage"][-1])
     assert float(rows["rs"]["mean"]) == pytest.approx(np.mean(finals))
+    # one row per seed, one column per method: the same finals as the stores'
+    with open(out / "tiny-seeds.csv") as f:
+        seeds = list(csv.DictReader(f))
+    assert [int(r["seed"]) for r in seeds] == [0, 1]
+    assert [float(r["rs"]) for r in seeds] == pytest.approx(finals)
+    assert "| seed | taxons | rs |" in (out / "tiny-seeds.md").read_text()
     with open(out / "tiny-tests.csv") as f:
         (pair,) = list(csv.DictReader(f))
     assert float(pair["p_holm"]) >= float(pair["p"])
@@ -217,7 +225,7 @@ def test_report_writes_figures_tables_and_tests(tiny, tmp_path):
     assert len(list((out / "runs").glob("*.run.npz"))) == 4
     again = taxons("report", out / "runs", "--out", out / "again")
     assert again.returncode == 0, again.stderr
-    for name in ("tiny-table.csv", "tiny-tests.csv", "tiny-table.md", "tiny-tests.md"):
+    for name in ("tiny-table.csv", "tiny-tests.csv", "tiny-seeds.csv", "tiny-table.md"):
         assert (out / "again" / name).read_text() == (out / name).read_text(), name
     # a store beside its own digest is the same run twice: refused, nothing written
     twice = taxons("report", tiny, out / "runs", "--out", out / "twice")
