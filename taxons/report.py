@@ -480,7 +480,7 @@ def write_report(
         )
         sections.append(
             f"## {group}\n\n![coverage]({group}-coverage.png)\n\n![final]({group}-final.png)\n\n"
-            f"![heatmap]({group}-heatmap.png)\n\n{table_md}\n{tests_md}\n{seeds_md}"
+            f"![heatmap]({group}-heatmap.png)\n\n{table_md}\n\n{tests_md}\n\n{seeds_md}"
         )
     report = out / "report.md"
     listing = "\n".join(f"- `{s}`" for s in stores)
