@@ -25,8 +25,9 @@ compares methods at equal archive sizes; the tables say which.
 
 It also writes ``runs/GROUP-METHOD-seed-S.run.npz``, one *run digest* per run: all that the
 report reads from a store (the coverage history, the archive's positions and generations, the
-bounds, the grid and the job), about 100 KB where the store is 170 MB. A digest is an input
-like a store, so a report can be made again, or extended with new seeds, without the stores:
+bounds, the grid and the job), about 45 KB for a full maze run, whose store is 170 MB. A
+digest is an input like a store, so a report can be made again, or extended with new seeds,
+without the stores:
 ``taxons report docs/results/x/runs store/more-seeds --out ...``. Stores are where runs
 live; digests are what a results directory keeps of them.
 """
