@@ -248,7 +248,9 @@ def resumes(store: Path) -> bool:
     A store with an archive file is resumed whatever state it is in, because ``resume_run``
     is what sorts out a store stopped before its first checkpoint, a finished one or a
     damaged one."""
-    return (store / "archive.h5").exists()
+    from taxons.store import ARCHIVE_FILE
+
+    return (store / ARCHIVE_FILE).exists()
 
 
 def generations_done(store: Path) -> int | None:
