@@ -42,7 +42,7 @@ import sys
 import threading
 import time
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -125,6 +125,8 @@ def load_campaign(
     seeds: int | None = None,
     backend: str | None = None,
     address: str | None = None,
+    only_jobs: Sequence[str] = (),
+    only_methods: Sequence[str] = (),
 ) -> Campaign:
     """Reads and checks a campaign file, and every job file it names.
 
@@ -132,6 +134,12 @@ def load_campaign(
     campaign run first at a smaller budget, then again at the file's, extends the same stores
     (``taxons resume --generations``), which gives the same runs as the full budget at once.
     ``backend`` and ``address`` override the file's ``backend`` and ``ray_address``.
+
+    ``only_jobs`` (job names) and ``only_methods`` keep the plan's runs of those jobs and
+    methods, in the plan's order, for running a part of a campaign first (the cheap
+    environment's seeds before the costly one's). The runs and their stores are the ones the
+    whole campaign has, so running the rest later without the filter skips what is done.
+    A name the campaign does not hold is an error, not an empty plan.
 
     Raises:
         JobError: the file is missing or malformed, or one of its jobs is (the message names
@@ -213,6 +221,17 @@ def load_campaign(
         job_file = (path.parent / entry).resolve()
         job = load_job(job_file)  # a JobError names the job file and key
         loaded.append((job_file, job))
+    job_names = [job.name for _, job in loaded]
+    for what, wanted, held in (("job", only_jobs, job_names), ("method", only_methods, methods)):
+        for name_ in wanted:
+            if name_ not in held:
+                raise JobError(
+                    f"{src}: no {what} {name_!r} in this campaign (it has: {', '.join(held)})"
+                )
+    if only_jobs:
+        loaded = [(f, job) for f, job in loaded if job.name in only_jobs]
+    if only_methods:
+        methods = [m for m in methods if m in only_methods]
     for seed in seeds:
         for job_file, job in loaded:
             for method in methods:

@@ -570,24 +570,48 @@ def verify(store_dir: Path, replay: int, seed: int) -> None:
     help="With --backend ray, the cluster: auto, HOST:PORT or ray://HOST:10001 [default: the "
     "campaign's ray_address; none starts Ray on this machine].",
 )
+@click.option(
+    "--job",
+    "only_jobs",
+    multiple=True,
+    metavar="NAME",
+    help="Run only this job's runs (its name, as in the stores' paths); repeat for several.",
+)
+@click.option(
+    "--method",
+    "only_methods",
+    multiple=True,
+    metavar="NAME",
+    help="Run only this method's runs; repeat for several.",
+)
 def campaign(
     campaign_file: Path,
     generations: int | None,
     seeds: int | None,
     backend: str | None,
     address: str | None,
+    only_jobs: tuple[str, ...],
+    only_methods: tuple[str, ...],
 ) -> None:
     """Run every method x seed x job of CAMPAIGN_FILE, one store each; run it again to resume.
 
     Finished runs are skipped and unfinished ones resumed from their checkpoints. Ctrl-C or
     SIGTERM stop every run after its generation in flight (exit 130 or 143). On Ray, a run
-    whose node is lost resumes from its checkpoint on another node.
+    whose node is lost resumes from its checkpoint on another node. --job and --method run a
+    part of the campaign first, into the same stores: running it again without them does the
+    rest.
     """
     from taxons.campaign import load_campaign, run_campaign
 
     try:
         plan = load_campaign(
-            campaign_file, generations=generations, seeds=seeds, backend=backend, address=address
+            campaign_file,
+            generations=generations,
+            seeds=seeds,
+            backend=backend,
+            address=address,
+            only_jobs=only_jobs,
+            only_methods=only_methods,
         )
         for job_file in dict.fromkeys(r.job_file for r in plan.runs):
             check_environment(load_job(job_file), str(job_file))
@@ -596,6 +620,16 @@ def campaign(
     except (JobError, RayMissingError) as exc:
         _fail(str(exc))
     echo = lambda line: click.echo(line, err=True)  # noqa: E731
+    # the same command, so that the hint neither starts the rest of a part run unasked nor
+    # extends a run made at a smaller --generations to the file's budget
+    given = {"--generations": generations, "--seeds": seeds, "--backend": backend}
+    given["--address"] = address
+    again = " ".join(
+        [f"taxons campaign {campaign_file}"]
+        + [f"{flag} {value}" for flag, value in given.items() if value is not None]
+        + [f"--job {j}" for j in only_jobs]
+        + [f"--method {m}" for m in only_methods]
+    )
     if plan.backend == "ray":
         from taxons.ray_campaign import SharedStoreError, run_campaign_on_ray
 
@@ -609,12 +643,12 @@ def campaign(
     else:
         finished, failed, stopped = run_campaign(plan, echo=echo)
     if stopped is not None:
-        click.echo(f"stopped; continue with: taxons campaign {campaign_file}", err=True)
+        click.echo(f"stopped; continue with: {again}", err=True)
         sys.exit(128 + stopped)
     if failed:
         _fail(
             f"{len(failed)} of {len(plan.runs)} runs failed ({', '.join(r.label for r in failed)});"
-            f" their logs are in {plan.store / 'logs'}; 'taxons campaign {campaign_file}' retries",
+            f" their logs are in {plan.store / 'logs'}; '{again}' retries",
             code=1,
         )
     click.echo(f"done: {len(finished)} runs in {plan.store}")

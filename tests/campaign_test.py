@@ -47,6 +47,45 @@ def test_plan_is_seed_major_with_one_store_per_run(tiny, tmp_path):
     assert len(load_campaign(tiny, seeds=5, generations=9).runs) == 10
 
 
+def test_part_of_a_campaign_keeps_the_whole_plans_runs_and_order(tiny, tmp_path):
+    other = TINY_JOB.replace('name = "tiny"', 'name = "other"')
+    (tmp_path / "other.toml").write_text(other)
+    tiny.write_text(
+        tiny.read_text().replace('jobs = ["tiny.toml"]', 'jobs = ["tiny.toml", "other.toml"]')
+    )
+    whole = load_campaign(tiny).runs
+    part = load_campaign(tiny, only_jobs=["other"]).runs
+    assert [r for r in whole if r.job_name == "other"] == list(part)
+    assert [(r.seed, r.method) for r in part] == [
+        (0, "taxons"),
+        (0, "rs"),
+        (1, "taxons"),
+        (1, "rs"),
+    ]
+    rs_only = load_campaign(tiny, only_jobs=["tiny"], only_methods=["rs"]).runs
+    assert [(r.job_name, r.method, r.seed) for r in rs_only] == [
+        ("tiny", "rs", 0),
+        ("tiny", "rs", 1),
+    ]
+    assert rs_only[1].store == tmp_path / "runs" / "tiny" / "rs" / "seed-1"
+
+
+@pytest.mark.parametrize(
+    "option, value, message",
+    [
+        ("--job", "tinny", "no job 'tinny' in this campaign (it has: tiny)"),
+        ("--method", "ns", "no method 'ns' in this campaign (it has: taxons, rs)"),
+    ],
+)
+def test_a_part_the_campaign_does_not_hold_is_named_and_writes_nothing(
+    tiny, tmp_path, option, value, message
+):
+    result = taxons("campaign", tiny, option, value)
+    assert result.returncode == 2 and message in result.stderr
+    assert result.stderr.count("\n") == 1
+    assert not (tmp_path / "runs").exists()
+
+
 def test_runs_carry_their_device_and_resume_once_their_store_exists(tiny, tmp_path):
     gpu = TINY_JOB.replace('name = "tiny"', 'name = "gpu"')
     (tmp_path / "gpu.toml").write_text(
@@ -127,7 +166,7 @@ def test_campaign_runs_skips_and_extends(tiny, tmp_path):
 @pytest.mark.slow
 def test_stopped_campaign_resumes_where_it_stopped(tiny, tmp_path):
     proc = subprocess.Popen(
-        [sys.executable, "-m", "taxons.cli", "campaign", str(tiny)],
+        [sys.executable, "-m", "taxons.cli", "campaign", str(tiny), "--method", "taxons"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -145,9 +184,13 @@ def test_stopped_campaign_resumes_where_it_stopped(tiny, tmp_path):
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 143, err
-    assert "continue with: taxons campaign" in err
-    result = taxons("campaign", tiny)
+    assert f"continue with: taxons campaign {tiny} --method taxons\n" in err
+    result = taxons("campaign", tiny, "--method", "taxons")
     assert result.returncode == 0, result.stderr
+    assert "campaign 'c': 2 runs, " in result.stderr
+    assert not (tmp_path / "runs" / "tiny" / "rs").exists()
+    rest = taxons("campaign", tiny)
+    assert rest.returncode == 0 and "4 runs, 2 finished, 2 to run" in rest.stderr
     straight = tmp_path / "straight"
     assert (
         taxons(
