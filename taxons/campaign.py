@@ -127,6 +127,7 @@ def load_campaign(
     address: str | None = None,
     only_jobs: Sequence[str] = (),
     only_methods: Sequence[str] = (),
+    only_seeds: Sequence[int] = (),
 ) -> Campaign:
     """Reads and checks a campaign file, and every job file it names.
 
@@ -135,11 +136,13 @@ def load_campaign(
     (``taxons resume --generations``), which gives the same runs as the full budget at once.
     ``backend`` and ``address`` override the file's ``backend`` and ``ray_address``.
 
-    ``only_jobs`` (job names) and ``only_methods`` keep the plan's runs of those jobs and
-    methods, in the plan's order, for running a part of a campaign first (the cheap
-    environment's seeds before the costly one's). The runs and their stores are the ones the
-    whole campaign has, so running the rest later without the filter skips what is done.
-    A name the campaign does not hold is an error, not an empty plan.
+    ``only_jobs`` (job names), ``only_methods`` and ``only_seeds`` keep the plan's runs of
+    those jobs, methods and seeds, in the plan's order, for running a part of a campaign
+    first (the cheap environment's seeds before the costly one's), or only the seeds a fresh
+    checkout lacks when the others' results are already kept as run digests. The runs and
+    their stores are the ones the whole campaign has, so running the rest later without the
+    filter skips what is done. A name the campaign does not hold is an error, not an empty
+    plan.
 
     Raises:
         JobError: the file is missing or malformed, or one of its jobs is (the message names
@@ -222,16 +225,18 @@ def load_campaign(
         job = load_job(job_file)  # a JobError names the job file and key
         loaded.append((job_file, job))
     job_names = [job.name for _, job in loaded]
-    for what, wanted, held in (("job", only_jobs, job_names), ("method", only_methods, methods)):
+    parts = (("job", only_jobs, job_names), ("method", only_methods, methods))
+    for what, wanted, held in (*parts, ("seed", only_seeds, seeds)):
         for name_ in wanted:
             if name_ not in held:
-                raise JobError(
-                    f"{src}: no {what} {name_!r} in this campaign (it has: {', '.join(held)})"
-                )
+                has = ", ".join(map(str, held))
+                raise JobError(f"{src}: no {what} {name_!r} in this campaign (it has: {has})")
     if only_jobs:
         loaded = [(f, job) for f, job in loaded if job.name in only_jobs]
     if only_methods:
         methods = [m for m in methods if m in only_methods]
+    if only_seeds:
+        seeds = [seed for seed in seeds if seed in only_seeds]
     for seed in seeds:
         for job_file, job in loaded:
             for method in methods:

@@ -584,6 +584,14 @@ def verify(store_dir: Path, replay: int, seed: int) -> None:
     metavar="NAME",
     help="Run only this method's runs; repeat for several.",
 )
+@click.option(
+    "--seed",
+    "only_seeds",
+    multiple=True,
+    type=click.IntRange(min=0),
+    metavar="N",
+    help="Run only this seed's runs (one of the campaign's seeds); repeat for several.",
+)
 def campaign(
     campaign_file: Path,
     generations: int | None,
@@ -592,13 +600,14 @@ def campaign(
     address: str | None,
     only_jobs: tuple[str, ...],
     only_methods: tuple[str, ...],
+    only_seeds: tuple[int, ...],
 ) -> None:
     """Run every method x seed x job of CAMPAIGN_FILE, one store each; run it again to resume.
 
     Finished runs are skipped and unfinished ones resumed from their checkpoints. Ctrl-C or
     SIGTERM stop every run after its generation in flight (exit 130 or 143). On Ray, a run
-    whose node is lost resumes from its checkpoint on another node. --job and --method run a
-    part of the campaign first, into the same stores: running it again without them does the
+    whose node is lost resumes from its checkpoint on another node. --job, --method and --seed
+    run a part of the campaign, into the same stores: running it again without them does the
     rest.
     """
     from taxons.campaign import load_campaign, run_campaign
@@ -612,6 +621,7 @@ def campaign(
             address=address,
             only_jobs=only_jobs,
             only_methods=only_methods,
+            only_seeds=only_seeds,
         )
         for job_file in dict.fromkeys(r.job_file for r in plan.runs):
             check_environment(load_job(job_file), str(job_file))
@@ -629,6 +639,7 @@ def campaign(
         + [f"{flag} {value}" for flag, value in given.items() if value is not None]
         + [f"--job {j}" for j in only_jobs]
         + [f"--method {m}" for m in only_methods]
+        + [f"--seed {seed}" for seed in only_seeds]
     )
     if plan.backend == "ray":
         from taxons.ray_campaign import SharedStoreError, run_campaign_on_ray

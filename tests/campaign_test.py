@@ -68,6 +68,11 @@ def test_part_of_a_campaign_keeps_the_whole_plans_runs_and_order(tiny, tmp_path)
         ("tiny", "rs", 1),
     ]
     assert rs_only[1].store == tmp_path / "runs" / "tiny" / "rs" / "seed-1"
+    seed_1 = load_campaign(tiny, only_seeds=[1], only_methods=["taxons"]).runs
+    assert [(r.job_name, r.method, r.seed) for r in seed_1] == [
+        ("tiny", "taxons", 1),
+        ("other", "taxons", 1),
+    ]
 
 
 @pytest.mark.parametrize(
@@ -75,6 +80,7 @@ def test_part_of_a_campaign_keeps_the_whole_plans_runs_and_order(tiny, tmp_path)
     [
         ("--job", "tinny", "no job 'tinny' in this campaign (it has: tiny)"),
         ("--method", "ns", "no method 'ns' in this campaign (it has: taxons, rs)"),
+        ("--seed", "2", "no seed 2 in this campaign (it has: 0, 1)"),
     ],
 )
 def test_a_part_the_campaign_does_not_hold_is_named_and_writes_nothing(
