@@ -225,8 +225,12 @@ def load_campaign(
         job = load_job(job_file)  # a JobError names the job file and key
         loaded.append((job_file, job))
     job_names = [job.name for _, job in loaded]
-    parts = (("job", only_jobs, job_names), ("method", only_methods, methods))
-    for what, wanted, held in (*parts, ("seed", only_seeds, seeds)):
+    parts = (
+        ("job", only_jobs, job_names),
+        ("method", only_methods, methods),
+        ("seed", only_seeds, seeds),
+    )
+    for what, wanted, held in parts:
         for name_ in wanted:
             if name_ not in held:
                 has = ", ".join(map(str, held))

@@ -632,15 +632,17 @@ def campaign(
     echo = lambda line: click.echo(line, err=True)  # noqa: E731
     # the same command, so that the hint neither starts the rest of a part run unasked nor
     # extends a run made at a smaller --generations to the file's budget
-    given = {"--generations": generations, "--seeds": seeds, "--backend": backend}
-    given["--address"] = address
-    again = " ".join(
-        [f"taxons campaign {campaign_file}"]
-        + [f"{flag} {value}" for flag, value in given.items() if value is not None]
-        + [f"--job {j}" for j in only_jobs]
-        + [f"--method {m}" for m in only_methods]
-        + [f"--seed {seed}" for seed in only_seeds]
-    )
+    options = [
+        ("--generations", (generations,)),
+        ("--seeds", (seeds,)),
+        ("--backend", (backend,)),
+        ("--address", (address,)),
+        ("--job", only_jobs),
+        ("--method", only_methods),
+        ("--seed", only_seeds),
+    ]
+    given = [f"{flag} {v}" for flag, values in options for v in values if v is not None]
+    again = " ".join([f"taxons campaign {campaign_file}", *given])
     if plan.backend == "ray":
         from taxons.ray_campaign import SharedStoreError, run_campaign_on_ray
 
