@@ -360,6 +360,7 @@ def _markdown_tables(
     note: str,
     generations: int = 0,
     budget: int | None = None,
+    ceiling: float | None = None,
 ) -> tuple[str, str]:
     out = io.StringIO()
     out.write(f"Final coverage (%) of `{group}` {note}\n\n")
@@ -376,6 +377,13 @@ def _markdown_tables(
         out.write(
             f"\nThese runs stop at {generations} generations; the paper's column is its figure "
             f"at its full budget ({budget} generations), not a comparison at this budget.\n"
+        )
+    if ceiling is not None:
+        # a short run's archive holds fewer policies than the grid has cells, so its coverage
+        # is bounded by the archive's size before the search has any say
+        out.write(
+            f"\nNo run here can exceed {_fmt(ceiling)} %: an archive can fill at most one cell "
+            "per policy it holds.\n"
         )
     coverage_table = out.getvalue()
     out = io.StringIO()
@@ -456,7 +464,11 @@ def write_report(
         _write_csv(out / f"{group}-table.csv", table, list(table[0]))
         _write_csv(out / f"{group}-tests.csv", pairs, ["a", "b", "U", "p", "p_holm"])
         budget = PAPER_BUDGET.get(with_truth[0].environment)
-        table_md, tests_md = _markdown_tables(group, table, pairs, note, generations, budget)
+        cells = min(r.grid for r in with_truth) ** 2
+        ceiling = 100.0 * archive / cells if archive < cells else None
+        table_md, tests_md = _markdown_tables(
+            group, table, pairs, note, generations, budget, ceiling
+        )
         (out / f"{group}-table.md").write_text(table_md)
         (out / f"{group}-tests.md").write_text(tests_md)
         seed_rows = _seed_rows(methods, by_method, finals)

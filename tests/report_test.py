@@ -122,3 +122,23 @@ def test_report_from_digests_alone_keeps_only_its_runs(tmp_path):
     with pytest.raises(ReportError, match="the same run twice"):
         write_report([first / runs[0].digest_name, twice / runs[0].digest_name], tmp_path / "new")
     assert not (tmp_path / "new").exists()
+
+
+def test_the_table_names_the_ceiling_a_small_archive_sets(tmp_path):
+    from dataclasses import replace
+
+    from taxons.report import save_digest, write_report
+
+    runs = [_run(tmp_path, m, s) for m in ("taxons", "nt") for s in (0, 1)]
+    small, large = tmp_path / "small", tmp_path / "large"
+    for where, grid in ((small, 50), (large, 5)):
+        where.mkdir()
+        for r in runs:
+            save_digest(replace(r, grid=grid), where / r.digest_name)
+    # 30 archived policies in 50 x 50 cells: at most 1.2 % can be covered
+    write_report(sorted(small.iterdir()), tmp_path / "out-small")
+    table = (tmp_path / "out-small" / "maze-table.md").read_text()
+    assert "No run here can exceed 1.20 %" in table
+    # 30 policies in 5 x 5 cells: the archive is no bound
+    write_report(sorted(large.iterdir()), tmp_path / "out-large")
+    assert "can exceed" not in (tmp_path / "out-large" / "maze-table.md").read_text()
