@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from taxons.coverage import coverage_grid
+from taxons.coverage import coverage_cells, coverage_grid
 from taxons.repertoire import Repertoire
 
 
@@ -27,15 +27,14 @@ def piles(store: Path) -> dict:
     bounds, grid = np.asarray(rep.bounds), rep.job.coverage.grid
     positions, generation = rep.archive["positions"], rep.archive["generation"]
     counts = coverage_grid(positions, bounds, grid)
-    lo, hi = bounds[:, 0], bounds[:, 1]
-    cells = np.clip(np.floor((positions - lo) / (hi - lo) * grid).astype(np.int64), 0, grid - 1)
+    cells = coverage_cells(positions, bounds, grid)
     i, j = np.unravel_index(counts.argmax(), counts.shape)
     in_pile = (cells[:, 0] == i) & (cells[:, 1] == j)
     return {
         "policies": len(positions),
         "cells": int((counts > 0).sum()),
         "largest": int(counts.max()),
-        "at": lo + (np.array([i, j]) + 0.5) / grid * (hi - lo),
+        "at": bounds[:, 0] + (np.array([i, j]) + 0.5) / grid * (bounds[:, 1] - bounds[:, 0]),
         "generations": np.unique(generation[in_pile]),
         "shared": float((counts[cells[:, 0], cells[:, 1]] > 1).mean()),
     }

@@ -9,7 +9,17 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["coverage", "coverage_grid", "uniformity"]
+__all__ = ["coverage", "coverage_cells", "coverage_grid", "uniformity"]
+
+
+def coverage_cells(positions: np.ndarray, bounds: np.ndarray, grid: int = 50) -> np.ndarray:
+    """The cell (x cell, y cell) of each outcome, int64 (N, 2): the binning that
+    :func:`coverage_grid` counts, for asking which outcomes share a cell."""
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    bounds = np.asarray(bounds, dtype=np.float64)
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    cells = np.floor((positions - lo) / (hi - lo) * grid).astype(np.int64)
+    return np.clip(cells, 0, grid - 1)
 
 
 def coverage_grid(
@@ -24,11 +34,7 @@ def coverage_grid(
         weights: (N,) values summed per cell instead of counts (float64 then), binned
             exactly as the counts are.
     """
-    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
-    bounds = np.asarray(bounds, dtype=np.float64)
-    lo, hi = bounds[:, 0], bounds[:, 1]
-    cells = np.floor((positions - lo) / (hi - lo) * grid).astype(np.int64)
-    cells = np.clip(cells, 0, grid - 1)
+    cells = coverage_cells(positions, bounds, grid)
     if weights is not None:
         sums = np.zeros((grid, grid), dtype=np.float64)
         np.add.at(sums, (cells[:, 0], cells[:, 1]), np.asarray(weights, dtype=np.float64))
