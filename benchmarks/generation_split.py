@@ -12,7 +12,11 @@ selection, mutation, store writes, checkpoints, the rerun recording and progress
 "evaluation"; ``benchmarks.evaluation`` measures them (pool against in-process).
 
 Then the growth table: the median of each part over the generations without training, in
-blocks of a tenth of the run, against the archive's size.
+blocks of a tenth of the run, against the archive's size; and the trainings' growth, a least-
+squares line of each training's seconds against the archive's size when it trained. A training
+set that holds the archive ("archive", "buffer+archive") trains on more frames as the archive
+grows; every set re-encodes the whole archive after it, so even the buffer's trainings grow a
+little.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from taxons.store import Store
 def main() -> None:
     with Store.open(sys.argv[1]) as store:
         h = store.history()
+        job = store.job
     wall = np.diff(np.concatenate([[0.0], h["wall_time"]]))
     trained = ~np.isnan(h["ae_loss"])
     plain = ~trained
@@ -80,6 +85,18 @@ def main() -> None:
             f"trainings: {len(seconds)}, first {seconds[0]:.1f} s, "
             f"median {np.median(seconds):.1f} s, last {seconds[-1]:.1f} s "
             "(with the re-encoding of the archive)"
+        )
+    if len(seconds) > 1:
+        archive = h["archive_size"][trained].astype(float)
+        slope, intercept = np.polyfit(archive, seconds, 1)
+        fit = intercept + slope * archive
+        r2 = 1 - ((seconds - fit) ** 2).sum() / max(((seconds - seconds.mean()) ** 2).sum(), 1e-12)
+        a = job.autoencoder
+        print(
+            f"trainings against the archive ({a.training_set!r} set"
+            + (f", {a.training_frames} frames drawn" if a.training_frames else "")
+            + f", {a.epochs} epochs): {intercept:.1f} s + {1000 * slope:.2f} ms per archived "
+            f"policy (least squares, R^2 {r2:.2f}; archive {int(archive[0])} to {int(archive[-1])})"
         )
 
 
