@@ -95,7 +95,8 @@ def main() -> None:
         print(
             f"trainings against the archive ({a.training_set!r} set"
             + (f", {a.training_frames} frames drawn" if a.training_frames else "")
-            + f", {a.epochs} epochs): {intercept:.1f} s + {1000 * slope:.2f} ms per archived "
+            + f", {a.epochs} epochs): {intercept:.1f} s {'-' if slope < 0 else '+'} "
+            f"{1000 * abs(slope):.2f} ms per archived "
             f"policy (least squares, R^2 {r2:.2f}; archive {int(archive[0])} to {int(archive[-1])})"
         )
 
