@@ -48,6 +48,17 @@ BENCHMARKS = [
     Benchmark("store-checksums", ("benchmarks.store_checksums", "--dir", "store")),
     Benchmark("maze-run", ("benchmarks.generation_split", "store/maze"), "store/maze"),
     Benchmark("maze-resume", ("benchmarks.resume_startup", "store/maze"), "store/maze"),
+    # the default job and the paper's set-up, each run alone on an idle machine (docs/results.md)
+    Benchmark(
+        "maze-default-run",
+        ("benchmarks.generation_split", "store/timing/maze"),
+        "store/timing/maze",
+    ),
+    Benchmark(
+        "maze-paper-run",
+        ("benchmarks.generation_split", "store/timing/maze-paper"),
+        "store/timing/maze-paper",
+    ),
     Benchmark("ant-run", ("benchmarks.generation_split", "store/ant-100"), "store/ant-100"),
     Benchmark("kuka-run", ("benchmarks.generation_split", "store/kuka-100"), "store/kuka-100"),
 ]
