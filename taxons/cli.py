@@ -25,6 +25,7 @@ from taxons import __version__
 from taxons.job import BACKENDS, METHODS, NAME_PATTERN, Job, JobError, load_job
 from taxons.methods import METRIC_NAMES
 from taxons.pool import EvaluatorPool, PoolError
+from taxons.provenance import describe as describe_provenance
 from taxons.ray_pool import RayEvaluatorPool, RayMissingError, require_ray
 from taxons.recording import Recorder
 from taxons.run import (
@@ -414,6 +415,7 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
             summary = store.summary()
             detail = store.identity
             history = store.history()
+            sessions = store.provenance
     except StoreError as exc:
         _fail(str(exc))
     done = len(history["generation"])
@@ -440,7 +442,7 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
         for record in (summary, *points):
             if math.isnan(record["coverage"]):
                 record["coverage"] = None
-        extra = {"time": timing, **({"at": points} if at else {})}
+        extra = {"time": timing, "provenance": sessions, **({"at": points} if at else {})}
         click.echo(json.dumps({**summary, **detail, **extra}))
         return
     for p in points:
@@ -460,6 +462,21 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
             if timing[part] > 0
         )
         click.echo(f"search time {timing['seconds']:.1f} s: {shares}")
+    _echo_provenance(sessions)
+
+
+def _echo_provenance(sessions: list[dict]) -> None:
+    # what changes a run's bits, once per distinct platform (a resume on another machine
+    # or with other packages shows as a second line)
+    if not sessions:
+        click.echo("ran on: not recorded (a store made before taxons recorded what it ran on)")
+        return
+    seen: dict[str, list[int]] = {}
+    for record in sessions:
+        seen.setdefault(describe_provenance(record), []).append(int(record["generation"]))
+    for line, starts in seen.items():
+        where = ", ".join(str(g) for g in starts)
+        click.echo(f"ran on (sessions from generation {where}): {line}")
 
 
 def _status_of_many(root: Path, stores: list[Path], as_json: bool) -> None:
@@ -711,6 +728,78 @@ def report(paths: tuple[Path, ...], out: Path, heatmap: Path | None, compare: st
     except OSError as exc:
         _fail(f"{out}: cannot write the report: {exc.strerror or exc}")
     click.echo(f"report of {len(stores)} runs: {written}")
+
+
+@main.command(
+    epilog="Example: taxons reproduce docs/results/maze-default-1000/runs/maze-ns-seed-0.run.npz"
+)
+@click.argument("digest", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--store",
+    "store_dir",
+    type=click.Path(path_type=Path),
+    help="Run directory [default: store/reproduce/<the digest's name>].",
+)
+@click.option(
+    "--generations",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Run and compare only this many first generations [default: all the digest holds].",
+)
+@click.option(
+    "--threads",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Torch threads [default: the digest's recorded count, else 1, as campaigns run].",
+)
+@workers_option
+@click.option("--force", is_flag=True, help="Replace an existing store.")
+@quiet_option
+def reproduce(
+    digest: Path,
+    store_dir: Path | None,
+    generations: int | None,
+    threads: int | None,
+    workers: int | None,
+    force: bool,
+    quiet: bool,
+) -> None:
+    """Run the job of a run DIGEST (a report's runs/*.run.npz) again, with its seed, and
+    compare the new run with it bit for bit: exit 0 if identical, 1 if not (naming the first
+    generation that differs)."""
+    import torch
+
+    from taxons.job import parse_job
+    from taxons.report import ReportError, load_digest, load_run
+    from taxons.reproduce import compare_runs, recorded_threads
+
+    try:
+        recorded = load_digest(digest)
+        job = parse_job(recorded.job_toml, f"{digest} (job field)")
+    except (ReportError, JobError) as exc:
+        _fail(str(exc))
+    if generations is not None and generations > recorded.generations:
+        _fail(f"--generations {generations}: the digest holds {recorded.generations}")
+    job = job.with_overrides(generations=generations or recorded.generations)
+    threads = threads or recorded_threads(recorded) or 1
+    torch.set_num_threads(threads)
+    stem = digest.name.removesuffix(".run.npz")
+    store_dir = store_dir or DEFAULT_STORE_ROOT / "reproduce" / stem
+    try:
+        environment = validate(job, str(digest), workers=workers, address=None)
+        run = start_run(job, environment, store_dir, force=force)
+    except RunError as exc:
+        _fail(exc.message, exc.code)
+    click.echo(
+        f"taxons: reproducing {digest.name} ({job.method} on {job.environment.name}, seed "
+        f"{job.seed}, {job.generations} generations, {threads} torch thread(s)) into {store_dir}",
+        err=True,
+    )
+    _execute(run, workers, quiet, 600.0, viewer=None)
+    result = compare_runs(load_run(store_dir), recorded)
+    click.echo(f"{digest.name}: {result.describe()}")
+    if not result.identical:
+        sys.exit(1)
 
 
 def _repertoire(store_dir: Path):

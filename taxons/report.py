@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import zipfile
 from collections import defaultdict
@@ -48,6 +49,7 @@ import numpy as np
 from taxons.coverage import uniformity
 from taxons.figures import coverage_figure, final_figure, heatmap_figure
 from taxons.methods import METHODS
+from taxons.provenance import describe as describe_provenance
 from taxons.store import Store
 
 __all__ = [
@@ -97,6 +99,9 @@ class RunResult:
     bounds: np.ndarray
     grid: int
     job_toml: str = ""
+    #: the store's session records as JSON (:attr:`taxons.store.Store.provenance`); ``"[]"``
+    #: for a run recorded before taxons kept them
+    provenance: str = "[]"
 
     @property
     def generations(self) -> int:
@@ -177,6 +182,7 @@ def load_run(path: Path) -> RunResult:
             bounds=store.bounds,
             grid=job.coverage.grid,
             job_toml=store.job_text,
+            provenance=json.dumps(store.provenance),
         )
 
 
@@ -199,6 +205,7 @@ def save_digest(run: RunResult, path: Path) -> None:
             bounds=run.bounds,
             grid=np.int64(run.grid),
             job=np.str_(run.job_toml),
+            provenance=np.str_(run.provenance),
         )
     tmp.replace(path)
 
@@ -237,6 +244,8 @@ def load_digest(path: Path) -> RunResult:
             bounds=fields["bounds"],
             grid=int(fields["grid"]),
             job_toml=str(fields["job"]),
+            # optional: digests written before it was kept have none
+            provenance=str(fields.get("provenance", "[]")),
         )
     except KeyError as exc:
         raise DigestError(f"{path}: run digest without its {exc.args[0]!r} field") from None
@@ -317,9 +326,11 @@ def _pfmt(value: float) -> str:
 
 
 def _write_csv(path: Path, rows: list[dict], fields: list[str]) -> None:
-    # 6 significant digits: the coverage's float sums otherwise print as 0.8200000000000001
+    # One rule for every float: printf's %.6g, 6 significant digits with trailing zeros dropped,
+    # so float sums do not print as 0.8200000000000001 and an integral float (a Mann-Whitney U
+    # of 3.0) prints as 3, whatever the data. Any CSV reader parses either form.
     def tidy(value):
-        return float(f"{value:.6g}") if isinstance(value, float) else value
+        return f"{value:.6g}" if isinstance(value, float) else value
 
     with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
@@ -413,6 +424,27 @@ def _markdown_tables(
     return coverage_table, out.getvalue()
 
 
+def _platforms_markdown(runs: list[RunResult]) -> str:
+    """What the runs ran on, one row per distinct platform, with the runs on it: torch's
+    kernels differ between CPUs and thread counts, so runs of one seed on two rows may differ."""
+    rows: dict[str, list[str]] = defaultdict(list)
+    for r in runs:
+        name = f"{r.group} {r.method} seed {r.seed}"
+        sessions = json.loads(r.provenance or "[]")
+        lines = dict.fromkeys(describe_provenance(s) for s in sessions) or {"not recorded": None}
+        for line in lines:
+            rows[line].append(name)
+    out = ["## What the runs ran on\n"]
+    out.append(
+        "Runs of one seed on two platforms can differ: torch's kernels change with the CPU "
+        "and the thread count (docs/reproducing.md).\n"
+    )
+    out.append("| platform | runs |\n| --- | --- |")
+    for line, names in rows.items():
+        out.append(f"| {line} | {len(names)}: {', '.join(names)} |")
+    return "\n".join(out) + "\n"
+
+
 def write_report(
     stores: list[Path], out: Path, heatmap: Path | None = None, compare: str | None = None
 ) -> Path:
@@ -500,6 +532,7 @@ def write_report(
     report.write_text(
         "# taxons report\n\n"
         + "\n\n".join(sections)
+        + f"\n\n{_platforms_markdown(runs)}"
         + f"\n\nRuns read (stores and run digests):\n\n{listing}\n\n"
         + f"Each run's digest is in `runs/`: `taxons report {out}/runs --out DIR` makes this "
         "report again without the stores.\n"

@@ -44,6 +44,7 @@ from taxons.environment import (
 )
 from taxons.job import Job, JobError, parse_job
 from taxons.pool import PoolError
+from taxons.provenance import session_provenance
 from taxons.ray_pool import RayMissingError, require_ray
 from taxons.resources import check_resources
 from taxons.search import GenerationReport, Search, SearchState
@@ -291,7 +292,13 @@ def start_run(job: Job, environment: Environment, path: str | Path, *, force: bo
     """
     path = Path(path)
     try:
-        store = Store.create(path, job=job, spec=environment.spec, force=force)
+        store = Store.create(
+            path,
+            job=job,
+            spec=environment.spec,
+            force=force,
+            provenance=session_provenance(generation=0),
+        )
     except StoreError as exc:
         raise RunError(str(exc)) from None
     except OSError as exc:
@@ -377,6 +384,7 @@ def resume_run(
             archive_size=checkpoint.archive_size,
             latents=checkpoint.latents,
             job_toml=job.to_toml(),
+            provenance=session_provenance(generation=checkpoint.generation),
         )
     except (StoreError, CheckpointError) as exc:
         raise RunError(str(exc)) from None

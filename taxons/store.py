@@ -47,6 +47,7 @@ from __future__ import annotations
 import ctypes
 import errno
 import fcntl
+import json
 import os
 import re
 import time
@@ -254,8 +255,12 @@ class Store:
         spec: EnvironmentSpec,
         force: bool = False,
         checksums: bool = True,
+        provenance: dict | None = None,
     ) -> Store:
         """Makes a new store at ``path``.
+
+        ``provenance`` is the first session's record (:func:`taxons.provenance.session_provenance`),
+        kept as :attr:`provenance`.
 
         ``checksums=False`` leaves out the datasets' Fletcher-32 checksums; it exists only
         for measuring their cost (``python -m benchmarks.store_checksums``).
@@ -279,14 +284,23 @@ class Store:
         lock = StoreLock(path)
         lock.acquire()
         try:
-            return cls._create_file(path, lock, job=job, spec=spec, checksums=checksums)
+            return cls._create_file(
+                path, lock, job=job, spec=spec, checksums=checksums, provenance=provenance
+            )
         except BaseException:
             lock.release()
             raise
 
     @classmethod
     def _create_file(
-        cls, path: Path, lock: StoreLock, *, job: Job, spec: EnvironmentSpec, checksums: bool
+        cls,
+        path: Path,
+        lock: StoreLock,
+        *,
+        job: Job,
+        spec: EnvironmentSpec,
+        checksums: bool,
+        provenance: dict | None,
     ) -> Store:
         # the old checkpoint goes first: it must never sit beside a newer archive
         checkpoints = path / CHECKPOINT_DIR
@@ -311,6 +325,7 @@ class Store:
         attrs["metric_names"] = list(METRIC_NAMES)
         # names the run across sessions, for its recordings (taxons.recording)
         attrs["run_id"] = str(uuid.uuid4())
+        attrs["provenance"] = json.dumps([provenance] if provenance else [])
         P = spec.param_count
         L = descriptor_dim(job.method, latent_dim=job.autoencoder.latent_dim, param_count=P)
         arc = file.create_group("archive")
@@ -437,13 +452,15 @@ class Store:
         archive_size: int,
         latents: np.ndarray,
         job_toml: str,
+        provenance: dict | None = None,
     ) -> Store:
         """Opens a store to continue its run from a checkpoint.
 
         Everything past the checkpoint (a generation that was being written, rows archived
-        after it) is cut off, the archived latent codes are set to the checkpoint's, and the
-        job text is replaced (a resumed run may have a larger budget). Nothing is changed
-        unless the store, its lock and the checkpoint all check out.
+        after it) is cut off, the archived latent codes are set to the checkpoint's, the
+        job text is replaced (a resumed run may have a larger budget), and ``provenance``, this
+        session's record, is added to :attr:`provenance`. Nothing is changed unless the store,
+        its lock and the checkpoint all check out.
 
         Raises:
             StoreError: the store is unusable, read-only, in use, or holds less than its
@@ -457,6 +474,9 @@ class Store:
             try:
                 cls._truncate(file, generation, archive_size, latents)
                 file.attrs["job"] = job_toml
+                if provenance:
+                    sessions = _provenance(file) + [provenance]
+                    file.attrs["provenance"] = json.dumps(sessions)
                 file.flush()
                 _fsync(file)
                 file.swmr_mode = True
@@ -727,6 +747,13 @@ class Store:
         return str(uuid.uuid5(uuid.NAMESPACE_URL, identity))
 
     @property
+    def provenance(self) -> list[dict]:
+        """One record per session of the run (its start, then each resume), in order: what it
+        ran on (:func:`taxons.provenance.session_provenance`). Empty for a store made before
+        taxons recorded it."""
+        return _provenance(self.file)
+
+    @property
     def bounds(self) -> np.ndarray:
         """The ground-truth bounds, float64 ((x_min, x_max), (y_min, y_max)); NaN without."""
         return np.asarray(self.file.attrs["bounds"], dtype=np.float64)
@@ -876,6 +903,17 @@ def clear_status_flags(archive: Path) -> None:
         raise StoreError(
             f"{archive}: cannot be opened as HDF5 (truncated or corrupted?): {exc}"
         ) from None
+
+
+def _provenance(file: h5py.File) -> list[dict]:
+    text = file.attrs.get("provenance")
+    if text is None:
+        return []
+    try:
+        sessions = json.loads(str(text))
+    except ValueError:
+        return []
+    return [s for s in sessions if isinstance(s, dict)] if isinstance(sessions, list) else []
 
 
 def _fsync(file: h5py.File) -> None:

@@ -107,8 +107,13 @@ def test_status(smoke_stores):
         )
     parts = sum(status["time"][p] for p in ("evaluate", "autoencoder", "novelty", "store"))
     assert 0 < parts <= status["time"]["seconds"] * 1.01
+    # what the run ran on, for a reader to tell why two runs of one seed differ
+    (session,) = status["provenance"]
+    assert session["generation"] == 0 and session["torch_threads"] >= 1
+    assert session["numpy"] == np.__version__ and session["torch_cpu_capability"]
     text = CliRunner().invoke(main, ["status", str(smoke_stores[1])])
     assert text.exit_code == 0 and "coverage" in text.output and "generation 12" in text.output
+    assert "ran on (sessions from generation 0): " in text.output
     assert "search time" in text.output and "autoencoder" in text.output
     at = CliRunner().invoke(
         main, ["status", str(smoke_stores[1]), "--json", "--at", "4", "--at", "12"]

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from taxons.coverage import uniformity
-from taxons.report import _smallest_p, holm
+from taxons.report import _smallest_p, _write_csv, holm
 
 
 def test_holm_step_down():
@@ -29,6 +29,15 @@ def test_uniformity_extremes():
     half = centres[centres[:, 0] < 0.5]
     assert 0.1 < uniformity(half, bounds, grid=10) < 0.9
     assert np.isnan(uniformity(piled, None))
+
+
+def test_csv_floats_follow_one_rule(tmp_path):
+    # %.6g for every float: an integral float is written as an integer, float noise is cut, and
+    # ints and strings pass through as they are
+    rows = [{"a": 3.0, "b": 0.1 + 0.2, "c": 2, "d": "nt"}, {"a": 12.5, "b": 1e-7, "c": 0, "d": ""}]
+    _write_csv(tmp_path / "t.csv", rows, ["a", "b", "c", "d"])
+    lines = (tmp_path / "t.csv").read_text().splitlines()
+    assert lines == ["a,b,c,d", "3,0.3,2,nt", "12.5,1e-07,0,"]
 
 
 def test_smallest_mann_whitney_p():

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from importlib import metadata
 from pathlib import Path
 
 import h5py
@@ -205,6 +206,11 @@ def test_resume_extends_a_finished_run(reference, tmp_path):
     result = finish("resume", store, "--quiet", "--generations", 12)
     assert result.returncode == 0, result.stderr
     assert_same_run(store, reference)
+    # one record of what it ran on per session that wrote: the start, then the extension
+    with Store.open(store) as s:
+        sessions = s.provenance
+    assert [r["generation"] for r in sessions] == [0, 6]
+    assert sessions[0]["torch"] == sessions[1]["torch"] == metadata.version("torch")
     fewer = finish("resume", store, "--generations", 3)
     assert fewer.returncode == 2 and "already has 12" in fewer.stderr
 
