@@ -39,6 +39,7 @@ BENCHMARKS = [
     Benchmark("maze-numpy", ("benchmarks.maze_numpy",)),
     Benchmark("kuka-split", ("benchmarks.kuka_split",)),
     Benchmark("ant-integrator", ("benchmarks.ant_integrator", "--policies", "40")),
+    Benchmark("ant-episode", ("benchmarks.ant_episode", "--policies", "60")),
     Benchmark("autoencoder", ("benchmarks.autoencoder_speed",)),
     Benchmark("overlap", ("benchmarks.overlap",)),
     Benchmark("novelty", ("benchmarks.novelty_scale",)),

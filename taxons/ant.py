@@ -20,11 +20,13 @@ final (x, y), and coverage is measured over [-3.5, 3.5]^2, as in the code. The f
 is a 64x64 RGB view from the camera straight above the origin (60 degree field of view, which
 sees the whole floor).
 
-The controls depend only on time, so the whole batch is rolled out with ``mujoco.rollout`` in C
-(one thread per worker process) and the episode's end is found afterwards in the recorded
-states: what happens after the torso leaves the arena never touches what came before it. The
-same episode stepped from Python (``rollout=False``) gives the same states, bit for bit; a test
-checks it, and ``benchmarks/evaluation.py`` measures the difference in speed.
+The controls depend only on time, so each episode is rolled out with ``mujoco.rollout`` in C
+(one thread per worker process), ``SEGMENT`` control steps at a time, and stops after the
+segment in which the torso reaches the border: the physics after the episode's end is never
+run (random gaits end there in 40 % of episodes, after 394 of 500 steps on average). The
+segments carry the solver's warm start from one to the next, so the states are those of one
+uninterrupted rollout to the bit, and so are those of the same episode stepped from Python
+(``rollout=False``); tests check both, and ``benchmarks/ant_episode.py`` measures the speed.
 """
 
 from __future__ import annotations
@@ -52,8 +54,10 @@ PERIOD_MIN, PERIOD_MAX = 10.0, 50.0
 GENE_LIMIT = 5.0
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 INTEGRATORS = {"rk4": mujoco.mjtIntegrator.mjINT_RK4, "euler": mujoco.mjtIntegrator.mjINT_EULER}
-# rollouts are split so that the recorded states of one piece stay small (~20 MB)
-_PIECE = 32
+#: control steps rolled out in C at a time: an episode stops after the segment in which the
+#: torso reaches the border (25: within 2 % of one uninterrupted rollout's rate,
+#: ``python -m benchmarks.ant_episode``)
+SEGMENT = 25
 
 
 def dmp_controls(params: np.ndarray, steps: int) -> np.ndarray:
@@ -123,47 +127,59 @@ class Ant:
             raise ValueError(f"ant policies have {PARAM_COUNT} parameters, got {params.shape}")
         return params
 
-    def _states(self, params: np.ndarray) -> np.ndarray:
-        """Full physics state after every control step, (B, steps, nstate)."""
-        controls = np.repeat(dmp_controls(params, self.steps), self.frame_skip, axis=1)
-        n = len(params)
-        if self.use_rollout:
-            states, _ = mujoco.rollout.rollout(
-                self.model,
-                self.data,
-                np.tile(self.initial_state, (n, 1)),
-                controls,
-                initial_warmstart=np.zeros((n, self.model.nv)),
-            )
-            return states[:, self.frame_skip - 1 :: self.frame_skip]
-        states = np.empty((n, self.steps, len(self.initial_state)))
+    def _stepped(self, controls: np.ndarray) -> np.ndarray:
+        """Every control step's full physics state of one episode stepped from Python, to its
+        last step (steps, nstate): the reference the C rollout is tested against."""
         m, d = self.model, self.data
-        for b in range(n):
-            mujoco.mj_resetData(m, d)
-            for k in range(self.steps * self.frame_skip):
-                d.ctrl[:] = controls[b, k]
-                mujoco.mj_step(m, d)
-                if k % self.frame_skip == self.frame_skip - 1:
-                    mujoco.mj_getState(m, d, states[b, k // self.frame_skip], _STATE)
+        states = np.empty((self.steps, len(self.initial_state)))
+        mujoco.mj_resetData(m, d)
+        for k in range(self.steps * self.frame_skip):
+            d.ctrl[:] = controls[k]
+            mujoco.mj_step(m, d)
+            if k % self.frame_skip == self.frame_skip - 1:
+                mujoco.mj_getState(m, d, states[k // self.frame_skip], _STATE)
         return states
+
+    def _rolled_out(self, controls: np.ndarray) -> np.ndarray:
+        """The control steps' states of one episode in C, ``SEGMENT`` control steps at a time,
+        up to the first segment in which the torso reaches the border (n, nstate).
+
+        Each segment starts from the last one's state and its solver warm start
+        (``qacc_warmstart``, which the state leaves out), so the states are those of one
+        uninterrupted rollout to the bit; the steps after the episode's end are never run.
+        """
+        m, d, fs = self.model, self.data, self.frame_skip
+        state, warm = self.initial_state[None], np.zeros((1, m.nv))
+        pieces = []
+        for start in range(0, self.steps, SEGMENT):
+            stop = min(start + SEGMENT, self.steps)
+            states, _ = mujoco.rollout.rollout(
+                m, d, state, controls[None, start * fs : stop * fs], initial_warmstart=warm
+            )
+            pieces.append(states[0, fs - 1 :: fs])
+            if np.any(np.abs(pieces[-1][:, 1:3]) >= ARENA):
+                break
+            state, warm = states[:, -1], d.qacc_warmstart[None].copy()
+        return np.concatenate(pieces)
 
     def rollout(self, params: np.ndarray, *, record: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Final states (B, nstate) and, with ``record``, the torso's (x, y) after each control
         step up to the episode's end (B, steps, 2; the steps after the end repeat the last one).
         """
         params = self._check(params)
-        finals, tracks = [], []
-        for i in range(0, len(params), _PIECE):
-            states = self._states(params[i : i + _PIECE])
-            xy = states[:, :, 1:3]  # the state is (time, qpos, qvel, act); qpos starts with x, y
-            out = np.any(np.abs(xy) >= ARENA, axis=2)
-            end = np.where(out.any(axis=1), out.argmax(axis=1), self.steps - 1)
-            finals.append(states[np.arange(len(states)), end])
+        controls = np.repeat(dmp_controls(params, self.steps), self.frame_skip, axis=1)
+        final = np.zeros((len(params), len(self.initial_state)))
+        track = np.zeros((len(params), self.steps if record else 0, 2))
+        for b in range(len(params)):
+            states = (self._rolled_out if self.use_rollout else self._stepped)(controls[b])
+            # the state is (time, qpos, qvel, act); qpos starts with x, y
+            xy = states[:, 1:3]
+            out = np.any(np.abs(xy) >= ARENA, axis=1)
+            end = int(out.argmax()) if out.any() else self.steps - 1
+            final[b] = states[end]
             if record:
-                clamp = np.minimum(np.arange(self.steps)[None, :], end[:, None])
-                tracks.append(np.take_along_axis(xy, clamp[:, :, None], axis=1))
-        final = np.concatenate(finals) if finals else np.zeros((0, len(self.initial_state)))
-        track = np.concatenate(tracks) if tracks else np.zeros((len(params), 0, 2))
+                track[b, : end + 1] = xy[: end + 1]
+                track[b, end + 1 :] = xy[end]
         return final, track
 
     def render(self, states: np.ndarray) -> np.ndarray:

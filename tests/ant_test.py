@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from taxons.ant import ARENA, PARAM_COUNT, Ant, dmp_controls
+from taxons.ant import ARENA, PARAM_COUNT, SEGMENT, Ant, dmp_controls
 from taxons.environment import make_environment
 
 
@@ -47,6 +47,41 @@ def test_rollout_in_c_equals_python_stepping(ant):
     fast, _ = ant.rollout(params)
     slow, _ = Ant(steps=120, rollout=False).rollout(params)
     assert np.array_equal(fast, slow)
+
+
+def test_an_episode_stops_at_its_end_with_the_states_of_one_uninterrupted_rollout(monkeypatch):
+    import mujoco.rollout
+
+    ant = Ant(steps=500)
+    params = ant.initial_params(np.random.default_rng(2), 24)
+    controls = np.repeat(dmp_controls(params, 500), ant.frame_skip, axis=1)
+    n = len(params)
+    whole, _ = mujoco.rollout.rollout(
+        ant.model,
+        ant.data,
+        np.tile(ant.initial_state, (n, 1)),
+        controls,
+        initial_warmstart=np.zeros((n, ant.model.nv)),
+    )
+    whole = whole[:, ant.frame_skip - 1 :: ant.frame_skip]
+    stepped = []
+    real = mujoco.rollout.rollout
+
+    def counting(*args, **kwargs):
+        states, sensors = real(*args, **kwargs)
+        stepped.append(states.shape[1])
+        return states, sensors
+
+    monkeypatch.setattr(mujoco.rollout, "rollout", counting)
+    final, track = ant.rollout(params, record=True)
+    out = np.abs(whole[:, :, 1:3]).max(axis=2) >= ARENA
+    end = np.where(out.any(axis=1), out.argmax(axis=1), 499)
+    assert np.array_equal(final, whole[np.arange(n), end])
+    assert 0 < out.any(axis=1).sum() < n
+    # the segments after the one that holds the end are never run
+    segments = -(-(end + 1) // SEGMENT)
+    assert sum(stepped) == int(np.minimum(segments * SEGMENT, 500).sum()) * ant.frame_skip
+    assert sum(stepped) < n * 500 * ant.frame_skip
 
 
 def test_results_do_not_depend_on_the_batch(ant):
