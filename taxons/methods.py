@@ -65,33 +65,38 @@ NOVELTY, SURPRISE, RANDOM = range(len(METRIC_NAMES))
 #: Dimension of ``rns``'s random descriptors (the paper's 10-D space).
 RANDOM_DESCRIPTOR_DIM = 10
 
-#: ``describe(outcome, params, autoencoder, rng)`` -> (descriptors float32 (M, D), surprise
-#: (M,) or None): the outcome descriptors of one evaluated population.
+#: ``describe(outcome, params, autoencoder, rng, surprise)`` -> (descriptors float32 (M, D),
+#: surprise (M,) or None): the outcome descriptors of one evaluated population, and its
+#: surprise where ``surprise`` asks for it and the descriptor has one (None otherwise).
 Describe = Callable[
-    ["Outcome", np.ndarray, "Autoencoder", np.random.Generator],
+    ["Outcome", np.ndarray, "Autoencoder", np.random.Generator, bool],
     tuple[np.ndarray, np.ndarray | None],
 ]
 #: ``choose_metric(rng, trainings)`` -> the generation's metric (:data:`NOVELTY`, ...).
 ChooseMetric = Callable[[np.random.Generator, int], int]
 
 
-def _by_autoencoder(outcome, params, autoencoder, rng):
-    return autoencoder.describe(outcome.frames)
+def _by_autoencoder(outcome, params, autoencoder, rng, surprise):
+    # the encoder alone gives the same codes to the bit (Autoencoder.encode): the decoder,
+    # a third of describing, runs only where its reconstruction error is read
+    if surprise:
+        return autoencoder.describe(outcome.frames)
+    return autoencoder.encode(outcome.frames), None
 
 
-def _by_position(outcome, params, autoencoder, rng):
+def _by_position(outcome, params, autoencoder, rng, surprise):
     return outcome.positions.astype(np.float32), None
 
 
-def _by_params(outcome, params, autoencoder, rng):
+def _by_params(outcome, params, autoencoder, rng, surprise):
     return params.copy(), None
 
 
-def _at_random(outcome, params, autoencoder, rng):
+def _at_random(outcome, params, autoencoder, rng, surprise):
     return rng.random((len(params), RANDOM_DESCRIPTOR_DIM)).astype(np.float32), None
 
 
-def _none(outcome, params, autoencoder, rng):
+def _none(outcome, params, autoencoder, rng, surprise):
     return np.full((len(params), 1), np.nan, np.float32), None
 
 

@@ -4,8 +4,9 @@ Entity paths (and what the default blueprint shows):
 
 - ``metrics/coverage``, ``metrics/archive_size``, ``metrics/evaluations``,
   ``metrics/ae_loss`` (scalars; the loss at training generations only): one plot each;
-- ``selection/novelty/{mean,max}``, ``selection/surprise/{mean,max}`` (the population's), a
-  plot each, and ``selection/metric`` (0 novelty, 1 surprise, 2 random) drawn as points;
+- ``selection/novelty/{mean,max}``, ``selection/surprise/{mean,max}`` (the population's; the
+  surprise in the generations that select by it, the only ones that compute it), a plot each,
+  and ``selection/metric`` (0 novelty, 1 surprise, 2 random) drawn as points;
 - ``world/map`` (the environment's picture in ground-truth units: the maze's walls, or the
   arena's outline), ``world/axes`` (labelled x and y arrows on two edges and the bounds' corners),
   ``world/repertoire`` (every archived policy's ground-truth (x, y), points of a radius of

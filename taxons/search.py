@@ -300,6 +300,10 @@ class Search:
         initial_params: draws policies from the environment's prior (``rs`` draws a new
             population every generation).
         faults: returns the evaluator's fault count so far (for the history).
+        always_surprise: compute the population's surprise in every generation, not only in
+            those that select by it (the decoder is a third of describing a population). The
+            archive and the store are the same either way; only the report's ``surprise``
+            (shown in the recordings) is ``None`` in the other generations.
     """
 
     def __init__(
@@ -311,8 +315,10 @@ class Search:
         evaluate: Evaluator,
         initial_params: Callable[[np.random.Generator, int], np.ndarray],
         faults: Callable[[], int] = lambda: 0,
+        always_surprise: bool = False,
     ):
         self.job = job
+        self.always_surprise = always_surprise
         self.spec = spec
         self.state = state
         self.evaluate = evaluate
@@ -361,16 +367,21 @@ class Search:
         st.evaluations += len(st.population)
         t1 = time.perf_counter()
 
-        # 3. describe
+        # 3. describe; the metric is drawn first (from its own stream) so that the surprise
+        # is computed only in the generations that select by it
+        metric = method.choose_metric(st.rngs["metric"], st.autoencoder.trainings)
         latents, surprise = method.describe(
-            outcome, st.population, st.autoencoder, st.rngs["random"]
+            outcome,
+            st.population,
+            st.autoencoder,
+            st.rngs["random"],
+            metric == SURPRISE or self.always_surprise,
         )
         if method.trains:
             st.buffer.append(outcome.frames)
         t2 = time.perf_counter()
 
         # 4. score
-        metric = method.choose_metric(st.rngs["metric"], st.autoencoder.trainings)
         novelty_scores = None
         if metric == RANDOM:
             scores = st.rngs["random"].random(s.population)

@@ -5,7 +5,9 @@ import sys
 
 import pytest
 
+from taxons.methods import SURPRISE
 from taxons.pool import InProcessPool
+from taxons.store import Store
 from tests.conftest import TINY_JOB, make_run, run_taxons
 
 pytest.importorskip("rerun")
@@ -20,7 +22,6 @@ EXPECTED = [
     "/metrics/ae_loss",
     "/selection/metric",
     "/selection/novelty/mean",
-    "/selection/surprise/max",
     "/world/map",
     "/world/axes",
     "/world/repertoire",
@@ -64,6 +65,12 @@ def test_runs_write_a_verified_recording_that_resume_continues(tmp_path):
     assert recording_id(store / "run.rrd") == recording_id(second)
     verbose = rrd("print", "-vv", second).stdout
     assert "generation" in verbose
+    # the surprise is logged in the generations that select by it (computed only there)
+    with Store.open(store) as s:
+        chose = s.history()["metric"]
+    assert (chose[:2] != SURPRISE).all()  # no training yet: novelty only
+    assert "/selection/surprise/max" not in printed
+    assert ("/selection/surprise/max" in rrd("print", second).stdout) == (SURPRISE in chose[2:])
 
 
 def test_recorder_logs_each_generation(tmp_path):
@@ -95,8 +102,9 @@ def test_recorder_logs_each_generation(tmp_path):
         recorder.close()
     assert len(reports) == 3
     for report in reports:
-        assert report.novelty is not None and report.surprise is not None
-        assert np.isfinite(report.novelty).all()
+        assert report.novelty is not None and np.isfinite(report.novelty).all()
+        # the surprise is computed where it selects, and only there
+        assert (report.surprise is not None) == (report.metric == SURPRISE)
     assert recorder.path == tmp_path / "s" / "run.rrd"
     assert recording_path(tmp_path / "s") == tmp_path / "s" / "run-2.rrd"
     assert rrd("verify", recorder.path).returncode == 0

@@ -6,7 +6,7 @@ from taxons.job import parse_job
 from taxons.maze import HardMaze
 from taxons.methods import NOVELTY, SURPRISE
 from taxons.pool import InProcessPool
-from taxons.search import mutate, novelty, select
+from taxons.search import Search, SearchState, mutate, novelty, select
 from tests.conftest import make_run, run_generations
 
 
@@ -189,3 +189,36 @@ def test_surprise_is_only_used_after_the_first_training(tmp_path):
     assert (metric[:3] == NOVELTY).all()
     later = metric[3:]
     assert (later == SURPRISE).sum() >= 5 and (later == NOVELTY).sum() >= 5
+
+
+def test_the_surprise_is_computed_only_where_it_selects_and_nothing_else_changes():
+    job = parse_job(SMALL_JOB).with_overrides(generations=10)
+    env = HardMaze(**job.environment.options)
+    runs = []
+    for always in (False, True):
+        state = SearchState.fresh(job, env.spec, env.initial_params)
+        search = Search(
+            job=job,
+            spec=env.spec,
+            state=state,
+            evaluate=env.evaluate,
+            initial_params=env.initial_params,
+            always_surprise=always,
+        )
+        runs.append((state, [search.step() for _ in range(10)]))
+    (lazy, lazy_steps), (full, full_steps) = runs
+    for name in ("params", "frames", "positions"):
+        assert np.array_equal(
+            np.concatenate(getattr(lazy.archive, name)), np.concatenate(getattr(full.archive, name))
+        ), name
+    assert np.array_equal(lazy.archive.latents, full.archive.latents)
+    metrics = []
+    for (record, report), (full_record, full_report) in zip(lazy_steps, full_steps, strict=True):
+        assert np.array_equal(record.score, full_record.score) and record.metric == report.metric
+        assert full_report.surprise is not None
+        if report.metric == SURPRISE:
+            assert np.array_equal(report.surprise, full_report.surprise)
+        else:
+            assert report.surprise is None
+        metrics.append(report.metric)
+    assert SURPRISE in metrics and NOVELTY in metrics[2:]
