@@ -22,6 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from taxons import __version__
+from taxons.checkpoint import CheckpointError
 from taxons.job import BACKENDS, METHODS, NAME_PATTERN, Job, JobError, load_job
 from taxons.methods import METRIC_NAMES
 from taxons.pool import EvaluatorPool, PoolError
@@ -218,6 +219,17 @@ def _announce(run: Run, workers: int | None) -> None:
         f"{_workers_text(job, workers)}",
         err=True,
     )
+    s = job.search
+    # novelty looks among the population's others and the archive: fewer than k at first
+    seen = s.population - 1
+    if s.novelty_k > seen:
+        short = -(-(s.novelty_k - seen) // s.archive_per_generation)
+        click.echo(
+            f"taxons: note: search.novelty_k = {s.novelty_k} is more than the {seen} other "
+            f"policies the first generation has: novelty averages over all there are until "
+            f"the archive holds enough (generation {short})",
+            err=True,
+        )
     if run.environment.spec.bounds is None:
         click.echo(
             f"taxons: note: {job.environment.name} gives no ground-truth position "
@@ -985,12 +997,14 @@ def reach(
     rep = _repertoire(store_dir)
     out = out or store_dir / "reach"
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        # the last checkpoint's network, read (and checked) before anything is made
+        rep.autoencoder  # noqa: B018
         if grid_eval:
             result = rep.evaluate_reaching(cells)
             errors = result["errors"]
             from taxons.figures import heatmap_figure
 
+            out.mkdir(parents=True, exist_ok=True)
             heatmap_figure(
                 positions=result["goals"],
                 bounds=rep.bounds,
@@ -1023,7 +1037,8 @@ def reach(
         for note in notes:
             click.echo(f"taxons: note: {note}", err=True)
         result = rep.reach(frame, goal_position)
-    except (ValueError, OSError) as exc:
+        out.mkdir(parents=True, exist_ok=True)
+    except (ValueError, OSError, CheckpointError) as exc:
         _fail(str(exc))
     saved = out / f"reached-{result.index}.png"
     save_png(saved, result.frame)

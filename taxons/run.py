@@ -38,6 +38,7 @@ from taxons.checkpoint import (
 )
 from taxons.environment import (
     Environment,
+    EnvironmentSpec,
     UnknownEnvironmentError,
     make_environment,
     resolve_environment,
@@ -100,7 +101,15 @@ def check_environment(job: Job, source: str) -> Environment:
         cls = resolve_environment(env.name)
     except UnknownEnvironmentError as exc:
         raise JobError(f"{source}: environment.name: {exc}") from None
-    params = inspect.signature(cls).parameters.values()
+    # a module:Class can name anything importable: say so in one line when it is no class an
+    # environment can be built from, before calling it
+    not_one = f"{source}: environment.name: {env.name!r} is not an environment class"
+    if not inspect.isclass(cls):
+        raise JobError(f"{not_one} (it is a {type(cls).__name__})")
+    try:
+        params = inspect.signature(cls).parameters.values()
+    except (TypeError, ValueError):
+        raise JobError(f"{not_one} (its constructor has no signature to check)") from None
     known = [p.name for p in params if p.kind is inspect.Parameter.KEYWORD_ONLY]
     open_ended = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params)
     unknown = [] if open_ended else sorted(set(env.options) - set(known))
@@ -113,6 +122,14 @@ def check_environment(job: Job, source: str) -> Environment:
         environment = make_environment(env.name, env.options)
     except (TypeError, ValueError) as exc:
         raise JobError(f"{source}: {exc}") from None
+    missing = [
+        name
+        for name in ("spec", "initial_params", "evaluate")
+        if not hasattr(environment, name)
+    ]
+    if missing or not isinstance(environment.spec, EnvironmentSpec):
+        lacks = ", ".join(missing) or "spec (an EnvironmentSpec)"
+        raise JobError(f"{not_one}: it has no {lacks} (taxons.environment.Environment)")
     if job.method == "ns" and environment.spec.bounds is None:
         raise JobError(
             f"{source}: method: 'ns' searches on the ground-truth position, which "

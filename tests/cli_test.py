@@ -178,6 +178,19 @@ def test_default_store_is_under_store_slash_job_name(tmp_path):
             "unknown environment",
         ),
         (lambda t: t.replace('method = "taxons"', 'method = "nope"'), "method"),
+        # a module:Class that names no environment class
+        (
+            lambda t: t.replace('name = "maze"\nsteps', 'name = "builtins:dict"\nsteps'),
+            "'builtins:dict' is not an environment class",
+        ),
+        (
+            lambda t: t.replace('name = "maze"\nsteps', 'name = "os.path:join"\nsteps'),
+            "'os.path:join' is not an environment class (it is a function)",
+        ),
+        (
+            lambda t: t.replace('name = "maze"\nsteps = 400', 'name = "argparse:Namespace"'),
+            "'argparse:Namespace' is not an environment class: it has no spec",
+        ),
     ],
 )
 def test_bad_job_files_write_nothing(tmp_path, edit, message):
@@ -288,3 +301,16 @@ def test_every_command_shows_an_example_in_its_help():
     for name, command in main.commands.items():
         assert "Example" in (command.epilog or ""), name
         assert f"taxons {name} " in command.epilog, name
+
+
+def test_a_novelty_k_beyond_the_first_generation_is_said_at_start(tmp_path):
+    job = tmp_path / "tiny.toml"
+    job.write_text(TINY_JOB.replace("population = 20", "population = 20\nnovelty_k = 30"))
+    args = ["start", str(job), "--quiet", "--workers", "1", "--generations", "1"]
+    wide = run(*args, "--store", str(tmp_path / "a"))
+    assert wide.returncode == 0, wide.stderr
+    note = "search.novelty_k = 30 is more than the 19 other policies the first generation has"
+    assert note in wide.stderr and "(generation 3)" in wide.stderr
+    job.write_text(TINY_JOB)
+    plain = run(*args, "--store", str(tmp_path / "b"))
+    assert plain.returncode == 0 and "search.novelty_k" not in plain.stderr

@@ -193,3 +193,27 @@ def test_reach_names_impossible_goals_and_what_it_did_to_an_image(finished, tmp_
     assert "48x32 pixels, resized" in notes[1] and "stretched" in notes[1]
     at = taxons("reach", store, "--goal-position", 100, 500, "--out", tmp_path / "p")
     assert at.returncode == 0 and " from the goal;" in at.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda c: (c / "state.npz").unlink(), "no checkpoint"),
+        (lambda c: (c / "state.npz").write_bytes(b"PK\x03\x04 cut"), "unreadable checkpoint"),
+        (lambda c: next(c.glob("autoencoder-*.pt")).write_bytes(b"torn"), "autoencoder"),
+    ],
+)
+def test_reach_without_a_readable_checkpoint_says_so_and_makes_nothing(
+    finished, tmp_path, damage, message
+):
+    import shutil
+
+    store = tmp_path / "copy"
+    shutil.copytree(finished[0], store)
+    damage(store / "checkpoint")
+    for args in (["--goal-position", 100, 500], ["--evaluate"]):
+        result = taxons("reach", store, *args)
+        assert result.returncode == 2 and message in result.stderr, result.stderr
+        assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
+        assert not (store / "reach").exists()
