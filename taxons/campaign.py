@@ -295,8 +295,52 @@ def generations_done(store: Path) -> int | None:
         return None
 
 
+#: set in a campaign's children to the driver's pid: they stop (SIGTERM: after their
+#: generation in flight) when the driver dies, however it dies
+PARENT_ENV = "TAXONS_CAMPAIGN_DRIVER"
+
+
+def die_with_parent() -> None:
+    """In a campaign's child: asks the kernel for a SIGTERM when the driver dies (Linux's
+    ``PR_SET_PDEATHSIG``), and sends it now if the driver is already gone. Elsewhere, or
+    outside a campaign, does nothing; a new driver then waits for the run's lock instead."""
+    driver = os.environ.get(PARENT_ENV)
+    if not driver or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(pr_set_pdeathsig, signal.SIGTERM, 0, 0, 0) != 0:
+            return
+    except (OSError, AttributeError):
+        return
+    if str(os.getppid()) != driver:  # it died before the request took
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _wait_for_store(run: CampaignRun, stopped: list[int], echo: Callable[[str], None]) -> None:
+    """Waits while another live process holds the run's store: an earlier driver's child,
+    left to finish its generation in flight."""
+    from taxons.store import StoreError, StoreLock
+
+    said = False
+    while not stopped:
+        try:
+            StoreLock.check_free(run.store)
+            return
+        except StoreError as exc:
+            if not said:
+                echo(f"{run.label}: waiting: {str(exc).split('; ')[0]}")
+                said = True
+        time.sleep(0.5)
+
+
 def _command(run: CampaignRun, workers: int) -> list[str]:
-    taxons = [sys.executable, "-m", "taxons.cli"]
+    # -P: the working directory is not put on the path, so a job's module:Class cannot pick
+    # up a file that happens to lie there (the taxons console script behaves the same)
+    taxons = [sys.executable, "-P", "-m", "taxons.cli"]
     common = ["--workers", str(workers), "--quiet"]
     if run.resumes:
         return [*taxons, "resume", str(run.store), "--generations", str(run.generations), *common]
@@ -339,7 +383,12 @@ def run_campaign(
         f"{len(todo)} to run, {campaign.parallel} at once, into {campaign.store}"
     )
     threads = str(campaign.threads())
-    env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads}
+    env = {
+        **os.environ,
+        "OMP_NUM_THREADS": threads,
+        "MKL_NUM_THREADS": threads,
+        PARENT_ENV: str(os.getpid()),
+    }
     lock = threading.Lock()
     children: set[subprocess.Popen] = set()
     stopped: list[int] = []
@@ -354,7 +403,14 @@ def run_campaign(
     previous = {s: signal.signal(s, handle) for s in (signal.SIGINT, signal.SIGTERM)}
 
     def execute(run: CampaignRun) -> None:
+        _wait_for_store(run, stopped, echo)
         if stopped:
+            return
+        done = generations_done(run.store)
+        if done is not None and done >= run.generations:  # the earlier driver's run finished
+            with lock:
+                finished.append(run)
+                echo(f"[{len(finished)}/{len(campaign.runs)}] {run.label}: done")
             return
         log = logs / f"{run.job_name}-{run.method}-seed-{run.seed}.log"
         start = time.perf_counter()

@@ -131,6 +131,9 @@ worker_timeout_option = click.option(
 @click.version_option(__version__, prog_name="taxons")
 def main() -> None:
     """TAXONS: a repertoire of diverse controllers learnt from final camera frames."""
+    from taxons.campaign import die_with_parent
+
+    die_with_parent()
 
 
 @main.command(

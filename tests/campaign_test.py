@@ -4,14 +4,15 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from taxons.campaign import load_campaign
 from taxons.job import JobError
-from taxons.store import Store
-from tests.conftest import TINY_JOB, run_taxons
+from taxons.store import LOCK_FILE, Store
+from tests.conftest import TINY_JOB, run_taxons, wait_for_generation
 from tests.resume_test import assert_same_run
 
 # campaign runs get cores // parallel torch threads (here 1), and the autoencoder's float sums
@@ -215,6 +216,71 @@ def test_stopped_campaign_resumes_where_it_stopped(tiny, tmp_path):
 
 
 @pytest.mark.slow
+def test_a_killed_driver_takes_its_runs_down_and_a_new_one_completes_the_campaign(tiny, tmp_path):
+    driver = subprocess.Popen(
+        [sys.executable, "-m", "taxons.cli", "campaign", str(tiny), "--method", "taxons"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    first = tmp_path / "runs" / "tiny" / "taxons" / "seed-0"
+    wait_for_generation(first, 1, driver)
+    child = int((first / LOCK_FILE).read_text())
+    driver.kill()
+    driver.wait()
+    # at once, while the orphan may still finish its generation in flight
+    again = taxons("campaign", tiny, "--method", "taxons")
+    assert again.returncode == 0, again.stderr
+    assert "2 runs" in again.stderr and "failed" not in again.stderr
+    deadline = time.time() + 60
+    while time.time() < deadline and _alive(child):
+        time.sleep(0.1)
+    assert not _alive(child)  # it stopped with its driver (SIGTERM), it was not left running
+    straight = tmp_path / "straight"
+    args = ["start", tmp_path / "tiny.toml", "--store", straight, "--quiet", "--workers", 1]
+    assert taxons(*args, env=ONE_THREAD).returncode == 0
+    assert_same_run(first, straight)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie is dead for this purpose
+    with open(f"/proc/{pid}/stat") as f:
+        return f.read().split(")")[-1].split()[0] != "Z"
+
+
+def test_a_run_whose_store_is_held_waits_for_it(tmp_path):
+    import threading
+
+    from taxons.campaign import CampaignRun, _wait_for_store
+    from taxons.store import StoreLock
+
+    store = tmp_path / "s"
+    store.mkdir()
+    held = StoreLock(store)
+    held.acquire()
+    run = CampaignRun(
+        job_file=tmp_path / "j.toml", job_name="j", method="ns", seed=0, generations=1, store=store
+    )
+    said: list[str] = []
+    waiter = threading.Thread(target=_wait_for_store, args=(run, [], said.append))
+    waiter.start()
+    waiter.join(1.0)
+    assert waiter.is_alive() and said == [
+        f"j ns seed 0: waiting: {store}: in use by a " + (f"running taxons (pid {os.getpid()})")
+    ]
+    held.release()
+    waiter.join(5.0)
+    assert not waiter.is_alive()
+    stopped = [signal.SIGTERM]  # a stopped campaign does not wait
+    held.acquire()
+    _wait_for_store(run, stopped, said.append)
+    held.release()
+
+
+@pytest.mark.slow
 def test_report_writes_figures_tables_and_tests(tiny, tmp_path):
     assert taxons("campaign", tiny).returncode == 0
     out = tmp_path / "report"
@@ -296,3 +362,25 @@ def test_report_writes_figures_tables_and_tests(tiny, tmp_path):
             except ValueError:
                 continue
             assert value == f"{number:.6g}", (name, value)  # no float noise
+
+
+def test_a_module_beside_the_job_is_not_imported_unless_put_on_the_path(tiny, tmp_path):
+    from taxons.campaign import _command
+
+    marker = tmp_path / "imported"
+    (tmp_path / "beside.py").write_text(f"open({str(marker)!r}, 'w').close()\n")
+    (tmp_path / "tiny.toml").write_text(TINY_JOB.replace('name = "maze"', 'name = "beside:Env"'))
+    # the campaign's runs start as its _command says, from the working directory
+    (run,) = load_campaign(tiny, only_methods=["taxons"], seeds=1).runs
+    start = _command(run, 1)
+    result = subprocess.run(start, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "'beside:Env' cannot be loaded" in result.stderr
+    assert not marker.exists()
+    # the console script, as a user runs it (python -m would put the directory on the path)
+    script = str(Path(sys.executable).with_name("taxons"))
+    campaign = subprocess.run([script, "campaign", str(tiny)], cwd=tmp_path, capture_output=True)
+    assert campaign.returncode == 2 and not marker.exists()
+    # on the path on purpose, it is imported: a job naming module:Class runs that module
+    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    chosen = subprocess.run(start, cwd=tmp_path, capture_output=True, text=True, env=env)
+    assert marker.exists() and chosen.returncode == 2
