@@ -7,6 +7,10 @@ A store's ``checkpoint/`` directory holds
   the generation of the last one, and the name of the autoencoder file;
 - ``autoencoder-K.pt``: the network's weights and Adam's state after K trainings.
 
+Both carry a SHA-256: ``state.npz`` of its own contents (an entry beside them) and of the
+autoencoder file it names, so a flipped byte in either is found on load and named (torch's
+reader checks no CRC, and a zip's CRC covers only the entries' data).
+
 Each file is written to a temporary name, fsync'ed, renamed over the old one and the directory
 fsync'ed, so a kill or a power cut leaves either the old or the new file, never a torn one. A
 new autoencoder file gets a new name and is written before the state that refers to it; the old
@@ -19,6 +23,7 @@ current checkpoint does not need.
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import os
@@ -38,7 +43,9 @@ __all__ = [
     "CheckpointError",
     "MissingCheckpointError",
     "atomic_write",
+    "checkpoint_problem",
     "fault_point",
+    "file_sha256",
     "load_autoencoder",
     "load_checkpoint",
     "save_autoencoder",
@@ -86,6 +93,8 @@ class Checkpoint:
         last_training: generation index of the last training, -1 before the first.
         autoencoder_file: file name in the checkpoint directory with the network's state.
         faults: worker faults so far.
+        autoencoder_sha256: SHA-256 (hex) of the autoencoder file; empty in a checkpoint
+            written before taxons recorded it (its file is then loaded unchecked).
     """
 
     generation: int
@@ -99,6 +108,7 @@ class Checkpoint:
     last_training: int
     autoencoder_file: str
     faults: int
+    autoencoder_sha256: str = ""
 
 
 def _fsync_dir(path: Path) -> None:
@@ -132,14 +142,15 @@ def save_checkpoint(directory: Path, checkpoint: Checkpoint) -> None:
         "last_training": checkpoint.last_training,
         "autoencoder_file": checkpoint.autoencoder_file,
         "faults": checkpoint.faults,
+        "autoencoder_sha256": checkpoint.autoencoder_sha256,
+    }
+    entries = {
+        "meta": np.array(json.dumps(meta)),
+        "population": np.asarray(checkpoint.population),
+        "latents": np.asarray(checkpoint.latents),
     }
     buf = io.BytesIO()
-    np.savez(
-        buf,
-        meta=np.array(json.dumps(meta)),
-        population=checkpoint.population,
-        latents=checkpoint.latents,
-    )
+    np.savez(buf, **entries, sha256=np.array(_entries_sha256(entries)))
     directory.mkdir(exist_ok=True)
     atomic_write(directory / STATE_FILE, buf.getvalue())
 
@@ -150,11 +161,15 @@ def load_checkpoint(directory: Path) -> Checkpoint:
         raise MissingCheckpointError(f"{path}: no checkpoint")
     try:
         with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
-            population, latents = data["population"], data["latents"]
+            entries = {name: data[name] for name in ("meta", "population", "latents")}
+            recorded = str(data["sha256"]) if "sha256" in data.files else None
+        meta = json.loads(str(entries["meta"]))
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         # a truncated or damaged zip: numpy raises whatever its zipfile reader met
         raise CheckpointError(f"{path}: unreadable checkpoint: {exc}") from None
+    if recorded is not None and recorded != _entries_sha256(entries):
+        raise CheckpointError(f"{path}: damaged: its contents do not match their SHA-256")
+    population, latents = entries["population"], entries["latents"]
     if meta.get("version") != STATE_VERSION:
         raise CheckpointError(
             f"{path}: checkpoint version {meta.get('version')!r}, this taxons reads {STATE_VERSION}"
@@ -163,28 +178,83 @@ def load_checkpoint(directory: Path) -> Checkpoint:
     return Checkpoint(population=population, latents=latents, **meta)
 
 
+def _entries_sha256(entries: dict[str, np.ndarray]) -> str:
+    """SHA-256 of the state's entries: each one's name, dtype, shape and bytes, in order."""
+    digest = hashlib.sha256()
+    for name, array in entries.items():
+        array = np.ascontiguousarray(array)
+        digest.update(f"{name}:{array.dtype.str}:{array.shape}:".encode())
+        digest.update(array.tobytes())
+    return digest.hexdigest()
+
+
 def autoencoder_file(trainings: int) -> str:
     return f"autoencoder-{trainings}.pt"
 
 
-def save_autoencoder(directory: Path, trainings: int, state: dict) -> str:
-    """Writes the autoencoder's state after ``trainings`` trainings; returns the file name."""
+def file_sha256(path: Path) -> str:
+    """SHA-256 (hex) of the file at ``path``."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def save_autoencoder(directory: Path, trainings: int, state: dict) -> tuple[str, str]:
+    """Writes the autoencoder's state after ``trainings`` trainings; returns the file name and
+    the SHA-256 of what it wrote (for the checkpoint that will name it)."""
     buf = io.BytesIO()
     torch.save(state, buf)
     directory.mkdir(exist_ok=True)
     name = autoencoder_file(trainings)
-    atomic_write(directory / name, buf.getvalue())
-    return name
+    data = buf.getvalue()
+    atomic_write(directory / name, data)
+    return name, hashlib.sha256(data).hexdigest()
 
 
-def load_autoencoder(directory: Path, name: str) -> dict:
+def load_autoencoder(directory: Path, name: str, sha256: str = "") -> dict:
+    """The autoencoder state in ``directory / name``, checked against ``sha256`` where the
+    checkpoint recorded one.
+
+    Raises:
+        CheckpointError: the file is missing, damaged (not the bytes the checkpoint
+            recorded) or unreadable.
+    """
     path = directory / name
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        data = path.read_bytes()
     except FileNotFoundError:
         raise CheckpointError(f"{path}: the checkpoint's autoencoder file is missing") from None
+    except OSError as exc:
+        raise CheckpointError(f"{path}: unreadable autoencoder state: {exc}") from None
+    if sha256 and hashlib.sha256(data).hexdigest() != sha256:
+        raise CheckpointError(
+            f"{path}: damaged: its SHA-256 is not the one its checkpoint recorded"
+        )
+    try:
+        return torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many kinds on a damaged file
         raise CheckpointError(f"{path}: unreadable autoencoder state: {exc}") from None
+
+
+def checkpoint_problem(directory: Path) -> str | None:
+    """What is wrong with the checkpoint in ``directory``, in one line, or None: a state that
+    does not load or match its SHA-256, or an autoencoder file missing or not the one it
+    names. A store with no checkpoint yet has no problem here."""
+    try:
+        checkpoint = load_checkpoint(directory)
+    except MissingCheckpointError:
+        return None
+    except CheckpointError as exc:
+        return str(exc)
+    path = directory / checkpoint.autoencoder_file
+    try:
+        digest = file_sha256(path)
+    except FileNotFoundError:
+        return f"{path}: the checkpoint's autoencoder file is missing"
+    except OSError as exc:
+        return f"{path}: unreadable autoencoder state: {exc}"
+    if checkpoint.autoencoder_sha256 and digest != checkpoint.autoencoder_sha256:
+        return f"{path}: damaged: its SHA-256 is not the one its checkpoint recorded"
+    return None
 
 
 def remove_stale_autoencoders(directory: Path, keep: str) -> None:

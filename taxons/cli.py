@@ -433,6 +433,7 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
             sessions = store.provenance
     except StoreError as exc:
         _fail(str(exc))
+    damage = _checkpoint_damage(store_dir)
     done = len(history["generation"])
     later = [g for g in at if g > done]
     if later:
@@ -458,7 +459,9 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
             if math.isnan(record["coverage"]):
                 record["coverage"] = None
         extra = {"time": timing, "provenance": sessions, **({"at": points} if at else {})}
-        click.echo(json.dumps({**summary, **detail, **extra}))
+        click.echo(json.dumps({**summary, **detail, **extra, "checkpoint_problem": damage}))
+        if damage:
+            sys.exit(1)
         return
     for p in points:
         click.echo(
@@ -478,6 +481,21 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
         )
         click.echo(f"search time {timing['seconds']:.1f} s: {shares}")
     _echo_provenance(sessions)
+    if damage:
+        _fail(f"{damage}; 'taxons resume' refuses it", code=1)
+
+
+def _checkpoint_damage(store_dir: Path) -> str | None:
+    from taxons.checkpoint import CHECKPOINT_DIR, checkpoint_problem
+    from taxons.store import StoreLock
+
+    damage = checkpoint_problem(store_dir / CHECKPOINT_DIR)
+    try:
+        StoreLock.check_free(store_dir)
+    except StoreError:
+        # a live run may have replaced its checkpoint between the two reads: look again
+        damage = damage and checkpoint_problem(store_dir / CHECKPOINT_DIR)
+    return damage
 
 
 def _echo_provenance(sessions: list[dict]) -> None:

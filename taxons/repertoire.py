@@ -96,7 +96,9 @@ class Repertoire:
             checkpoint = load_checkpoint(directory)
             self._autoencoder = make_autoencoder(self.job)
             self._autoencoder.load_state_dict(
-                load_autoencoder(directory, checkpoint.autoencoder_file)
+                load_autoencoder(
+                    directory, checkpoint.autoencoder_file, checkpoint.autoencoder_sha256
+                )
             )
         return self._autoencoder
 

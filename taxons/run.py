@@ -22,7 +22,7 @@ from __future__ import annotations
 import inspect
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from taxons.checkpoint import (
@@ -30,6 +30,7 @@ from taxons.checkpoint import (
     CheckpointError,
     MissingCheckpointError,
     fault_point,
+    file_sha256,
     load_autoencoder,
     load_checkpoint,
     remove_stale_autoencoders,
@@ -192,6 +193,7 @@ class Run:
     restarted: bool = False
     search: Search | None = field(default=None, init=False)
     _saved_autoencoder: str | None = field(default=None, init=False)
+    _autoencoder_sha256: str = field(default="", init=False)
     _checkpointed: int = field(default=-1, init=False)
 
     @property
@@ -278,13 +280,16 @@ class Run:
         if keep != self._saved_autoencoder:
             # a new name, written before the checkpoint that points at it
             a = self.state.autoencoder
-            save_autoencoder(self.checkpoint_dir, a.trainings, a.state_dict())
+            _, self._autoencoder_sha256 = save_autoencoder(
+                self.checkpoint_dir, a.trainings, a.state_dict()
+            )
             self._saved_autoencoder = keep
         checkpoint = (
             self.search.checkpoint()
             if self.search is not None
             else self.state.to_checkpoint(elapsed=self.state.elapsed, faults=self.state.faults)
         )
+        checkpoint = replace(checkpoint, autoencoder_sha256=self._autoencoder_sha256)
         save_checkpoint(self.checkpoint_dir, checkpoint)
         remove_stale_autoencoders(self.checkpoint_dir, keep=keep)
         self._checkpointed = self.state.generation
@@ -391,7 +396,9 @@ def resume_run(
         run.restarted = True
         return run
     try:
-        autoencoder_state = load_autoencoder(path / CHECKPOINT_DIR, checkpoint.autoencoder_file)
+        autoencoder_state = load_autoencoder(
+            path / CHECKPOINT_DIR, checkpoint.autoencoder_file, checkpoint.autoencoder_sha256
+        )
         if checkpoint.generation >= job.generations:
             Store.settle(path)
             raise RunComplete(path, checkpoint.generation)
@@ -424,5 +431,9 @@ def resume_run(
         job=job, environment=environment, store=store, state=state, started_at=checkpoint.generation
     )
     run._saved_autoencoder = checkpoint.autoencoder_file
+    # a checkpoint from before the digests were kept gets its file's now, once it has loaded
+    run._autoencoder_sha256 = checkpoint.autoencoder_sha256 or file_sha256(
+        path / CHECKPOINT_DIR / checkpoint.autoencoder_file
+    )
     run._checkpointed = checkpoint.generation
     return run

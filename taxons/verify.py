@@ -187,7 +187,7 @@ def verify_store(path: str | Path, *, replay: int = 0, seed: int = 0) -> Verdict
                 f"{(job.search.population, param_count)}"
             )
         try:
-            load_autoencoder(directory, c.autoencoder_file)
+            load_autoencoder(directory, c.autoencoder_file, c.autoencoder_sha256)
         except CheckpointError as exc:
             problems.append(str(exc))
 

@@ -13,6 +13,8 @@ from taxons.checkpoint import (
     CheckpointError,
     MissingCheckpointError,
     atomic_write,
+    checkpoint_problem,
+    file_sha256,
     load_autoencoder,
     load_checkpoint,
     remove_stale_autoencoders,
@@ -113,9 +115,10 @@ def test_another_version_is_refused(tmp_path, monkeypatch):
 def test_autoencoder_files_round_trip_and_old_ones_go(tmp_path):
     state = {"net": {"w": torch.arange(6.0)}, "trainings": 2}
     for k in (1, 2):
-        assert save_autoencoder(tmp_path, k, state) == f"autoencoder-{k}.pt"
+        name, digest = save_autoencoder(tmp_path, k, state)
+        assert name == f"autoencoder-{k}.pt" and digest == file_sha256(tmp_path / name)
     (tmp_path / "autoencoder-3.pt.tmp").write_bytes(b"torn")
-    loaded = load_autoencoder(tmp_path, "autoencoder-2.pt")
+    loaded = load_autoencoder(tmp_path, "autoencoder-2.pt", digest)
     assert torch.equal(loaded["net"]["w"], state["net"]["w"])
     remove_stale_autoencoders(tmp_path, keep="autoencoder-2.pt")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["autoencoder-2.pt"]
@@ -149,3 +152,70 @@ def test_a_search_state_and_its_checkpoint_mirror_each_other():
     # the restored generators continue the same streams
     for name, rng in state.rngs.items():
         assert np.array_equal(rng.random(4), back.rngs[name].random(4)), name
+
+
+def _flip(path, at: float) -> None:
+    data = bytearray(path.read_bytes())
+    data[int(at * (len(data) - 1))] ^= 0x01
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("at", [0.3, 0.6, 0.95])
+def test_a_flipped_byte_in_the_autoencoder_file_is_named(tmp_path, at):
+    job = parse_job(TINY_JOB)
+    state = SearchState.fresh(job, HardMaze(steps=100).spec, HardMaze(steps=100).initial_params)
+    name, digest = save_autoencoder(tmp_path, 0, state.autoencoder.state_dict())
+    save_checkpoint(tmp_path, a_checkpoint(autoencoder_file=name, autoencoder_sha256=digest))
+    assert checkpoint_problem(tmp_path) is None
+    _flip(tmp_path / name, at)
+    message = f"{tmp_path / name}: damaged: its SHA-256 is not the one its checkpoint recorded"
+    assert checkpoint_problem(tmp_path) == message
+    with pytest.raises(CheckpointError) as caught:
+        load_autoencoder(tmp_path, name, digest)
+    assert str(caught.value) == message
+
+
+@pytest.mark.parametrize("at", [0.2, 0.5, 0.8])
+def test_a_flipped_byte_in_the_state_is_named(tmp_path, at):
+    save_checkpoint(tmp_path, a_checkpoint())
+    _flip(tmp_path / STATE_FILE, at)
+    with pytest.raises(CheckpointError) as caught:
+        load_checkpoint(tmp_path)
+    assert str(caught.value).startswith(f"{tmp_path / STATE_FILE}: ")
+    assert checkpoint_problem(tmp_path) == str(caught.value)
+
+
+def test_the_state_checksum_catches_what_the_zip_crc_does_not(tmp_path):
+    # an entry rewritten whole, with a CRC to match: only the state's own digest notices
+    import io
+    import zipfile
+
+    save_checkpoint(tmp_path, a_checkpoint())
+    path = tmp_path / STATE_FILE
+    with zipfile.ZipFile(path) as old:
+        members = {n: old.read(n) for n in old.namelist()}
+    changed = io.BytesIO()
+    np.save(changed, np.full((35, 10), 7.0, np.float32))
+    members["latents.npy"] = changed.getvalue()
+    with zipfile.ZipFile(path, "w") as new:
+        for n, data in members.items():
+            new.writestr(n, data)
+    with pytest.raises(CheckpointError, match="damaged: its contents do not match"):
+        load_checkpoint(tmp_path)
+
+
+def test_a_checkpoint_without_digests_still_loads(tmp_path):
+    # written by taxons before the digests: no sha256 entry, no autoencoder_sha256
+    import json
+
+    c = a_checkpoint()
+    meta = {f.name: getattr(c, f.name) for f in dataclasses.fields(Checkpoint)}
+    for name in ("population", "latents", "autoencoder_sha256"):
+        meta.pop(name)
+    np.savez(
+        tmp_path / STATE_FILE,
+        meta=np.array(json.dumps({"version": 1, **meta})),
+        population=c.population,
+        latents=c.latents,
+    )
+    assert_same(load_checkpoint(tmp_path), c)

@@ -505,3 +505,31 @@ def test_every_method_resumes_exactly(tmp_path, method):
     result = finish("resume", store, "--quiet", "--generations", 12)
     assert result.returncode == 0, result.stderr
     assert_same_run(store, reference)
+
+
+@pytest.mark.parametrize("damaged", ["autoencoder", "state"])
+def test_a_flipped_byte_in_a_checkpoint_file_is_named_by_every_reader(reference, tmp_path, damaged):
+    store = tmp_path / "store"
+    shutil.copytree(reference, store)
+    checkpoint = store / "checkpoint"
+    path = (
+        next(checkpoint.glob("autoencoder-*.pt"))
+        if damaged == "autoencoder"
+        else (checkpoint / "state.npz")
+    )
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    path.write_bytes(bytes(data))
+    before = (store / "archive.h5").read_bytes()
+    for args, code in (
+        (["resume", store, "--generations", 14, "--quiet"], 2),
+        (["status", store], 1),
+        (["verify", store], 1),
+        (["reach", store, "--goal-position", 100, 500], 2),
+    ):
+        result = finish(*args)
+        assert result.returncode == code, (args, result.stderr)
+        lines = [line for line in result.stderr.splitlines() if str(path) in line]
+        assert len(lines) == 1 and "Traceback" not in result.stderr, (args, result.stderr)
+    assert (store / "archive.h5").read_bytes() == before
+    assert not (store / "reach").exists()
