@@ -53,7 +53,11 @@ BOUNDS = np.array([[-3.5, 3.5], [-3.5, 3.5]])
 PERIOD_MIN, PERIOD_MAX = 10.0, 50.0
 GENE_LIMIT = 5.0
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
-INTEGRATORS = {"rk4": mujoco.mjtIntegrator.mjINT_RK4, "euler": mujoco.mjtIntegrator.mjINT_EULER}
+INTEGRATORS = {
+    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
 #: control steps rolled out in C at a time: an episode stops after the segment in which the
 #: torso reaches the border (25: within 2 % of one uninterrupted rollout's rate,
 #: ``python -m benchmarks.ant_episode``)
@@ -78,7 +82,12 @@ class Ant:
         steps: episode length in control steps (the paper: 500).
         frame_skip: physics steps of 0.01 s per control step.
         rollout: roll the batch out with ``mujoco.rollout`` (True) or step it from Python.
-        integrator: ``"rk4"`` (the standard ant's) or ``"euler"`` (MuJoCo's default).
+        integrator: ``"rk4"`` (the standard ant's), ``"euler"`` (MuJoCo's default) or
+            ``"implicitfast"``.
+        timestep: seconds of one physics step (the standard ant's 0.01). A control step lasts
+            ``frame_skip * timestep``; ``timestep = 0.025`` with ``frame_skip = 2`` keeps the
+            standard 0.05 s with 2.5x fewer RK4 steps, and moves where random gaits end
+            (``python -m benchmarks.ant_integrator``), so it is an option, not the default.
     """
 
     #: positions in metres, y up (as the top camera shows them)
@@ -91,12 +100,17 @@ class Ant:
         frame_skip: int = 5,
         rollout: bool = True,
         integrator: str = "rk4",
+        timestep: float = 0.01,
     ):
         for key, value in (("steps", steps), ("frame_skip", frame_skip)):
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"environment.{key} must be a positive integer, got {value!r}")
         if not isinstance(rollout, bool):
             raise ValueError(f"environment.rollout must be true or false, got {rollout!r}")
+        if isinstance(timestep, bool) or not isinstance(timestep, (int, float)) or not (
+            0 < timestep <= 0.05
+        ):
+            raise ValueError(f"environment.timestep must be in (0, 0.05] s, got {timestep!r}")
         if integrator not in INTEGRATORS:
             raise ValueError(
                 f"environment.integrator must be one of {sorted(INTEGRATORS)}, got {integrator!r}"
@@ -110,6 +124,7 @@ class Ant:
         xml = resources.files("taxons").joinpath("assets/ant.xml").read_text()
         self.model = mujoco.MjModel.from_xml_string(xml)
         self.model.opt.integrator = INTEGRATORS[integrator]
+        self.model.opt.timestep = float(timestep)
         self.data = mujoco.MjData(self.model)
         mujoco.mj_resetData(self.model, self.data)
         self.initial_state = np.empty(mujoco.mj_stateSize(self.model, _STATE))

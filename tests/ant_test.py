@@ -133,8 +133,20 @@ def test_top_view_shows_the_torso_where_it_is():
         ({"frame_skip": 1.5}, "frame_skip"),
         ({"rollout": 1}, "rollout"),
         ({"integrator": "rk45"}, "integrator"),
+        ({"timestep": 0}, "timestep"),
+        ({"timestep": 0.1}, "timestep"),
+        ({"timestep": True}, "timestep"),
     ],
 )
 def test_bad_options_are_named(options, message):
     with pytest.raises(ValueError, match=message):
         Ant(**options)
+
+
+def test_the_timestep_and_integrator_options_reach_the_model():
+    ant = Ant(timestep=0.025, frame_skip=2, integrator="implicitfast")
+    assert ant.model.opt.timestep == 0.025
+    assert ant.model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    assert Ant().model.opt.timestep == 0.01 and Ant().model.opt.integrator == (
+        mujoco.mjtIntegrator.mjINT_RK4
+    )
