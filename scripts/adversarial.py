@@ -151,6 +151,11 @@ def bad_inputs(reference: Path, job: Path, tmp: Path) -> list[tuple[str, bool, s
     def half(path: Path) -> None:
         os.truncate(path, path.stat().st_size // 2)
 
+    def flip_byte(path: Path) -> None:
+        data = bytearray(path.read_bytes())
+        data[len(data) // 2] ^= 0x01
+        path.write_bytes(bytes(data))
+
     damages = {
         "truncated archive.h5": lambda s: half(s / "archive.h5"),
         "zeroed superblock": lambda s: (s / "archive.h5").write_bytes(
@@ -163,6 +168,8 @@ def bad_inputs(reference: Path, job: Path, tmp: Path) -> list[tuple[str, bool, s
         "flipped frames": lambda s: flip_chunk(s, "archive/frames"),
         "flipped buffer": lambda s: flip_chunk(s, "buffer/frames"),
         "flipped history": lambda s: flip_chunk(s, "history/coverage"),
+        "flipped autoencoder byte": lambda s: flip_byte(next((s / "checkpoint").glob("*.pt"))),
+        "flipped state byte": lambda s: flip_byte(s / "checkpoint" / "state.npz"),
     }
     results = []
     for name, damage in damages.items():
@@ -170,7 +177,10 @@ def bad_inputs(reference: Path, job: Path, tmp: Path) -> list[tuple[str, bool, s
         shutil.copytree(reference, store)
         damage(store)
         before = snapshot(store)
-        for command in (["resume", store, "--generations", 20, "--quiet"], ["verify", store]):
+        commands = [["resume", store, "--generations", 20, "--quiet"], ["verify", store]]
+        if "checkpoint" in name or "autoencoder" in name or "state" in name:
+            commands += [["status", store], ["reach", store, "--evaluate"]]
+        for command in commands:
             r = finish(*command)
             lines = r.stderr.strip().splitlines()
             clear = r.returncode != 0 and all(
@@ -188,6 +198,7 @@ def bad_inputs(reference: Path, job: Path, tmp: Path) -> list[tuple[str, bool, s
         "learning_rate = nan": text.replace("[autoencoder]", "[autoencoder]\nlearning_rate = nan"),
         "population = 1": text.replace("population = ", "population = 1 #"),
         "unknown key": text + "\n[search]\nspeed = 3\n",
+        "environment builtins:dict": text.replace('name = "maze"', 'name = "builtins:dict"'),
     }
     for name, body in values.items():
         bad = tmp / "bad.toml"
