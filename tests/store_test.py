@@ -11,7 +11,7 @@ from tests.conftest import TINY_JOB, run_generations
 
 
 @pytest.fixture
-def written(tmp_path, maze_bitmap):
+def written(tmp_path):
     job = parse_job(TINY_JOB)
     env = HardMaze(steps=100)
     return run_generations(job, env, tmp_path / "run", 2).store
