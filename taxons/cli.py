@@ -22,7 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from taxons import __version__
-from taxons.checkpoint import CheckpointError
+from taxons.checkpoint import CHECKPOINT_DIR, CheckpointError, checkpoint_problem
 from taxons.job import BACKENDS, METHODS, NAME_PATTERN, Job, JobError, load_job
 from taxons.methods import METRIC_NAMES
 from taxons.pool import EvaluatorPool, PoolError
@@ -39,7 +39,7 @@ from taxons.run import (
     validate,
 )
 from taxons.search import GenerationReport
-from taxons.store import ARCHIVE_FILE, Store, StoreError
+from taxons.store import ARCHIVE_FILE, Store, StoreError, StoreLock
 
 __all__ = ["main"]
 
@@ -486,9 +486,6 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
 
 
 def _checkpoint_damage(store_dir: Path) -> str | None:
-    from taxons.checkpoint import CHECKPOINT_DIR, checkpoint_problem
-    from taxons.store import StoreLock
-
     damage = checkpoint_problem(store_dir / CHECKPOINT_DIR)
     try:
         StoreLock.check_free(store_dir)
