@@ -59,7 +59,7 @@ INTEGRATORS = {
     "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
 }
 #: control steps rolled out in C at a time: an episode stops after the segment in which the
-#: torso reaches the border (25: within 2 % of one uninterrupted rollout's rate,
+#: torso reaches the border (10 to 100 measured alike, within the noise of
 #: ``python -m benchmarks.ant_episode``)
 SEGMENT = 25
 

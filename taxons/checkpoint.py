@@ -210,15 +210,12 @@ def save_autoencoder(directory: Path, trainings: int, state: dict) -> tuple[str,
     return name, hashlib.sha256(data).hexdigest()
 
 
-def load_autoencoder(directory: Path, name: str, sha256: str = "") -> dict:
-    """The autoencoder state in ``directory / name``, checked against ``sha256`` where the
-    checkpoint recorded one.
+def _autoencoder_bytes(path: Path, sha256: str) -> bytes:
+    """The autoencoder file's bytes, checked against ``sha256`` where one was recorded.
 
     Raises:
-        CheckpointError: the file is missing, damaged (not the bytes the checkpoint
-            recorded) or unreadable.
+        CheckpointError: the file is missing, unreadable or not the bytes recorded.
     """
-    path = directory / name
     try:
         data = path.read_bytes()
     except FileNotFoundError:
@@ -229,6 +226,19 @@ def load_autoencoder(directory: Path, name: str, sha256: str = "") -> dict:
         raise CheckpointError(
             f"{path}: damaged: its SHA-256 is not the one its checkpoint recorded"
         )
+    return data
+
+
+def load_autoencoder(directory: Path, name: str, sha256: str = "") -> dict:
+    """The autoencoder state in ``directory / name``, checked against ``sha256`` where the
+    checkpoint recorded one.
+
+    Raises:
+        CheckpointError: the file is missing, damaged (not the bytes the checkpoint
+            recorded) or unreadable.
+    """
+    path = directory / name
+    data = _autoencoder_bytes(path, sha256)
     try:
         return torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many kinds on a damaged file
@@ -241,19 +251,11 @@ def checkpoint_problem(directory: Path) -> str | None:
     names. A store with no checkpoint yet has no problem here."""
     try:
         checkpoint = load_checkpoint(directory)
+        _autoencoder_bytes(directory / checkpoint.autoencoder_file, checkpoint.autoencoder_sha256)
     except MissingCheckpointError:
         return None
     except CheckpointError as exc:
         return str(exc)
-    path = directory / checkpoint.autoencoder_file
-    try:
-        digest = file_sha256(path)
-    except FileNotFoundError:
-        return f"{path}: the checkpoint's autoencoder file is missing"
-    except OSError as exc:
-        return f"{path}: unreadable autoencoder state: {exc}"
-    if checkpoint.autoencoder_sha256 and digest != checkpoint.autoencoder_sha256:
-        return f"{path}: damaged: its SHA-256 is not the one its checkpoint recorded"
     return None
 
 
