@@ -2,7 +2,7 @@
 the same process, through the same C rollout, on the same random DMP policies: each setting's
 rate and where the random gaits end.
 
-    .venv/bin/python -m benchmarks.ant_integrator [--policies 200] [--steps 500]
+    .venv/bin/python -m benchmarks.ant_integrator [--policies 200] [--steps 500] [--only 0.025]
 
 The ant is chaotic: any change of the numerics, however small, moves each gait's end by metres
 (the median shift per policy is printed), so a setting can only keep the outcomes'
@@ -24,6 +24,7 @@ from taxons.ant import ARENA, Ant
 SETTINGS = [
     ("rk4 0.01 x5 (taxons)", {}),
     ("rk4 0.0125 x4", {"timestep": 0.0125, "frame_skip": 4}),
+    ("rk4 0.0167 x3", {"timestep": 0.05 / 3, "frame_skip": 3}),
     ("rk4 0.025 x2", {"timestep": 0.025, "frame_skip": 2}),
     ("rk4 0.05 x1", {"timestep": 0.05, "frame_skip": 1}),
     ("implicitfast 0.01 x5", {"integrator": "implicitfast"}),
@@ -36,11 +37,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policies", type=int, default=200)
     parser.add_argument("--steps", type=int, default=500)
+    parser.add_argument(
+        "--only",
+        action="append",
+        default=[],
+        help="run only the settings whose name contains this (repeatable; the default always runs)",
+    )
     args = parser.parse_args()
     params = Ant().initial_params(np.random.default_rng(0), args.policies)
     others = Ant().initial_params(np.random.default_rng(1), args.policies)
     results = {}
-    for name, options in SETTINGS:
+    chosen = [
+        (name, options)
+        for i, (name, options) in enumerate(SETTINGS)
+        if i == 0 or not args.only or any(text in name for text in args.only)
+    ]
+    for name, options in chosen:
         env = Ant(steps=args.steps, **options)
         env.rollout(params[:2])
         start = time.perf_counter()

@@ -107,8 +107,10 @@ class Ant:
                 raise ValueError(f"environment.{key} must be a positive integer, got {value!r}")
         if not isinstance(rollout, bool):
             raise ValueError(f"environment.rollout must be true or false, got {rollout!r}")
-        if isinstance(timestep, bool) or not isinstance(timestep, (int, float)) or not (
-            0 < timestep <= 0.05
+        if (
+            isinstance(timestep, bool)
+            or not isinstance(timestep, (int, float))
+            or not (0 < timestep <= 0.05)
         ):
             raise ValueError(f"environment.timestep must be in (0, 0.05] s, got {timestep!r}")
         if integrator not in INTEGRATORS:

@@ -144,6 +144,10 @@ def resolve_precision(precision: str, device: torch.device) -> str:
 class Autoencoder:
     """The network with its optimiser, precision and device, as the search uses it.
 
+    The keyword defaults build the paper's network (SELU code layer, raw pixels); a job's
+    defaults, what ``taxons start`` runs, are ``jobs/maze.toml``'s (:mod:`taxons.job`), and
+    the search passes every option from the job.
+
     Args:
         seed: seeds the weight initialisation (torch's generator is forked, so the global
             torch state is left as it was).

@@ -341,7 +341,8 @@ def _command(run: CampaignRun, workers: int) -> list[str]:
     # -P: the working directory is not put on the path, so a job's module:Class cannot pick
     # up a file that happens to lie there (the taxons console script behaves the same)
     taxons = [sys.executable, "-P", "-m", "taxons.cli"]
-    common = ["--workers", str(workers), "--quiet"]
+    # not --quiet: without a terminal the run writes plain progress lines into its log
+    common = ["--workers", str(workers)]
     if run.resumes:
         return [*taxons, "resume", str(run.store), "--generations", str(run.generations), *common]
     return [

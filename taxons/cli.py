@@ -326,11 +326,24 @@ def _pool(job: Job, workers: int | None, timeout: float):
     return EvaluatorPool(**options, workers=workers, timeout=timeout)
 
 
+#: without a terminal, a progress line every generations/PROGRESS_LINES generations and at
+#: least every PROGRESS_SECONDS
+PROGRESS_LINES = 20
+PROGRESS_SECONDS = 60.0
+
+
 def _execute(
     run: Run, workers: int | None, quiet: bool, worker_timeout: float, viewer: str | None
 ) -> None:
     """Runs ``run`` with a progress bar and a recording, until its budget or a signal."""
     job, stop = run.job, _StopRequest()
+    if not quiet:
+        # spawning the workers and importing their simulators takes seconds to tens of seconds
+        click.echo(
+            f"taxons: starting the evaluators ({job.environment.name}, "
+            f"{'one per core' if workers is None else workers} process(es)) and the recording",
+            err=True,
+        )
     try:
         with run, _pool(job, workers, worker_timeout) as pool:
             # after the pool: ray.init installs signal handlers of its own, which ours
@@ -338,23 +351,40 @@ def _execute(
             # Ctrl-C during their shutdown still stops at once with 130, not "Aborted!"
             stop.install()
             recorder = Recorder.for_run(run, viewer=viewer)
+            # a bar redrawn with \r where someone watches; where stderr is a file or a pipe
+            # (a campaign's child log, `| tail`), one plain line now and then instead
+            lines = not quiet and not sys.stderr.isatty()
             bar = tqdm(
                 total=job.generations,
                 initial=run.started_at,
-                disable=quiet,
+                disable=quiet or lines,
                 unit="gen",
                 dynamic_ncols=True,
             )
             started, first = time.perf_counter(), run.state.evaluations
+            last_line = [started]
+            every = max(1, job.generations // PROGRESS_LINES)
 
             def show(report: GenerationReport) -> None:
                 recorder.log_run(run, report)
                 bar.update(1)
-                rate = (report.evaluations - first) / (time.perf_counter() - started)
-                bar.set_postfix_str(
+                now = time.perf_counter()
+                rate = (report.evaluations - first) / (now - started)
+                progress = (
                     f"{rate:.0f} eval/s, archive {report.archive_size}, "
-                    f"coverage {_percent(report.coverage)}, {METRIC_NAMES[report.metric]}"
+                    f"coverage {_percent(report.coverage)}, "
+                    f"metric {METRIC_NAMES[report.metric]}"
                 )
+                bar.set_postfix_str(progress)
+                done = report.generation + 1
+                due = done % every == 0 or done == job.generations
+                if lines and (due or now - last_line[0] >= PROGRESS_SECONDS):
+                    last_line[0] = now
+                    click.echo(
+                        f"generation {done} of {job.generations}: {progress}, "
+                        f"{(now - started) / 60:.1f} min this session",
+                        err=True,
+                    )
 
             finished = run.execute(
                 pool, on_generation=show, should_stop=lambda: stop.signal is not None
@@ -431,13 +461,14 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
             detail = store.identity
             history = store.history()
             sessions = store.provenance
-    except StoreError as exc:
+            target = store.job.generations
+    except (StoreError, JobError) as exc:
         _fail(str(exc))
     damage = _checkpoint_damage(store_dir)
     done = len(history["generation"])
-    later = [g for g in at if g > done]
-    if later:
-        _fail(f"{store_dir}: --at {later[0]}: the store has {done} generations")
+    state = _run_state(store_dir, done, target)
+    beyond = [g for g in at if g > done]
+    at = tuple(g for g in at if g <= done)
     # where the search's time went, over every session (the history's per-generation parts)
     parts = ("evaluate", "autoencoder", "novelty", "store", "checkpoint")
     timing = {
@@ -458,8 +489,12 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
         for record in (summary, *points):
             if math.isnan(record["coverage"]):
                 record["coverage"] = None
-        extra = {"time": timing, "provenance": sessions, **({"at": points} if at else {})}
-        click.echo(json.dumps({**summary, **detail, **extra, "checkpoint_problem": damage}))
+        extra = {"time": timing, "provenance": sessions, **({"at": points} if points else {})}
+        progress = {"generations": target, "state": state}
+        click.echo(
+            json.dumps({**summary, **progress, **detail, **extra, "checkpoint_problem": damage})
+        )
+        _status_beyond(store_dir, beyond, done)
         if damage:
             sys.exit(1)
         return
@@ -470,7 +505,8 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
         )
     click.echo(
         f"{store_dir}: {detail['method']} on {detail['environment']} (seed {detail['seed']}), "
-        f"generation {summary['generation']}, {summary['evaluations']} evaluations, "
+        f"generation {summary['generation']} of {target} ({state}), "
+        f"{summary['evaluations']} evaluations, "
         f"archive {summary['archive_size']}, coverage {_percent(summary['coverage'])}"
     )
     if timing["seconds"] > 0:
@@ -483,6 +519,29 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
     _echo_provenance(sessions)
     if damage:
         _fail(f"{damage}; 'taxons resume' refuses it", code=1)
+    _status_beyond(store_dir, beyond, done)
+
+
+def _status_beyond(store_dir: Path, beyond: list[int], done: int) -> None:
+    # the --at values the store has not reached, each named, after the ones it has
+    if beyond:
+        for g in beyond[:-1]:
+            click.echo(
+                f"taxons: error: {store_dir}: --at {g}: the store has {done} generations", err=True
+            )
+        _fail(f"{store_dir}: --at {beyond[-1]}: the store has {done} generations")
+
+
+def _run_state(store_dir: Path, generation: int, target: int) -> str:
+    """ "done" once the budget is reached, "running" while a process holds the store's lock,
+    "stopped" otherwise (resumable with taxons resume)."""
+    if generation >= target:
+        return "done"
+    try:
+        StoreLock.check_free(store_dir)
+    except StoreError:
+        return "running"
+    return "stopped"
 
 
 def _checkpoint_damage(store_dir: Path) -> str | None:
@@ -527,6 +586,7 @@ def _status_of_many(root: Path, stores: list[Path], as_json: bool) -> None:
                 "store": str(path),
                 "generation": g,
                 "generations": target,
+                "state": _run_state(path, g, target),
                 "coverage": None if math.isnan(summary["coverage"]) else summary["coverage"],
                 "seconds": float(wall[-1]) if len(wall) else 0.0,
             }
@@ -539,9 +599,9 @@ def _status_of_many(root: Path, stores: list[Path], as_json: bool) -> None:
             click.echo(f"{row['store']}: {row['error']}")
             continue
         cov = "n/a" if row["coverage"] is None else f"{row['coverage']:.2f}%"
-        state = "done" if row["generation"] >= row["generations"] else "unfinished"
         click.echo(
-            f"{row['store']}: generation {row['generation']} of {row['generations']} ({state}), "
+            f"{row['store']}: generation {row['generation']} of {row['generations']} "
+            f"({row['state']}), "
             f"coverage {cov}, {row['seconds'] / 60:.1f} min of search"
         )
     finished = sum(1 for r in rows if r.get("generation", -1) >= r.get("generations", 0))

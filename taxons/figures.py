@@ -17,10 +17,14 @@ from taxons.coverage import coverage_grid
 from taxons.environment import FRAME_SHAPE, ground_truth_axes, obstacle_map
 
 __all__ = [
+    "METHOD_COLOURS",
     "contact_sheet",
     "coverage_figure",
+    "display_name",
     "final_figure",
     "heatmap_figure",
+    "method_of",
+    "method_styles",
     "save_png",
 ]
 
@@ -54,24 +58,76 @@ def contact_sheet(frames: np.ndarray, gap: int = 2) -> np.ndarray:
     return sheet
 
 
-def coverage_figure(out: Path, group: str, methods, by_method) -> None:
+#: One colour per method in every figure (matplotlib's tab10, NT and NS the paper's
+#: baselines in grey-blue and green); a label ``job:method`` takes its method's colour.
+METHOD_COLOURS = {
+    "taxons": "#d62728",
+    "taxo-n": "#ff7f0e",
+    "taxo-s": "#9467bd",
+    "nt": "#1f77b4",
+    "ns": "#2ca02c",
+    "pns": "#8c564b",
+    "rns": "#e377c2",
+    "rs": "#7f7f7f",
+}
+_DISPLAY = {"taxons": "TAXONS", "taxo-n": "TAXO-N", "taxo-s": "TAXO-S"}
+_LINESTYLES = ("-", "--", ":", "-.")
+
+
+def method_of(label: str) -> str:
+    """The method of a report label: ``"kuka-norm:taxons"`` -> ``"taxons"``."""
+    return label.rsplit(":", 1)[-1]
+
+
+def display_name(label: str) -> str:
+    """How a figure names a method: ``"taxons"`` -> ``"TAXONS"``, ``"kuka-norm:taxons"`` ->
+    ``"TAXONS (kuka-norm)"``."""
+    job, _, method = label.rpartition(":")
+    name = _DISPLAY.get(method, method.upper())
+    return f"{name} ({job})" if job else name
+
+
+def method_styles(methods) -> dict[str, tuple[str, str]]:
+    """(colour, line style) per label: the method's colour, and a new line style for each
+    further label of the same method (two jobs' TAXONS in one comparison)."""
+    seen: dict[str, int] = {}
+    styles = {}
+    for label in methods:
+        method = method_of(label)
+        k = seen.get(method, 0)
+        seen[method] = k + 1
+        colour = METHOD_COLOURS.get(method, f"C{len(styles) % 10}")
+        styles[label] = (colour, _LINESTYLES[k % len(_LINESTYLES)])
+    return styles
+
+
+def coverage_figure(out: Path, group: str, methods, by_method, *, paper_budget=None) -> None:
     """``out/<group>-coverage.{png,svg}``: each method's mean coverage over its seeds against
     the repertoire's size, with one standard deviation around it."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
+    styles = method_styles(methods)
+    generations = 0
     for m in methods:
         runs = by_method[m]
         n = min(r.generations for r in runs)
+        generations = max(generations, n)
         curves = np.stack([r.coverage[:n] for r in runs])
         x = runs[0].archive_size[:n]
         mean = curves.mean(axis=0)
-        (line,) = ax.plot(x, mean, label=f"{m} ({len(runs)})")
+        colour, style = styles[m]
+        ax.plot(x, mean, color=colour, linestyle=style, label=f"{display_name(m)} ({len(runs)})")
         if len(runs) > 1:
             std = curves.std(axis=0, ddof=1)
-            ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+            ax.fill_between(x, mean - std, mean + std, color=colour, alpha=0.15)
     ax.set_xlabel("policies in the repertoire")
     ax.set_ylabel("coverage (%)")
-    ax.set_title(f"{group}: coverage, mean and one std over seeds")
+    budget = f"; the paper's budget {paper_budget}" if paper_budget else ""
+    ax.set_title(
+        f"{group}: coverage over {generations} generations, mean and one std over seeds"
+        f" (seeds in brackets{budget})",
+        fontsize=9,
+    )
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -80,17 +136,42 @@ def coverage_figure(out: Path, group: str, methods, by_method) -> None:
     plt.close(fig)
 
 
-def final_figure(out: Path, group: str, methods, finals) -> None:
-    """``out/<group>-final.{png,svg}``: the final coverages per method, a box and the seeds."""
+def final_figure(
+    out: Path,
+    group: str,
+    methods,
+    finals,
+    *,
+    generations: int | None = None,
+    paper: dict[str, float] | None = None,
+    paper_budget: int | None = None,
+) -> None:
+    """``out/<group>-final.{png,svg}``: the final coverages per method, a box and the seeds,
+    and a marker at the paper's figure for the methods it gives one (``paper``, by method)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
+    styles = method_styles(methods)
     data = [[c for c, _ in finals[m]] for m in methods]
-    ax.boxplot(data, tick_labels=methods, showfliers=False)
+    ax.boxplot(data, tick_labels=[display_name(m) for m in methods], showfliers=False)
     rng = np.random.default_rng(0)  # jitter of the dots only
-    for i, values in enumerate(data, start=1):
-        ax.scatter(i + rng.uniform(-0.12, 0.12, len(values)), values, s=12, alpha=0.7)
+    for i, (m, values) in enumerate(zip(methods, data, strict=True), start=1):
+        x = i + rng.uniform(-0.12, 0.12, len(values))
+        ax.scatter(x, values, s=14, alpha=0.8, color=styles[m][0])
+    marked = [(i, paper[method_of(m)]) for i, m in enumerate(methods, 1) if method_of(m) in paper]
+    if marked:
+        at = f" at {paper_budget} generations" if paper_budget else ""
+        ax.scatter(
+            *zip(*marked, strict=True),
+            marker="*",
+            s=140,
+            color="black",
+            zorder=3,
+            label=f"the paper's figure{at}",
+        )
+        ax.legend(fontsize=8, loc="best")
     ax.set_ylabel("final coverage (%)")
-    ax.set_title(f"{group}: final coverage per method")
+    after = f" after {generations} generations" if generations else ""
+    ax.set_title(f"{group}: final coverage per method{after}", fontsize=10)
     ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     for ext in ("png", "svg"):

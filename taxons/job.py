@@ -4,9 +4,12 @@ A job file has top-level keys ``name``, ``seed``, ``method``, ``generations``,
 ``checkpoint_interval`` (generations between checkpoints, 1 by default), ``backend`` (where
 the evaluations run: ``"local"``, this machine's processes, or ``"ray"``, a Ray cluster),
 ``ray_address`` (the cluster to join; empty: a Ray instance on this machine) and the tables
-``[search]``, ``[autoencoder]``, ``[environment]`` and ``[coverage]``. Every key has a default
-(the paper's settings, see ``jobs/maze.toml``) except ``name``. ``[environment]`` holds ``name``
-and the environment's own options, which the environment itself validates.
+``[search]``, ``[autoencoder]``, ``[environment]`` and ``[coverage]``. Every key but ``name``
+has a default, the value ``jobs/maze.toml`` gives it (the recommended set-up: the paper's
+settings but for the autoencoder's three departures; ``jobs/*-paper.toml`` spell out the
+paper's own), and an environment's omitted options take that environment's defaults.
+``[environment]`` holds ``name`` and the environment's own options, which the environment
+itself validates.
 
 Errors are raised as :class:`JobError` with a message that names the offending key, e.g.
 ``job.toml: search.population: expected an integer, got 'ten'``.
@@ -70,12 +73,12 @@ class AutoencoderConfig:
     batch_size: int = 128
     precision: str = "fp32"
     device: str = "auto"
-    code_activation: str = "selu"
+    code_activation: str = "linear"
     batch_norm: bool = False
-    training_set: str = "buffer"
+    training_set: str = "archive"
     training_frames: int = 0
     output_bias: str = "default"
-    input_normalisation: str = "none"
+    input_normalisation: str = "per-pixel"
     input_std_floor: float = 0.1
 
 

@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from taxons.coverage import uniformity
-from taxons.figures import coverage_figure, final_figure, heatmap_figure
+from taxons.figures import coverage_figure, display_name, final_figure, heatmap_figure
 from taxons.methods import METHODS
 from taxons.provenance import describe as describe_provenance
 from taxons.store import Store
@@ -512,15 +512,26 @@ def write_report(
             pick = by_method["taxons"] if "taxons" in by_method else by_method[methods[0]]
             pick = sorted(pick, key=lambda r: r.coverage[generations - 1])
             target = pick[(len(pick) - 1) // 2]
-        coverage_figure(out, group, methods, by_method)
-        final_figure(out, group, methods, finals)
+        coverage_figure(out, group, methods, by_method, paper_budget=budget)
+        final_figure(
+            out,
+            group,
+            methods,
+            finals,
+            generations=generations,
+            paper=PAPER_FINAL_COVERAGE.get(with_truth[0].environment, {}),
+            paper_budget=budget,
+        )
         r = target
         heatmap_figure(
             positions=r.positions,
             bounds=r.bounds,
             grid=r.grid,
             environment=r.environment,
-            title=f"{group}: {r.method} seed {r.seed}, coverage {float(r.coverage[-1]):.1f}%",
+            title=(
+                f"{group}: {display_name(r.method)} seed {r.seed} after {r.generations} "
+                f"generations, coverage {float(r.coverage[-1]):.1f}%"
+            ),
             path=out / f"{group}-heatmap.png",
         )
         sections.append(

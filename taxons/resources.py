@@ -87,10 +87,14 @@ def estimate_memory(job: Job, spec: EnvironmentSpec) -> MemoryEstimate:
         }[a.training_set]
         if a.training_frames:
             frames = min(frames, a.training_frames)
-        # the training set as uint8, plus the buffer's frames kept for the next training
+        # the training set as uint8, plus the buffer's frames kept for the next training;
+        # named by the key that makes most of it (the population makes the buffer)
+        kept = a.train_interval * m
         parts["the training frames"] = (
-            (frames + a.train_interval * m) * FRAME_BYTES,
-            "search.population" if a.training_set == "buffer" else "autoencoder.training_set",
+            (frames + kept) * FRAME_BYTES,
+            "search.population"
+            if a.training_set == "buffer" or kept >= frames
+            else "autoencoder.training_set",
         )
     return MemoryEstimate(parts)
 

@@ -124,9 +124,7 @@ def check_environment(job: Job, source: str) -> Environment:
     except (TypeError, ValueError) as exc:
         raise JobError(f"{source}: {exc}") from None
     missing = [
-        name
-        for name in ("spec", "initial_params", "evaluate")
-        if not hasattr(environment, name)
+        name for name in ("spec", "initial_params", "evaluate") if not hasattr(environment, name)
     ]
     if missing or not isinstance(environment.spec, EnvironmentSpec):
         lacks = ", ".join(missing) or "spec (an EnvironmentSpec)"

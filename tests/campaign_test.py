@@ -151,6 +151,9 @@ def test_campaign_runs_skips_and_extends(tiny, tmp_path):
         with Store.open(run.store) as s:
             assert s.summary()["generation"] == 4
             assert s.file.attrs["method"] == run.method and s.file.attrs["seed"] == run.seed
+        # each run's log has its progress as lines (the extension's session: generations 3-4)
+        log = (run.store.parents[2] / "logs" / f"tiny-{run.method}-seed-{run.seed}.log").read_text()
+        assert "generation 4 of 4: " in log and "\r" not in log
     straight = tmp_path / "straight"
     result = taxons(
         "start",

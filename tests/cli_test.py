@@ -111,8 +111,10 @@ def test_status(smoke_stores):
     (session,) = status["provenance"]
     assert session["generation"] == 0 and session["torch_threads"] >= 1
     assert session["numpy"] == np.__version__ and session["torch_cpu_capability"]
+    assert (status["generations"], status["state"]) == (12, "done")
     text = CliRunner().invoke(main, ["status", str(smoke_stores[1])])
-    assert text.exit_code == 0 and "coverage" in text.output and "generation 12" in text.output
+    assert text.exit_code == 0 and "coverage" in text.output
+    assert "generation 12 of 12 (done)" in text.output
     assert "ran on (sessions from generation 0): " in text.output
     assert "search time" in text.output and "autoencoder" in text.output
     at = CliRunner().invoke(
@@ -124,6 +126,32 @@ def test_status(smoke_stores):
     assert points[1]["coverage"] == status["coverage"]
     beyond = CliRunner().invoke(main, ["status", str(smoke_stores[1]), "--at", "13"])
     assert beyond.exit_code == 2 and "has 12 generations" in beyond.output
+    # each --at is answered: the ones the store has, then one error line per one it lacks
+    mixed = CliRunner().invoke(
+        main, ["status", str(smoke_stores[1]), "--at", "4", "--at", "13", "--at", "50"]
+    )
+    assert mixed.exit_code == 2 and "after 4 generations: archive 20" in mixed.output
+    assert (
+        "--at 13: the store has 12" in mixed.output and "--at 50: the store has 12" in mixed.output
+    )
+
+
+def test_status_says_whether_a_run_is_done_running_or_stopped(smoke_stores, tmp_path):
+    from taxons.cli import _run_state
+    from taxons.store import StoreLock
+
+    store = smoke_stores[1]
+    assert _run_state(store, 12, 12) == "done"
+    assert _run_state(store, 5, 12) == "stopped"
+    held = StoreLock(store)
+    held.acquire()
+    try:
+        assert _run_state(store, 5, 12) == "running"
+        many = CliRunner().invoke(main, ["status", str(store.parent), "--json"])
+        (row,) = [r for r in json.loads(many.output)["stores"] if r["store"] == str(store)]
+        assert (row["generation"], row["generations"], row["state"]) == (12, 12, "done")
+    finally:
+        held.release()
 
 
 def test_start_refuses_an_existing_store_without_force(smoke_stores):
@@ -314,3 +342,16 @@ def test_a_novelty_k_beyond_the_first_generation_is_said_at_start(tmp_path):
     job.write_text(TINY_JOB)
     plain = run(*args, "--store", str(tmp_path / "b"))
     assert plain.returncode == 0 and "search.novelty_k" not in plain.stderr
+
+
+def test_progress_without_a_terminal_is_plain_lines(tmp_path):
+    job = tmp_path / "tiny.toml"
+    job.write_text(TINY_JOB)
+    result = run("start", str(job), "--store", str(tmp_path / "s"), "--workers", "1")
+    assert result.returncode == 0, result.stderr
+    # stderr is a pipe here, as in a campaign's log: what starts is said, then whole lines
+    assert "starting the evaluators (maze, 1 process(es))" in result.stderr
+    assert "\r" not in result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.startswith("generation ")]
+    assert [line.split(":")[0] for line in lines] == [f"generation {g} of 4" for g in (1, 2, 3, 4)]
+    assert all("metric novelty" in line or "metric surprise" in line for line in lines)

@@ -26,22 +26,58 @@ def test_paper_job_has_the_paper_settings():
     assert job.coverage.grid == 50
 
 
-def test_defaults_are_the_paper_settings():
+def test_defaults_are_maze_toml_and_the_paper_job_differs_in_three_keys():
     defaults = parse_job('name = "x"\n[environment]\nsteps = 2000')
-    assert defaults == load_job(ROOT / "jobs" / "maze-paper.toml").with_overrides(name="x")
-    # the maze job departs from them in three autoencoder keys only (docs/results.md, issue 13)
-    maze = load_job(ROOT / "jobs" / "maze.toml")
-    assert maze.autoencoder.code_activation == "linear"
-    assert maze.autoencoder.training_set == "archive"
-    assert maze.autoencoder.input_normalisation == "per-pixel"
-    paper = replace(
-        maze.autoencoder, code_activation="selu", training_set="buffer", input_normalisation="none"
+    assert defaults == load_job(ROOT / "jobs" / "maze.toml").with_overrides(name="x")
+    # the paper's set-up departs from them in three autoencoder keys (docs/results.md, issue 13)
+    paper = load_job(ROOT / "jobs" / "maze-paper.toml").with_overrides(name="x")
+    assert (
+        replace(
+            paper,
+            autoencoder=replace(
+                paper.autoencoder,
+                code_activation="linear",
+                training_set="archive",
+                input_normalisation="per-pixel",
+            ),
+        )
+        == defaults
     )
-    assert paper == defaults.autoencoder
-    assert replace(maze, autoencoder=defaults.autoencoder, name="x") == defaults
-    from taxons.maze import HardMaze
 
-    assert HardMaze().steps == 2000
+
+def _raw(path: Path) -> dict:
+    import tomllib
+
+    return tomllib.loads(path.read_text())
+
+
+SHIPPED = sorted((ROOT / "jobs").glob("*.toml")) + sorted((ROOT / "jobs" / "screen").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: str(p.relative_to(ROOT / "jobs")))
+def test_every_key_a_job_file_omits_takes_maze_tomls_value(path):
+    """The README's rule: every key is commented in jobs/maze.toml, and a job file that omits
+    one gets that value; an omitted environment option gets the environment's own default."""
+    import inspect
+
+    from taxons.environment import environment_class
+
+    maze = _raw(ROOT / "jobs" / "maze.toml")
+    raw = _raw(path)
+    job = load_job(path)
+    for key, value in maze.items():
+        if isinstance(value, dict) or key == "name" or key in raw:
+            continue
+        assert getattr(job, key) == value, key
+    for table in ("search", "autoencoder", "coverage"):
+        for key, value in maze[table].items():
+            if key not in raw.get(table, {}):
+                assert getattr(getattr(job, table), key) == value, f"{table}.{key}"
+    if job.environment.name == maze["environment"]["name"]:
+        signature = inspect.signature(environment_class(job.environment.name))
+        for key, value in maze["environment"].items():
+            if key != "name" and key not in raw.get("environment", {}):
+                assert signature.parameters[key].default == value, f"environment.{key}"
 
 
 def test_round_trip_through_toml():
@@ -120,11 +156,7 @@ def test_backend_keys_round_trip():
     assert parse_job('name = "x"').backend == "local"
 
 
-@pytest.mark.parametrize(
-    "path",
-    sorted((ROOT / "jobs").glob("*.toml")) + sorted((ROOT / "jobs" / "screen").glob("*.toml")),
-    ids=lambda p: str(p.relative_to(ROOT / "jobs")),
-)
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: str(p.relative_to(ROOT / "jobs")))
 def test_every_shipped_job_file_is_valid(path):
     from taxons.run import check_environment
 
