@@ -122,11 +122,16 @@ def coverage_figure(out: Path, group: str, methods, by_method, *, paper_budget=N
             ax.fill_between(x, mean - std, mean + std, color=colour, alpha=0.15)
     ax.set_xlabel("policies in the repertoire")
     ax.set_ylabel("coverage (%)")
-    budget = f"; the paper's budget {paper_budget}" if paper_budget else ""
-    ax.set_title(
-        f"{group}: coverage over {generations} generations, mean and one std over seeds"
-        f" (seeds in brackets{budget})",
-        fontsize=9,
+    budget = f" (the paper's: {paper_budget})" if paper_budget else ""
+    ax.set_title(f"{group}: coverage over {generations} generations{budget}", fontsize=10)
+    ax.text(
+        0.99,
+        0.02,
+        "mean and one std over seeds (seeds in brackets)",
+        transform=ax.transAxes,
+        ha="right",
+        fontsize=7,
+        color="0.4",
     )
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
@@ -152,7 +157,12 @@ def final_figure(
     fig, ax = plt.subplots(figsize=(7, 4.5))
     styles = method_styles(methods)
     data = [[c for c, _ in finals[m]] for m in methods]
-    ax.boxplot(data, tick_labels=[display_name(m) for m in methods], showfliers=False)
+    ax.boxplot(
+        data,
+        tick_labels=[display_name(m) for m in methods],
+        showfliers=False,
+        medianprops={"color": "black"},
+    )
     rng = np.random.default_rng(0)  # jitter of the dots only
     for i, (m, values) in enumerate(zip(methods, data, strict=True), start=1):
         x = i + rng.uniform(-0.12, 0.12, len(values))
