@@ -92,6 +92,8 @@ class Ant:
 
     #: positions in metres, y up (as the top camera shows them)
     position_units = "m"
+    #: where every episode starts: the torso over the origin
+    start_position = (0.0, 0.0)
 
     def __init__(
         self,

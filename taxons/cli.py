@@ -23,6 +23,7 @@ from tqdm import tqdm
 
 from taxons import __version__
 from taxons.checkpoint import CHECKPOINT_DIR, CheckpointError, checkpoint_problem
+from taxons.environment import ground_truth_axes
 from taxons.job import BACKENDS, METHODS, NAME_PATTERN, Job, JobError, load_job
 from taxons.methods import METRIC_NAMES
 from taxons.pool import EvaluatorPool, PoolError
@@ -1013,10 +1014,11 @@ def replay(store_dir: Path, index: int, recording: Path | None, force: bool) -> 
         )
     except OSError as exc:
         _fail_now(str(exc))
+    units, _ = ground_truth_axes(rep.job.environment.name)
     click.echo(
-        f"policy {index}: final position ({position[0]:.4g}, {position[1]:.4g}); "
+        f"policy {index}: final position ({position[0]:.4g}, {position[1]:.4g}) {units}; "
         f"{'the same frame and position as stored' if same else 'DIFFERS from the stored outcome'}"
-        f"; recording {path}"
+        f"; recording {path} (open it with: rerun {path})"
     )
     if not same:
         sys.exit(1)
@@ -1090,13 +1092,16 @@ def reach(
                 environment=rep.job.environment.name,
                 values=errors,
                 title=f"{rep.job.name}: goal-reaching error, {len(errors)} goals",
-                label="distance goal - reached",
+                label=f"distance goal - reached ({ground_truth_axes(rep.job.environment.name)[0]})",
                 path=out / "reach-error.png",
             )
+            units, _ = ground_truth_axes(rep.job.environment.name)
+            dropped = cells * cells - len(errors)
+            left = f", {dropped} inside obstacles left out" if dropped else ""
             click.echo(
-                f"{len(errors)} goals: mean distance {errors.mean():.4g}, median "
-                f"{np.median(errors):.4g} (bounds {rep.bounds.tolist()}); "
-                f"heatmap {out / 'reach-error.png'}"
+                f"{len(errors)} goals of a {cells}x{cells} grid{left}: distance from goal to "
+                f"reached, mean {errors.mean():.4g}, median {np.median(errors):.4g} {units} "
+                f"(bounds {rep.bounds.tolist()}); heatmap {out / 'reach-error.png'}"
             )
             return
         if goal_position is not None and np.isfinite(rep.bounds).all():
@@ -1118,14 +1123,23 @@ def reach(
         out.mkdir(parents=True, exist_ok=True)
     except (ValueError, OSError, CheckpointError) as exc:
         _fail(str(exc))
+    # a goal's files are named by the policy it picked, so goals reached one after another
+    # keep each pair (goal and outcome) side by side
     saved = out / f"reached-{result.index}.png"
+    goal_saved = out / f"goal-{result.index}.png"
     save_png(saved, result.frame)
-    save_png(out / "goal.png", frame)
+    save_png(goal_saved, frame)
+    units, _ = ground_truth_axes(rep.job.environment.name)
     x, y = result.reached
     missed = ""
     if result.goal is not None:
-        missed = f", {float(np.linalg.norm(result.reached - result.goal)):.4g} from the goal"
-    click.echo(f"policy {result.index}: reached ({x:.4g}, {y:.4g}){missed}; final frame {saved}")
+        missed = (
+            f", {float(np.linalg.norm(result.reached - result.goal)):.4g} {units} from the goal"
+        )
+    click.echo(
+        f"policy {result.index}: reached ({x:.4g}, {y:.4g}) {units}{missed}; final frame "
+        f"{saved}, goal {goal_saved}"
+    )
 
 
 if __name__ == "__main__":

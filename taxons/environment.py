@@ -48,6 +48,7 @@ __all__ = [
     "ground_truth_axes",
     "make_environment",
     "obstacle_map",
+    "start_position",
     "reachable",
     "register",
     "registered_environments",
@@ -178,6 +179,13 @@ def ground_truth_axes(name: str) -> tuple[str, bool]:
     """The units of environment ``name``'s ground-truth (x, y), and whether y points down."""
     cls = environment_class(name)
     return getattr(cls, "position_units", "ground-truth units"), bool(getattr(cls, "y_down", False))
+
+
+def start_position(name: str) -> tuple[float, float] | None:
+    """Where environment ``name``'s outcomes start (the robot's or the object's (x, y)), for
+    figures to mark, or None where it declares none."""
+    start = getattr(environment_class(name), "start_position", None)
+    return None if start is None else (float(start[0]), float(start[1]))
 
 
 def obstacle_map(name: str, size: int) -> np.ndarray | None:

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from taxons.coverage import coverage_grid
-from taxons.environment import FRAME_SHAPE, ground_truth_axes, obstacle_map
+from taxons.environment import FRAME_SHAPE, ground_truth_axes, obstacle_map, start_position
 
 __all__ = [
     "METHOD_COLOURS",
@@ -45,17 +45,33 @@ def save_png(path: Path, image: np.ndarray) -> None:
     Image.fromarray(image).save(path)
 
 
-def contact_sheet(frames: np.ndarray, gap: int = 2) -> np.ndarray:
-    """The frames (N, 64, 64, 3) tiled row by row on a white sheet, ``gap`` pixels apart."""
+def contact_sheet(
+    frames: np.ndarray, gap: int = 2, *, labels: list[str] | None = None, scale: int = 1
+) -> np.ndarray:
+    """The frames (N, 64, 64, 3) tiled row by row on a white sheet, ``gap`` pixels apart,
+    each enlarged ``scale`` times (nearest pixel) and, with ``labels``, its label written in a
+    strip under it."""
     n = len(frames)
     cols = int(np.ceil(np.sqrt(n)))
     rows = int(np.ceil(n / cols))
-    h, w = FRAME_SHAPE[:2]
-    sheet = np.full((rows * (h + gap) - gap, cols * (w + gap) - gap, 3), 255, np.uint8)
+    h, w = FRAME_SHAPE[0] * scale, FRAME_SHAPE[1] * scale
+    strip = 11 if labels is not None else 0
+    cell_h = h + strip
+    sheet = np.full((rows * (cell_h + gap) - gap, cols * (w + gap) - gap, 3), 255, np.uint8)
     for k, frame in enumerate(frames):
         r, c = divmod(k, cols)
-        sheet[r * (h + gap) : r * (h + gap) + h, c * (w + gap) : c * (w + gap) + w] = frame
-    return sheet
+        big = np.repeat(np.repeat(frame, scale, axis=0), scale, axis=1)
+        sheet[r * (cell_h + gap) : r * (cell_h + gap) + h, c * (w + gap) : c * (w + gap) + w] = big
+    if labels is None:
+        return sheet
+    from PIL import Image, ImageDraw
+
+    image = Image.fromarray(sheet)
+    draw = ImageDraw.Draw(image)
+    for k, text in enumerate(labels):
+        r, c = divmod(k, cols)
+        draw.text((c * (w + gap) + 1, r * (cell_h + gap) + h), text, fill=(0, 0, 0))
+    return np.asarray(image)
 
 
 #: One colour per method in every figure (matplotlib's tab10, NT and NS the paper's
@@ -214,10 +230,17 @@ def heatmap_figure(
     ).T
     units, y_down = ground_truth_axes(environment or "")
     walls = obstacle_map(environment or "", 200)
-    if walls is not None:
-        # rows along y from y0: drawn with y0 on top, then the axis is set the way y points
-        ax.imshow(walls, extent=(x0, x1, y1, y0), cmap="Greys", alpha=0.35)
     image = ax.imshow(shown, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis")
+    if walls is not None:
+        # over the cells (a goal cell that straddles a wall shows the wall), transparent
+        # elsewhere; rows along y from y0: drawn with y0 on top, then the axis is set the way
+        # y points
+        solid = np.ma.masked_less(walls, 0.5)
+        ax.imshow(solid, extent=(x0, x1, y1, y0), cmap="Greys", vmin=0, vmax=1.4, alpha=0.8)
+    start = start_position(environment or "")
+    if start is not None:
+        ax.plot(*start, marker="X", markersize=9, color="white", markeredgecolor="black")
+        ax.annotate("start", start, xytext=(6, 6), textcoords="offset points", fontsize=8)
     if y_down:
         ax.set_ylim(y1, y0)
         units += ", y down"

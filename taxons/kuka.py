@@ -116,6 +116,8 @@ class Kuka:
 
     #: positions in metres, y up (as the top camera shows them)
     position_units = "m"
+    #: where the cube starts on the table
+    start_position = CUBE_START[:2]
 
     def __init__(
         self, *, steps: int = 400, frame_skip: int = 5, waypoints: int = 3, spread: float = 0.8

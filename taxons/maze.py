@@ -289,6 +289,8 @@ class HardMaze:
     #: positions are in the maze image's coordinates: world units, y down
     position_units = "world units"
     y_down = True
+    #: the robot's start, bottom left
+    start_position = START[:2]
 
     @staticmethod
     def obstacle_map(size: int) -> np.ndarray:

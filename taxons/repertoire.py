@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from taxons.checkpoint import CHECKPOINT_DIR, load_autoencoder, load_checkpoint
+from taxons.coverage import coverage
 from taxons.environment import FRAME_SHAPE, make_environment, reachable
 from taxons.figures import contact_sheet, save_png
 from taxons.job import Job
@@ -214,17 +215,26 @@ class Repertoire:
         for i in chosen:
             save_png(frames_dir / f"{int(i):06d}.png", arc["frames"][i])
         if len(chosen):
-            save_png(out / "contact_sheet.png", contact_sheet(arc["frames"][chosen]))
+            # labelled by index and generation; a small export's frames drawn twice as large
+            labels = [f"#{int(i)} g{int(arc['generation'][i])}" for i in chosen]
+            sheet = contact_sheet(
+                arc["frames"][chosen], labels=labels, scale=2 if len(chosen) <= 400 else 1
+            )
+            save_png(out / "contact_sheet.png", sheet)
         wrote_heatmap = False
         if not np.isnan(self.bounds).any() and len(chosen):
             from taxons.figures import heatmap_figure
 
+            grid = self.job.coverage.grid
             heatmap_figure(
                 positions=arc["positions"][chosen],
                 bounds=self.bounds,
                 grid=self.job.coverage.grid,
                 environment=self.job.environment.name,
-                title=f"{self.job.name}: {len(chosen)} archived policies",
+                title=(
+                    f"{self.job.name}: {len(chosen)} archived policies, coverage "
+                    f"{coverage(arc['positions'][chosen], self.bounds, grid):.1f}%"
+                ),
                 path=out / "coverage.png",
             )
             wrote_heatmap = True
@@ -246,6 +256,11 @@ EXPORT_OUTPUTS = (
 
 def _export_readme(rep: Repertoire, chosen: np.ndarray, width: int, heatmap: bool) -> str:
     job = rep.job
+    heatmap_line = (
+        "coverage.png      the coverage heatmap of these policies' positions, with the start.\n"
+        if heatmap
+        else ""
+    )
     return f"""Export of the taxons store {rep.path}
 job {job.name!r}: method {job.method}, environment {job.environment.name}, seed {job.seed};
 {len(chosen)} of its {len(rep)} archived policies.
@@ -258,8 +273,8 @@ params.npy        float32 ({len(chosen)}, {rep.environment.spec.param_count}): t
                   parameters, in the rows of archive.csv; numpy.load reads it.
 indices.npy       the store indices of those rows.
 frames/NNNNNN.png each policy's final 64x64 frame, named by its index.
-contact_sheet.png all those frames in one picture, row by row in index order.
-{"coverage.png      the coverage heatmap of these policies' positions." if heatmap else ""}
-
+contact_sheet.png all those frames in one picture, row by row in index order, each labelled
+                  "#index gGENERATION".
+{heatmap_line}
 Replay one with: taxons replay {rep.path} INDEX
 """

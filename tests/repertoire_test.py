@@ -41,6 +41,8 @@ def test_reaching_an_archived_frame_returns_that_policy(finished, tmp_path):
     picked = int(out.stdout.split()[1].rstrip(":"))
     assert np.array_equal(rep.archive["frames"][picked], rep.archive["frames"][7])
     assert (tmp_path / "r" / f"reached-{picked}.png").exists()
+    # the goal is kept beside the outcome it picked, not overwritten by the next goal
+    assert (tmp_path / "r" / f"goal-{picked}.png").exists()
 
 
 @pytest.mark.slow
@@ -50,14 +52,16 @@ def test_goal_position_and_evaluation(finished, tmp_path):
     x, y = rep.archive["positions"][3]
     assert np.array_equal(rep.goal_frame((x, y)), rep.environment.render(np.array([[x, y]]))[0])
     out = taxons("reach", store, "--goal-position", x, y, "--out", tmp_path / "r")
-    assert out.returncode == 0, out.stderr and "reached" in out.stdout
+    assert out.returncode == 0, out.stderr
+    assert "reached" in out.stdout and "from the goal" in out.stdout
     result = rep.evaluate_reaching(cells=5)
     assert len(result["goals"]) <= 25 and len(result["errors"]) == len(result["goals"])
     assert np.allclose(
         result["errors"], np.linalg.norm(result["reached"] - result["goals"], axis=1)
     )
     grid = taxons("reach", store, "--evaluate", "--cells", 4, "--out", tmp_path / "e")
-    assert grid.returncode == 0 and "mean distance" in grid.stdout
+    assert grid.returncode == 0, grid.stderr
+    assert "goals of a 4x4 grid" in grid.stdout and ", mean " in grid.stdout
     assert (tmp_path / "e" / "reach-error.png").exists()
     # methods without an autoencoder have no outcome space to reach in
     refused = taxons("reach", rs, "--goal-position", x, y)
