@@ -3,22 +3,28 @@
 Entity paths (and what the default blueprint shows):
 
 - ``metrics/coverage``, ``metrics/archive_size``, ``metrics/evaluations``,
-  ``metrics/ae_loss`` (scalars; the loss at training generations only): one plot each;
+  ``metrics/ae_loss`` (scalars; the loss at training generations only, and under
+  ``metrics/ae_loss/jump`` the trainings whose loss rose over 3x): one plot each but the
+  evaluations';
 - ``selection/novelty/{mean,max}``, ``selection/surprise/{mean,max}`` (the population's; the
   surprise in the generations that select by it, the only ones that compute it), a plot each,
   and ``selection/metric`` (0 novelty, 1 surprise, 2 random) drawn as points;
 - ``world/map`` (the environment's picture in ground-truth units: the maze's walls, or the
   arena's outline), ``world/axes`` (labelled x and y arrows on two edges and the bounds' corners),
-  ``world/repertoire`` (every archived policy's ground-truth (x, y), points of a radius of
-  1/300 of the bounds' span) and ``world/coverage`` (the coverage grid, reached cells in
-  see-through green, scaled onto the map): the "repertoire" and "coverage grid" views, each over
-  the map and axes, y down on the maze and up elsewhere, as the frames show it;
+  ``world/start`` (where the robot or the object starts, labelled), ``world/repertoire``
+  (every archived policy's ground-truth (x, y), points of a radius of 1/150 of the bounds'
+  span, coloured by their direction from the start, dark near it) and ``world/coverage`` (the
+  coverage grid, reached cells in see-through green, scaled onto the map): the "repertoire"
+  and "coverage grid" views, each over the map and axes, fitted to the bounds, y down on the
+  maze and up elsewhere, as the frames show it;
 - ``latent/pca``: the archive's outcome descriptors projected on their first two principal
-  components (re-fitted each time: after a training the space itself changes), and
-  ``latent/spread``: the standard deviation of each descriptor dimension across the archive
-  (a bar chart: a collapsed code shows as bars near 0, which the projection hides);
+  components (re-fitted each time: after a training the space itself changes), in the
+  repertoire's colours, and ``latent/spread``: each descriptor dimension's std / (|mean| +
+  std) across the archive, and a last bar of 1 that fixes the chart's scale (a collapsed code
+  shows as bars near 0, which the projection hides);
 - ``frames/comparison``: the first few final frames of the generation's population (top row)
-  above the autoencoder's reconstructions of them (bottom row; methods with an autoencoder).
+  above the autoencoder's reconstructions of them (bottom row; methods with an autoencoder);
+- ``notes``: what the panels mean for this run's method (NT's network never trains).
 
 Scalars are logged every generation; the archive, the projection, the grid and the frames every
 ``every`` generations (10) and at the last one, which keeps a 1000-generation recording small
@@ -41,16 +47,18 @@ from pathlib import Path
 import numpy as np
 
 from taxons.coverage import coverage_grid
-from taxons.environment import ground_truth_axes, obstacle_map
+from taxons.environment import ground_truth_axes, obstacle_map, start_position
 from taxons.search import Archive, GenerationReport
 
 __all__ = [
     "Recorder",
+    "direction_colours",
     "finalise_recordings",
     "flush_recording",
     "import_rerun",
     "log_world",
     "recording_path",
+    "relative_spread",
     "write_replay",
 ]
 
@@ -135,54 +143,107 @@ def finalise_recordings(store: Path) -> list[Path]:
     return finalised
 
 
-def _world_view(layer: str, name: str):
-    """A view of ``world/LAYER`` over the map and axes."""
+def _world_view(layer: str, name: str, bounds: np.ndarray | None, y_down: bool):
+    """A view of ``world/LAYER`` over the map, axes and start, fitted to the bounds."""
     import rerun.blueprint as rrb
 
+    fit = None
+    if bounds is not None:
+        (x0, x1), (y0, y1) = bounds
+        # a margin for the axes' labels; where y points up the world is drawn flipped
+        mx, my = 0.08 * (x1 - x0), 0.08 * (y1 - y0)
+        ys = (y0 - my, y1 + my) if y_down else (-y1 - my, -y0 + my)
+        fit = rrb.VisualBounds2D(x_range=(x0 - mx, x1 + mx), y_range=ys)
     # the root as origin: a view's origin is its frame of reference, so a flip logged on world
     # itself would not apply
     return rrb.Spatial2DView(
-        origin="/", contents=["/world/map", "/world/axes/**", f"/world/{layer}"], name=name
+        origin="/",
+        contents=["/world/map", "/world/axes/**", "/world/start", f"/world/{layer}"],
+        name=name,
+        visual_bounds=fit,
     )
 
 
-def _blueprint():
+def _blueprint(bounds: np.ndarray | None = None, y_down: bool = False):
     import rerun.blueprint as rrb
 
     # one quantity per plot: evaluations (hundreds of thousands), coverage (%) and the loss
-    # (1e-3) on one axis made all but the first flat lines at 0
+    # (1e-3) on one axis made all but the first flat lines at 0; the evaluations (the
+    # generation times the population) are logged but not shown
     progress = [
         rrb.TimeSeriesView(origin=f"metrics/{name}", name=title)
         for name, title in (
             ("coverage", "coverage (%)"),
             ("archive_size", "archive size"),
-            ("evaluations", "evaluations"),
-            ("ae_loss", "autoencoder loss (MSE)"),
+            ("ae_loss", "autoencoder loss (MSE; x: a jump of over 3x)"),
         )
     ]
     selection = [
         rrb.TimeSeriesView(origin="selection/novelty", name="novelty (population mean, max)"),
         rrb.TimeSeriesView(origin="selection/surprise", name="surprise (population mean, max)"),
-        rrb.TimeSeriesView(origin="selection/metric", name="metric (0 novelty, 1 surprise)"),
+        rrb.TimeSeriesView(
+            origin="selection/metric",
+            name="metric chosen (0 novelty, 1 surprise, 2 random)",
+            axis_y=rrb.ScalarAxis(range=(-0.2, 2.2), zoom_lock=True),
+        ),
     ]
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(*progress, *selection),
+            rrb.Vertical(*progress, *selection, row_shares=[3, 3, 3, 3, 3, 2]),
             rrb.Vertical(
-                _world_view("repertoire", "repertoire (ground truth)"),
-                rrb.Spatial2DView(origin="latent/pca", name="outcome space (PCA)"),
-                rrb.BarChartView(
-                    origin="latent/spread", name="code spread (std of each dimension)"
+                _world_view(
+                    "repertoire",
+                    "repertoire: final positions, coloured by direction from the start",
+                    bounds,
+                    y_down,
                 ),
+                rrb.Horizontal(
+                    rrb.Spatial2DView(
+                        origin="latent/pca",
+                        name="outcome space (PCA of the codes), same colours",
+                    ),
+                    rrb.BarChartView(
+                        origin="latent/spread",
+                        name="code spread: std/(|mean|+std) per dimension; last bar 1 (scale)",
+                    ),
+                ),
+                row_shares=[3, 2],
             ),
             rrb.Vertical(
-                rrb.Spatial2DView(origin="frames", name="final frames | reconstructions"),
-                _world_view("coverage", "coverage grid (cells reached)"),
+                rrb.Spatial2DView(
+                    origin="frames",
+                    name="first 4 of the population: final frames (top), reconstructions",
+                ),
+                rrb.TextDocumentView(origin="notes", name="about this run"),
+                _world_view("coverage", "coverage grid (cells reached)", bounds, y_down),
+                row_shares=[2, 1, 4],
             ),
-            column_shares=[2, 2, 1],
+            column_shares=[2, 3, 2],
         ),
         collapse_panels=True,
     )
+
+
+def direction_colours(positions: np.ndarray, start, bounds: np.ndarray) -> np.ndarray:
+    """uint8 (N, 3) colours of outcomes: the hue the direction from ``start`` to each, the
+    brightness its distance (dark near the start), so that the projection of the codes, drawn
+    in the same colours, can be read against the ground truth."""
+    import matplotlib.colors
+
+    d = np.asarray(positions, dtype=np.float64) - np.asarray(start, dtype=np.float64)
+    hue = (np.arctan2(d[:, 1], d[:, 0]) / (2 * np.pi)) % 1.0
+    reach = float(np.max(bounds[:, 1] - bounds[:, 0]))
+    value = 0.35 + 0.65 * np.clip(np.linalg.norm(d, axis=1) / (0.5 * reach), 0, 1)
+    hsv = np.stack([hue, np.full_like(hue, 0.85), value], axis=1)
+    return (matplotlib.colors.hsv_to_rgb(hsv) * 255).astype(np.uint8)
+
+
+def relative_spread(codes: np.ndarray) -> np.ndarray:
+    """Each code dimension's std / (|mean| + std) over ``codes``: about 1 for a dimension
+    spread around 0, near 0 for one stuck at a value (a collapsed code), whatever the code's
+    scale."""
+    std = codes.std(axis=0)
+    return std / np.maximum(np.abs(codes.mean(axis=0)) + std, 1e-12)
 
 
 class Recorder:
@@ -200,6 +261,7 @@ class Recorder:
         every: generations between two logs of the archive, projection, grid and frames.
         reconstruct: the run's autoencoder's reconstruction of a batch of frames, shown under
             them; None for methods without an autoencoder.
+        method: the run's method, for the note on what its panels show.
     """
 
     def __init__(
@@ -213,9 +275,11 @@ class Recorder:
         viewer: str | None = None,
         every: int = 10,
         reconstruct: Callable[[np.ndarray], np.ndarray] | None = None,
+        method: str = "",
     ):
         rr = import_rerun()
         self.reconstruct = reconstruct
+        self.last_loss = float("nan")
 
         self.rr = rr
         self.path = recording_path(store)
@@ -226,8 +290,10 @@ class Recorder:
             sinks.append(rr.GrpcSink())
         elif viewer is not None:
             sinks.append(rr.GrpcSink(viewer))
-        self.stream.set_sinks(*sinks, default_blueprint=_blueprint())
         self.bounds = None if bounds is None or np.isnan(bounds).any() else np.asarray(bounds)
+        _, y_down = ground_truth_axes(environment)
+        self.stream.set_sinks(*sinks, default_blueprint=_blueprint(self.bounds, y_down))
+        self.start = start_position(environment)
         self.grid = grid
         self.every = every
         # the repertoire's points sized from the bounds: 2 world units on the 600-unit maze,
@@ -235,9 +301,21 @@ class Recorder:
         span = (
             float(np.max(self.bounds[:, 1] - self.bounds[:, 0])) if self.bounds is not None else 1
         )
-        self.point_radius = span / 300
+        self.point_radius = span / 150
         if self.bounds is not None:
             log_world(self.stream, rr, environment, self.bounds)
+            if self.start is not None:
+                self.stream.log(
+                    "world/start",
+                    rr.Points2D(
+                        [self.start],
+                        radii=span / 60,
+                        colors=[[255, 255, 255]],
+                        labels=["start"],
+                        show_labels=True,
+                    ),
+                    static=True,
+                )
             (x0, x1), (y0, y1) = self.bounds
             # the grid's cells in world units, on the map
             self.stream.log(
@@ -249,6 +327,12 @@ class Recorder:
             )
         # the metric a generation chose is a choice, not a quantity: points, not a ramp
         self.stream.log("selection/metric", rr.SeriesPoints(marker_sizes=[3.0]), static=True)
+        self.stream.log(
+            "metrics/ae_loss/jump",
+            rr.SeriesPoints(markers=["cross"], marker_sizes=[6.0], colors=[[255, 60, 60]]),
+            static=True,
+        )
+        self.stream.log("notes", rr.TextDocument(_run_note(method, reconstruct)), static=True)
 
     @classmethod
     def for_run(cls, run, *, viewer: str | None = None) -> Recorder:
@@ -270,6 +354,7 @@ class Recorder:
             reconstruct=(
                 run.state.autoencoder.reconstruct if METHODS[job.method].uses_autoencoder else None
             ),
+            method=job.method,
         )
 
     def log_run(self, run, report: GenerationReport) -> None:
@@ -285,6 +370,10 @@ class Recorder:
         log("metrics/evaluations", rr.Scalars(report.evaluations))
         if not np.isnan(report.ae_loss):
             log("metrics/ae_loss", rr.Scalars(report.ae_loss))
+            # a training that throws the network off (docs/results.md): marked where it lands
+            if report.ae_loss > 3 * self.last_loss:
+                log("metrics/ae_loss/jump", rr.Scalars(report.ae_loss))
+            self.last_loss = report.ae_loss
         log("selection/metric", rr.Scalars(report.metric))
         for name, values in (("novelty", report.novelty), ("surprise", report.surprise)):
             if values is not None and len(values):
@@ -296,11 +385,11 @@ class Recorder:
     def _log_archive(self, archive: Archive, report: GenerationReport) -> None:
         rr, log = self.rr, self.stream.log
         positions = archive.all_positions()
+        if self.bounds is not None:
+            start = self.start if self.start is not None else self.bounds.mean(axis=1)
         if self.bounds is not None and len(positions):
-            log(
-                "world/repertoire",
-                rr.Points2D(positions, radii=self.point_radius, colors=[[220, 40, 40]]),
-            )
+            colours = direction_colours(positions, start, self.bounds)
+            log("world/repertoire", rr.Points2D(positions, radii=self.point_radius, colors=colours))
             # rows are y cells, columns x cells; a reached cell green and see-through enough
             # to show the map under it, one not reached clear
             cells = (coverage_grid(positions, self.bounds, self.grid) > 0).T
@@ -312,10 +401,18 @@ class Recorder:
         if len(finite) >= 3 and finite.shape[1] >= 2:
             centred = finite - finite.mean(axis=0)
             _, _, vt = np.linalg.svd(centred, full_matrices=False)
-            log("latent/pca", rr.Points2D(centred @ vt[:2].T, radii=0.02 * _spread(centred)))
+            colours = None
+            if self.bounds is not None and len(finite) == len(latents) == len(positions):
+                colours = direction_colours(positions, start, self.bounds)
+            log(
+                "latent/pca",
+                rr.Points2D(centred @ vt[:2].T, radii=0.01 * _spread(centred), colors=colours),
+            )
             # beside the projection, which magnifies even a collapsed code into a cloud: each
-            # dimension's own spread, near 0 everywhere when the code has collapsed
-            log("latent/spread", rr.BarChart(finite.std(axis=0)))
+            # dimension's spread relative to where it sits, near 0 everywhere when the code
+            # has collapsed; the last bar, always 1, fixes the chart's scale (rerun scales a
+            # bar chart to its tallest bar, which made a collapsed code look healthy)
+            log("latent/spread", rr.BarChart(np.append(relative_spread(finite), 1.0)))
         if report.frames is not None:
             shown = report.frames[:FRAMES_SHOWN]
             rows = [np.concatenate(list(shown), axis=1)]
@@ -341,6 +438,20 @@ class Recorder:
     def close(self) -> None:
         self.flush()
         self.stream.disconnect()
+
+
+def _run_note(method: str, reconstruct) -> str:
+    if method == "nt":
+        return (
+            "NT: the autoencoder is never trained. Its codes are a random network's, so there "
+            "is no loss to plot, and the reconstructions are an untrained decoder's."
+        )
+    if reconstruct is None:
+        return f"{method or 'this method'}: no autoencoder; no codes, loss or reconstructions."
+    return (
+        "The autoencoder trains every train_interval generations; the codes, the projection "
+        "and the reconstructions are the latest network's."
+    )
 
 
 def flush_recording(stream, path: Path) -> None:

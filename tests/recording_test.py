@@ -164,9 +164,29 @@ def test_repertoire_points_are_sized_from_the_bounds(tmp_path):
         )
         sizes[name] = recorder.point_radius
         recorder.close()
-    # 2 world units on the maze, as before; the ant's and the kuka's in proportion
-    assert sizes["maze"] == 2.0
-    assert sizes["ant"] == 7.0 / 300 and sizes["kuka"] == 1.0 / 300
+    # 4 world units on the maze (a view fitted to the arena shows them 3-4 px across); the
+    # ant's and the kuka's in proportion to their arenas
+    assert sizes["maze"] == 4.0
+    assert sizes["ant"] == 7.0 / 150 and sizes["kuka"] == 1.0 / 150
+
+
+def test_code_spread_is_relative_and_colours_follow_the_direction():
+    import numpy as np
+
+    from taxons.recording import direction_colours, relative_spread
+
+    rng = np.random.default_rng(0)
+    healthy = rng.normal(0, 15, (200, 3))
+    collapsed = -1.758 + rng.normal(0, 0.002, (200, 3))
+    tiny = rng.normal(0, 0.007, (200, 3))  # an untrained network's small codes
+    assert (relative_spread(healthy) > 0.8).all() and (relative_spread(collapsed) < 0.01).all()
+    # a small code spread around 0 is not a collapsed one: the measure ignores the scale
+    assert (relative_spread(tiny) > 0.8).all()
+    bounds = np.array([[-3.5, 3.5], [-3.5, 3.5]])
+    east, north, west = direction_colours([[3, 0], [0, 3], [-3, 0]], (0, 0), bounds)
+    assert len({tuple(east), tuple(north), tuple(west)}) == 3
+    near, far = direction_colours([[0.1, 0], [3, 0]], (0, 0), bounds)
+    assert near.astype(int).sum() < far.astype(int).sum()  # dark near the start
 
 
 FILL_THE_DISK = """

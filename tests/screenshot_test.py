@@ -94,9 +94,13 @@ def test_the_viewer_shows_the_repertoire_and_the_coverage_grid_on_the_map(displa
     # the maze's floor (245 grey) fills much of two views: the repertoire's and the grid's
     floor = near(image, (245, 245, 245), 4)
     assert floor.mean() > 0.01
-    # the repertoire's red points, in the middle column
-    red = near(image, (220, 40, 40), 30)
-    assert red[:, width // 3 : 2 * width // 3].sum() > 20
+    # the repertoire's points, coloured by direction (saturated hues), in the middle column
+    rgb = image[:, width // 3 : 2 * width // 3]
+    saturated = (rgb.max(axis=2) - rgb.min(axis=2)) > 90
+    assert saturated.sum() > 20
+    # the map is fitted to its view: the floor spans most of the repertoire panel's width
+    rows = floor[: height // 2, width // 3 : 2 * width // 3]
+    assert rows.sum(axis=1).max() > 0.5 * (width // 3)
     # reached cells: see-through green (40, 170, 60, alpha 170) as the viewer blends it over
     # the floor, so the map is under the grid (over the viewer's black it is far darker), in
     # the right-hand column only
