@@ -406,7 +406,7 @@ class Recorder:
                 colours = direction_colours(positions, start, self.bounds)
             log(
                 "latent/pca",
-                rr.Points2D(centred @ vt[:2].T, radii=0.01 * _spread(centred), colors=colours),
+                rr.Points2D(centred @ vt[:2].T, radii=0.02 * _spread(centred), colors=colours),
             )
             # beside the projection, which magnifies even a collapsed code into a cloud: each
             # dimension's spread relative to where it sits, near 0 everywhere when the code
