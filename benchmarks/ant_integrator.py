@@ -1,6 +1,6 @@
-"""The ant's physics settings against the default (RK4, 0.01 s steps, 5 a control step), in
-the same process, through the same C rollout, on the same random DMP policies: each setting's
-rate and where the random gaits end.
+"""The ant's physics settings against the standard ant's (RK4, 0.01 s steps, 5 a control step:
+the `Ant` class's default), in the same process, through the same C rollout, on the same random
+DMP policies: each setting's rate and where the random gaits end.
 
     .venv/bin/python -m benchmarks.ant_integrator [--policies 200] [--steps 500] [--only 0.025]
 
@@ -22,7 +22,7 @@ from scipy.stats import ks_2samp
 from taxons.ant import ARENA, Ant
 
 SETTINGS = [
-    ("rk4 0.01 x5 (taxons)", {}),
+    ("rk4 0.01 x5 (standard)", {}),
     ("rk4 0.0125 x4", {"timestep": 0.0125, "frame_skip": 4}),
     ("rk4 0.0167 x3", {"timestep": 0.05 / 3, "frame_skip": 3}),
     ("rk4 0.025 x2", {"timestep": 0.025, "frame_skip": 2}),

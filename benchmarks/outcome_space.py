@@ -112,16 +112,37 @@ def figure(runs: dict[Path, Repertoire], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(runs), 3, figsize=(14, 3.6 * len(runs)), squeeze=False)
+    from taxons.environment import ground_truth_axes, start_position
+
+    # the frames' strip is six frames wide: a wider column for it, so it fills its panel
+    fig, axes = plt.subplots(
+        len(runs),
+        3,
+        figsize=(15, 4.2 * len(runs)),
+        squeeze=False,
+        gridspec_kw={"width_ratios": [1, 1, 1.5]},
+    )
     for row, (path, rep) in zip(axes, runs.items(), strict=True):
         codes, positions, frames = (rep.archive[k] for k in ("latents", "positions", "frames"))
         centred = codes - codes.mean(axis=0)
         components = centred @ np.linalg.svd(centred, full_matrices=False)[2][:2].T
         (x0, x1), (y0, y1) = rep.bounds
+        name = rep.job.environment.name
+        units, y_down = ground_truth_axes(name)
+        start = start_position(name)
+        short = "/".join(Path(path).parts[-3:])
         for k in range(2):
-            row[k].scatter(positions[:, 0], positions[:, 1], c=components[:, k], s=3)
-            row[k].set(xlim=(x0, x1), ylim=(y1, y0), aspect="equal")
-            row[k].set_title(f"{path}: positions coloured by code PC{k + 1}", fontsize=7)
+            dots = row[k].scatter(
+                positions[:, 0], positions[:, 1], c=components[:, k], s=4, cmap="viridis"
+            )
+            if start is not None:
+                row[k].plot(*start, marker="X", color="red", markersize=8, label="start")
+                row[k].legend(fontsize=7, loc="upper right")
+            row[k].set(xlim=(x0, x1), ylim=(y1, y0) if y_down else (y0, y1), aspect="equal")
+            row[k].set_xlabel(f"x ({units})", fontsize=8)
+            row[k].set_ylabel(f"y ({units}{', down' if y_down else ''})", fontsize=8)
+            row[k].set_title(f"{short}\nfinal positions coloured by code PC{k + 1}", fontsize=9)
+            fig.colorbar(dots, ax=row[k], fraction=0.046, pad=0.02, label=f"PC{k + 1}")
         picks = np.linspace(0, len(frames) - 1, 6).astype(int)
         shown = np.concatenate(
             [
@@ -130,10 +151,11 @@ def figure(runs: dict[Path, Repertoire], out: Path) -> None:
             ]
         )
         row[2].imshow(shown)
-        row[2].set_title("archived frames (top) and their reconstructions", fontsize=7)
+        labels = ", ".join(str(int(i)) for i in picks)
+        row[2].set_title(f"archived frames {labels} (top), reconstructions (bottom)", fontsize=8)
         row[2].axis("off")
     fig.tight_layout()
-    fig.savefig(out, dpi=80)
+    fig.savefig(out, dpi=100)
 
 
 def main() -> None:

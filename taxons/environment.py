@@ -47,6 +47,7 @@ __all__ = [
     "environment_class",
     "ground_truth_axes",
     "make_environment",
+    "arena_style",
     "obstacle_map",
     "start_position",
     "reachable",
@@ -186,6 +187,19 @@ def start_position(name: str) -> tuple[float, float] | None:
     figures to mark, or None where it declares none."""
     start = getattr(environment_class(name), "start_position", None)
     return None if start is None else (float(start[0]), float(start[1]))
+
+
+def arena_style(name: str) -> tuple[tuple[int, int, int] | None, np.ndarray | None]:
+    """How figures draw environment ``name``'s arena: the floor's RGB colour over the bounds and
+    the ((x0, x1), (y0, y1)) region at whose edge an episode ends, each None where it declares
+    none."""
+    cls = environment_class(name)
+    colour = getattr(cls, "floor_colour", None)
+    region = getattr(cls, "end_region", None)
+    return (
+        None if colour is None else tuple(int(c) for c in colour),
+        None if region is None else np.asarray(region, dtype=np.float64),
+    )
 
 
 def obstacle_map(name: str, size: int) -> np.ndarray | None:

@@ -118,6 +118,9 @@ class Kuka:
     position_units = "m"
     #: where the cube starts on the table
     start_position = CUBE_START[:2]
+    #: how plots draw the arena: the table top, which covers the bounds (the region at whose
+    #: edge an episode ends)
+    floor_colour = (222, 205, 170)
 
     def __init__(
         self, *, steps: int = 400, frame_skip: int = 5, waypoints: int = 3, spread: float = 0.8

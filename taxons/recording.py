@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from taxons.coverage import coverage_grid
-from taxons.environment import ground_truth_axes, obstacle_map, start_position
+from taxons.environment import arena_style, ground_truth_axes, obstacle_map, start_position
 from taxons.search import Archive, GenerationReport
 
 __all__ = [
@@ -158,7 +158,13 @@ def _world_view(layer: str, name: str, bounds: np.ndarray | None, y_down: bool):
     # itself would not apply
     return rrb.Spatial2DView(
         origin="/",
-        contents=["/world/map", "/world/axes/**", "/world/start", f"/world/{layer}"],
+        contents=[
+            "/world/map",
+            "/world/outline",
+            "/world/axes/**",
+            "/world/start",
+            f"/world/{layer}",
+        ],
         name=name,
         visual_bounds=fit,
     )
@@ -504,9 +510,33 @@ def log_world(stream, rr, environment: str, bounds: np.ndarray, root: str = "wor
             )
         stream.log(f"{root}/map", rr.Image(image), static=True)
     else:
+        floor, region = arena_style(environment)
+        if floor is not None:
+            # the floor or table as an image over the bounds, so the points sit on the arena
+            # as the frames show it, not on the viewer's black
+            stream.log(
+                f"{root}/map",
+                rr.Transform3D(translation=[x0, y0, 0], scale=[(x1 - x0) / 2, (y1 - y0) / 2, 1]),
+                static=True,
+            )
+            stream.log(
+                f"{root}/map",
+                rr.Image(np.full((2, 2, 3), floor, np.uint8)),
+                static=True,
+            )
+        outline = [[[x0, y0], [x1 - x0, y1 - y0]]]
+        if region is not None:
+            (r0, r1), (s0, s1) = region
+            outline.append([[r0, s0], [r1 - r0, s1 - s0]])
         stream.log(
-            f"{root}/map",
-            rr.Boxes2D(mins=[[x0, y0]], sizes=[[x1 - x0, y1 - y0]], colors=[[120, 120, 120]]),
+            f"{root}/outline",
+            rr.Boxes2D(
+                mins=[o[0] for o in outline],
+                sizes=[o[1] for o in outline],
+                colors=[[120, 120, 120], [200, 90, 40]][: len(outline)],
+                labels=["", "episode ends here"][: len(outline)] if region is not None else None,
+                show_labels=region is not None,
+            ),
             static=True,
         )
     span = max(x1 - x0, y1 - y0)
