@@ -2,10 +2,9 @@
 
 The model (``taxons/assets/ant.xml``) is the standard ant (torso sphere of radius 0.25 m, four
 legs of two hinge joints each, motors of gear 150 with controls in [-1, 1]) on a 7 m x 7 m floor,
-simulated by default as gymnasium's ant: RK4 at 0.01 s per physics step, ``frame_skip`` (5)
-physics steps per control step (``jobs/ant.toml``: 0.025 s x 2, the same control step).
-``integrator = "euler"`` steps 3.7x faster, and random gaits then end about 20% nearer their
-start (``python -m benchmarks.ant_integrator``).
+simulated as gymnasium's ant: RK4 at 0.01 s per physics step, ``frame_skip`` (5) physics steps
+per control step. ``integrator = "euler"`` steps 3.7x faster, and random gaits then end about
+20% nearer their start (``python -m benchmarks.ant_integrator``).
 
 Controller: a sinusoidal dynamic movement primitive per joint, ``u_j(t) = clip(a_j sin(2 pi t /
 T_j + phi_j), -1, 1)`` with ``t`` the control step. The 24 parameters are three genes per joint,
@@ -87,9 +86,9 @@ class Ant:
             ``"implicitfast"``.
         timestep: seconds of one physics step (the standard ant's 0.01). A control step lasts
             ``frame_skip * timestep``; ``timestep = 0.025`` with ``frame_skip = 2`` keeps the
-            standard 0.05 s with 2.5x fewer RK4 steps (2.4x cheaper), with where gaits end and
-            what NS finds within seed noise of the standard ant's: ``jobs/ant.toml`` runs it
-            (docs/performance.md); this class's defaults stay the standard ant.
+            standard 0.05 s with 2.5x fewer RK4 steps (2.4x cheaper); random gaits end as
+            with the standard ant's, but NS covers 0.4 points more at 100 generations (p =
+            0.027 over 5 seeds, docs/results.md), so it is an option, not the default.
     """
 
     #: positions in metres, y up (as the top camera shows them)
