@@ -1076,6 +1076,7 @@ def reach(
         _fail("give exactly one of --goal IMAGE, --goal-position X Y, --evaluate")
     rep = _repertoire(store_dir)
     out = out or store_dir / "reach"
+    units, _ = ground_truth_axes(rep.job.environment.name)
     try:
         # the last checkpoint's network, read (and checked) before anything is made
         rep.autoencoder  # noqa: B018
@@ -1092,10 +1093,9 @@ def reach(
                 environment=rep.job.environment.name,
                 values=errors,
                 title=f"{rep.job.name}: goal-reaching error, {len(errors)} goals",
-                label=f"distance goal - reached ({ground_truth_axes(rep.job.environment.name)[0]})",
+                label=f"distance goal - reached ({units})",
                 path=out / "reach-error.png",
             )
-            units, _ = ground_truth_axes(rep.job.environment.name)
             dropped = cells * cells - len(errors)
             left = f", {dropped} inside obstacles left out" if dropped else ""
             click.echo(
@@ -1129,7 +1129,6 @@ def reach(
     goal_saved = out / f"goal-{result.index}.png"
     save_png(saved, result.frame)
     save_png(goal_saved, frame)
-    units, _ = ground_truth_axes(rep.job.environment.name)
     x, y = result.reached
     missed = ""
     if result.goal is not None:

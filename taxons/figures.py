@@ -172,6 +172,7 @@ def final_figure(
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     styles = method_styles(methods)
+    paper = paper or {}
     data = [[c for c, _ in finals[m]] for m in methods]
     ax.boxplot(
         data,

@@ -299,7 +299,7 @@ class Recorder:
         self.bounds = None if bounds is None or np.isnan(bounds).any() else np.asarray(bounds)
         _, y_down = ground_truth_axes(environment)
         self.stream.set_sinks(*sinks, default_blueprint=_blueprint(self.bounds, y_down))
-        self.start = start_position(environment)
+        start = start_position(environment)
         self.grid = grid
         self.every = every
         # the repertoire's points sized from the bounds: 2 world units on the 600-unit maze,
@@ -308,13 +308,18 @@ class Recorder:
             float(np.max(self.bounds[:, 1] - self.bounds[:, 0])) if self.bounds is not None else 1
         )
         self.point_radius = span / 150
+        # the points' colours are directions from the start (the bounds' centre where the
+        # environment declares none)
+        self.colour_origin = (
+            start if start is not None or self.bounds is None else self.bounds.mean(axis=1)
+        )
         if self.bounds is not None:
             log_world(self.stream, rr, environment, self.bounds)
-            if self.start is not None:
+            if start is not None:
                 self.stream.log(
                     "world/start",
                     rr.Points2D(
-                        [self.start],
+                        [start],
                         radii=span / 60,
                         colors=[[255, 255, 255]],
                         labels=["start"],
@@ -391,10 +396,9 @@ class Recorder:
     def _log_archive(self, archive: Archive, report: GenerationReport) -> None:
         rr, log = self.rr, self.stream.log
         positions = archive.all_positions()
-        if self.bounds is not None:
-            start = self.start if self.start is not None else self.bounds.mean(axis=1)
+        colours = None
         if self.bounds is not None and len(positions):
-            colours = direction_colours(positions, start, self.bounds)
+            colours = direction_colours(positions, self.colour_origin, self.bounds)
             log("world/repertoire", rr.Points2D(positions, radii=self.point_radius, colors=colours))
             # rows are y cells, columns x cells; a reached cell green and see-through enough
             # to show the map under it, one not reached clear
@@ -407,12 +411,15 @@ class Recorder:
         if len(finite) >= 3 and finite.shape[1] >= 2:
             centred = finite - finite.mean(axis=0)
             _, _, vt = np.linalg.svd(centred, full_matrices=False)
-            colours = None
-            if self.bounds is not None and len(finite) == len(latents) == len(positions):
-                colours = direction_colours(positions, start, self.bounds)
+            # the repertoire's colours where each code has its position
+            same = colours is not None and len(finite) == len(colours)
             log(
                 "latent/pca",
-                rr.Points2D(centred @ vt[:2].T, radii=0.02 * _spread(centred), colors=colours),
+                rr.Points2D(
+                    centred @ vt[:2].T,
+                    radii=0.02 * _spread(centred),
+                    colors=colours if same else None,
+                ),
             )
             # beside the projection, which magnifies even a collapsed code into a cloud: each
             # dimension's spread relative to where it sits, near 0 everywhere when the code
@@ -524,17 +531,20 @@ def log_world(stream, rr, environment: str, bounds: np.ndarray, root: str = "wor
                 rr.Image(np.full((2, 2, 3), floor, np.uint8)),
                 static=True,
             )
-        outline = [[[x0, y0], [x1 - x0, y1 - y0]]]
+        mins, sizes, colours, labels = [[x0, y0]], [[x1 - x0, y1 - y0]], [[120, 120, 120]], [""]
         if region is not None:
             (r0, r1), (s0, s1) = region
-            outline.append([[r0, s0], [r1 - r0, s1 - s0]])
+            mins.append([r0, s0])
+            sizes.append([r1 - r0, s1 - s0])
+            colours.append([200, 90, 40])
+            labels.append("episode ends here")
         stream.log(
             f"{root}/outline",
             rr.Boxes2D(
-                mins=[o[0] for o in outline],
-                sizes=[o[1] for o in outline],
-                colors=[[120, 120, 120], [200, 90, 40]][: len(outline)],
-                labels=["", "episode ends here"][: len(outline)] if region is not None else None,
+                mins=mins,
+                sizes=sizes,
+                colors=colours,
+                labels=labels if region is not None else None,
                 show_labels=region is not None,
             ),
             static=True,

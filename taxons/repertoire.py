@@ -229,7 +229,7 @@ class Repertoire:
             heatmap_figure(
                 positions=arc["positions"][chosen],
                 bounds=self.bounds,
-                grid=self.job.coverage.grid,
+                grid=grid,
                 environment=self.job.environment.name,
                 title=(
                     f"{self.job.name}: {len(chosen)} archived policies, coverage "

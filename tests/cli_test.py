@@ -136,7 +136,7 @@ def test_status(smoke_stores):
     )
 
 
-def test_status_says_whether_a_run_is_done_running_or_stopped(smoke_stores, tmp_path):
+def test_status_says_whether_a_run_is_done_running_or_stopped(smoke_stores):
     from taxons.cli import _run_state
     from taxons.store import StoreLock
 
