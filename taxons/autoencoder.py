@@ -379,3 +379,5 @@ class Autoencoder:
         if "input_mean" in state:
             self.input_mean = state["input_mean"].to(self.device)
             self.input_scale = state["input_scale"].to(self.device)
+        else:  # a state saved before any per-pixel training: frames go in unscaled
+            self.input_mean = self.input_scale = None

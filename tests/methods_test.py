@@ -1,5 +1,7 @@
 """What defines each of the paper's eight methods, checked on short maze runs."""
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -21,7 +23,8 @@ def run(tmp_path, method, monkeypatch=None, generations=GENERATIONS):
     job = parse_job(SMALL_JOB).with_overrides(method=method, generations=generations)
     env = HardMaze(**job.environment.options)
     with make_run(job, env, tmp_path / method) as r:
-        initial_state = {k: v.clone() for k, v in r.state.autoencoder.net.state_dict().items()}
+        # the whole autoencoder, the per-pixel normalisation included (None before a training)
+        initial_state = copy.deepcopy(r.state.autoencoder.state_dict())
         r.execute(InProcessPool(env), generations=generations)
         history, archive = r.store.history(), r.store.archive()
     return r.state, env, history, archive, initial_state
@@ -47,7 +50,7 @@ def test_taxons_mixes_and_trains(tmp_path):
     assert search.autoencoder.trainings == 12
     assert (history["metric"][:2] == NOVELTY).all()
     assert {NOVELTY, SURPRISE} == set(history["metric"][2:].tolist())
-    assert not weights_equal(initial, search.autoencoder.net.state_dict())
+    assert not weights_equal(initial["net"], search.autoencoder.net.state_dict())
 
 
 @pytest.mark.slow
@@ -55,7 +58,7 @@ def test_taxo_n_uses_only_novelty_and_trains(tmp_path):
     search, _, history, archive, initial = run(tmp_path, "taxo-n")
     assert (history["metric"] == NOVELTY).all() and (archive["metric"] == NOVELTY).all()
     assert search.autoencoder.trainings == 3
-    assert not weights_equal(initial, search.autoencoder.net.state_dict())
+    assert not weights_equal(initial["net"], search.autoencoder.net.state_dict())
 
 
 @pytest.mark.slow
@@ -64,7 +67,7 @@ def test_taxo_s_uses_only_surprise_from_the_start(tmp_path):
     assert (history["metric"] == SURPRISE).all()
     assert search.autoencoder.trainings == 3
     # generation 0 selected by the random network's reconstruction error, best first
-    search.autoencoder.net.load_state_dict(initial)
+    search.autoencoder.load_state_dict(initial)
     first = archive["generation"] == 0
     _, surprise = search.autoencoder.describe(archive["frames"][first])
     np.testing.assert_allclose(archive["score"][first], surprise, rtol=1e-5)
@@ -75,7 +78,7 @@ def test_nt_never_updates_its_weights(tmp_path):
     search, _, history, archive, initial = run(tmp_path, "nt")
     assert search.autoencoder.trainings == 0
     assert np.isnan(history["ae_loss"]).all()
-    assert weights_equal(initial, search.autoencoder.net.state_dict())
+    assert weights_equal(initial["net"], search.autoencoder.net.state_dict())
     # its descriptors are the random network's codes of the frames
     codes, _ = search.autoencoder.describe(archive["frames"])
     np.testing.assert_allclose(archive["latents"], codes, rtol=1e-5, atol=1e-6)

@@ -219,6 +219,9 @@ def test_a_live_store_is_refused_and_a_stale_lock_is_not(reference, tmp_path):
     store = tmp_path / "store"
     proc = taxons("start", SMOKE_JOB, "--store", store, "--quiet", "--workers", 1)
     wait_for_generation(store, 1, proc)
+    # stopped, it holds its lock until killed, however fast the machine would have finished
+    # the smoke job's 12 generations (6 s on an idle one: the check once came after the end)
+    proc.send_signal(signal.SIGSTOP)
     for args in (["resume", store], ["start", SMOKE_JOB, "--store", store, "--force"]):
         refused = finish(*args)
         assert refused.returncode == 2 and "in use by a running taxons" in refused.stderr
