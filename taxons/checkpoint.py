@@ -35,7 +35,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 __all__ = [
     "CHECKPOINT_DIR",
@@ -201,6 +200,8 @@ def file_sha256(path: Path) -> str:
 def save_autoencoder(directory: Path, trainings: int, state: dict) -> tuple[str, str]:
     """Writes the autoencoder's state after ``trainings`` trainings; returns the file name and
     the SHA-256 of what it wrote (for the checkpoint that will name it)."""
+    import torch  # here, not at the top: the store and `taxons status` need no torch
+
     buf = io.BytesIO()
     torch.save(state, buf)
     directory.mkdir(exist_ok=True)
@@ -237,6 +238,8 @@ def load_autoencoder(directory: Path, name: str, sha256: str = "") -> dict:
         CheckpointError: the file is missing, damaged (not the bytes the checkpoint
             recorded) or unreadable.
     """
+    import torch
+
     path = directory / name
     data = _autoencoder_bytes(path, sha256)
     try:

@@ -16,6 +16,7 @@ import signal
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 import numpy as np
@@ -29,7 +30,6 @@ from taxons.methods import METRIC_NAMES
 from taxons.pool import EvaluatorPool, PoolError
 from taxons.provenance import describe as describe_provenance
 from taxons.ray_pool import RayEvaluatorPool, RayMissingError, require_ray
-from taxons.recording import Recorder
 from taxons.run import (
     Run,
     RunComplete,
@@ -39,8 +39,10 @@ from taxons.run import (
     start_run,
     validate,
 )
-from taxons.search import GenerationReport
 from taxons.store import ARCHIVE_FILE, Store, StoreError, StoreLock
+
+if TYPE_CHECKING:  # torch comes with them: imported by the commands that run a search
+    from taxons.search import GenerationReport
 
 __all__ = ["main"]
 
@@ -345,6 +347,8 @@ def _execute(
             f"{'one per core' if workers is None else workers} process(es)) and the recording",
             err=True,
         )
+    from taxons.recording import Recorder
+
     try:
         with run, _pool(job, workers, worker_timeout) as pool:
             # after the pool: ray.init installs signal handlers of its own, which ours

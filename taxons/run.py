@@ -24,6 +24,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from taxons.checkpoint import (
     CHECKPOINT_DIR,
@@ -49,8 +50,12 @@ from taxons.pool import PoolError
 from taxons.provenance import session_provenance
 from taxons.ray_pool import RayMissingError, require_ray
 from taxons.resources import check_resources
-from taxons.search import GenerationReport, Search, SearchState
 from taxons.store import ARCHIVE_FILE, Store, StoreError, StoreLock
+
+# the search (and torch with it) is imported where a run is built: validating a job, the
+# errors and `taxons status` or a campaign's parent then start in a fraction of a second
+if TYPE_CHECKING:
+    from taxons.search import GenerationReport, Search, SearchState
 
 __all__ = [
     "Run",
@@ -233,6 +238,8 @@ class Run:
                 f"generations={budget}: more than the job's budget of {self.job.generations}"
             )
         pool.faults = self.state.faults
+        from taxons.search import Search
+
         self.search = search = Search(
             job=self.job,
             spec=self.environment.spec,
@@ -323,6 +330,8 @@ def start_run(job: Job, environment: Environment, path: str | Path, *, force: bo
         raise RunError(str(exc)) from None
     except OSError as exc:
         raise RunError(f"{path}: cannot create the store: {exc.strerror or exc}") from None
+    from taxons.search import SearchState
+
     run = Run(
         job=job,
         environment=environment,
@@ -414,6 +423,8 @@ def resume_run(
         raise RunError(
             f"{path}: cannot open the store for writing: {exc.strerror or exc}"
         ) from None
+    from taxons.search import SearchState
+
     try:
         state = SearchState.restored(
             job,

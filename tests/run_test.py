@@ -1,6 +1,8 @@
 """A run's session (taxons.run): start, execute, stop, resume, and the errors it gives."""
 
 import errno
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -122,3 +124,14 @@ def test_validate_turns_a_bad_option_into_one_run_error():
 def test_execute_refuses_a_budget_beyond_the_job_s(env, tmp_path):
     with start_run(JOB, env, tmp_path / "r") as run, pytest.raises(ValueError, match="budget of 4"):
         run.execute(InProcessPool(env), generations=5)
+
+
+def test_the_cli_the_store_and_a_campaign_import_no_torch():
+    # torch takes seconds to import: commands that run no search (status, errors, a
+    # campaign's parent) must not pay it, and every test that starts the CLI pays it twice
+    probe = (
+        "import sys, taxons.cli, taxons.campaign, taxons.run, taxons.store, taxons.checkpoint; "
+        "sys.exit(sorted({'torch', 'rerun', 'mujoco', 'pybullet'} & set(sys.modules)) or 0)"
+    )
+    result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
