@@ -31,6 +31,7 @@ uninterrupted rollout to the bit, and so are those of the same episode stepped f
 
 from __future__ import annotations
 
+import copy
 import os
 
 # MuJoCo picks its GL back end when first imported; headless workers need EGL.
@@ -224,6 +225,23 @@ class Ant:
         state[1:3] = position  # the state is (time, qpos, ...): qpos starts with x, y, z
         state[3] = 0.55  # about the torso's height when the ant stands
         return self.render(state[None])[0]
+
+    def arena_picture(self, size: int) -> np.ndarray:
+        """The floor seen from straight above over the bounds, with the ant in its start pose:
+        (size, size, 3) uint8, row ``r`` at y = -3.5 + (r + 0.5) * 7 / size, the columns along x
+        likewise. The "top" camera made orthographic, on a copy of the model."""
+        model = copy.deepcopy(self.model)
+        top = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "top")
+        model.cam_projection[top] = mujoco.mjtProjection.mjPROJ_ORTHOGRAPHIC
+        model.cam_fovy[top] = BOUNDS[1, 1] - BOUNDS[1, 0]  # orthographic: the extent in m
+        model.vis.global_.offwidth = model.vis.global_.offheight = size
+        data = mujoco.MjData(model)
+        mujoco.mj_setState(model, data, self.initial_state, _STATE)
+        mujoco.mj_forward(model, data)
+        with mujoco.Renderer(model, size, size) as renderer:
+            renderer.update_scene(data, camera="top")
+            picture = renderer.render()
+        return picture[::-1].copy()  # the camera's image has +y at its top row
 
     def evaluate(self, params: np.ndarray) -> Outcome:
         final, _ = self.rollout(params)

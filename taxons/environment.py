@@ -50,6 +50,7 @@ __all__ = [
     "arena_style",
     "obstacle_map",
     "start_position",
+    "arena_picture",
     "reachable",
     "register",
     "registered_environments",
@@ -200,6 +201,21 @@ def arena_style(name: str) -> tuple[tuple[int, int, int] | None, np.ndarray | No
         None if colour is None else tuple(int(c) for c in colour),
         None if region is None else np.asarray(region, dtype=np.float64),
     )
+
+
+def arena_picture(name: str, size: int) -> np.ndarray | None:
+    """Environment ``name``'s arena seen from above over its bounds, drawn by its default
+    environment's ``arena_picture(size)``: (rows, columns, 3) uint8, rows along y from the
+    bounds' first y, columns along x, the longer side ``size``; None where it draws none."""
+    if not callable(getattr(environment_class(name), "arena_picture", None)):
+        return None
+    environment = make_environment(name, {})
+    try:
+        return np.asarray(environment.arena_picture(size), dtype=np.uint8)
+    finally:
+        close = getattr(environment, "close", None)
+        if close is not None:
+            close()
 
 
 def obstacle_map(name: str, size: int) -> np.ndarray | None:

@@ -294,6 +294,35 @@ class Kuka:
         )
         return self._frame()
 
+    def arena_picture(self, size: int) -> np.ndarray:
+        """The table seen from straight above over the bounds, with the cube at its start and the
+        arm upright: (rows, size, 3) uint8, row ``r`` at y0 + (r + 0.5) / rows * (y1 - y0), the
+        columns along x likewise (rows = size * 0.9, the bounds' aspect).
+
+        From 20 m with a narrow field of view: TinyRenderer draws no orthographic projection, and
+        at that distance the cube's top, 0.1 m above the table, is drawn 0.5 % too large."""
+        p = pybullet
+        self._connect()
+        self._reset()
+        (x0, x1), (y0, y1) = TABLE_REGION
+        centre, height = [(x0 + x1) / 2, (y0 + y1) / 2], 20.0
+        rows = max(1, int(round(size * (y1 - y0) / (x1 - x0))))
+        _, _, rgba, _, _ = p.getCameraImage(
+            size,
+            rows,
+            viewMatrix=p.computeViewMatrix([*centre, height], [*centre, 0.0], [0.0, 1.0, 0.0]),
+            projectionMatrix=p.computeProjectionMatrixFOV(
+                fov=float(np.degrees(2 * np.arctan((y1 - y0) / 2 / height))),
+                aspect=(x1 - x0) / (y1 - y0),
+                nearVal=height - 1.0,
+                farVal=height + 1.0,
+            ),
+            renderer=p.ER_TINY_RENDERER,
+            physicsClientId=self._client,
+        )
+        # the camera's image has +y at its top row
+        return np.asarray(rgba, dtype=np.uint8).reshape(rows, size, 4)[::-1, :, :3].copy()
+
     def evaluate(self, params: np.ndarray) -> Outcome:
         params = np.asarray(params, dtype=np.float32)
         frames = np.empty((len(params), *FRAME_SHAPE), dtype=np.uint8)

@@ -47,7 +47,13 @@ from pathlib import Path
 import numpy as np
 
 from taxons.coverage import coverage_grid
-from taxons.environment import arena_style, ground_truth_axes, obstacle_map, start_position
+from taxons.environment import (
+    arena_picture,
+    arena_style,
+    ground_truth_axes,
+    obstacle_map,
+    start_position,
+)
 from taxons.search import Archive, GenerationReport
 
 __all__ = [
@@ -491,10 +497,11 @@ def log_world(stream, rr, environment: str, bounds: np.ndarray, root: str = "wor
     """Logs the ground-truth space's picture and axes under ``root`` (static).
 
     ``root/map`` is the maze's walls (one pixel per world unit, so positions fall on the
-    picture as they are) or the arena's outline; ``root/axes`` two labelled arrows along x and
-    y on the edges that meet at the bounds' first corner, and both corners' coordinates, since
-    rerun's 2-D views draw no axes of their own. Where y points up (the ant, the kuka),
-    ``root`` is flipped so that the view shows what the frames show.
+    picture as they are) or the arena seen from above (the ant's floor, the kuka's table, from
+    the environment's ``arena_picture``), with ``root/outline`` its bounds; ``root/axes`` two
+    labelled arrows along x and y on the edges that meet at the bounds' first corner, and both
+    corners' coordinates, since rerun's 2-D views draw no axes of their own. Where y points up
+    (the ant, the kuka), ``root`` is flipped so that the view shows what the frames show.
     """
     (x0, x1), (y0, y1) = bounds
     units, y_down = ground_truth_axes(environment)
@@ -518,19 +525,21 @@ def log_world(stream, rr, environment: str, bounds: np.ndarray, root: str = "wor
         stream.log(f"{root}/map", rr.Image(image), static=True)
     else:
         floor, region = arena_style(environment)
-        if floor is not None:
-            # the floor or table as an image over the bounds, so the points sit on the arena
-            # as the frames show it, not on the viewer's black
+        # the arena from above (else its floor's colour) as an image over the bounds, so the
+        # points sit on the arena as the frames show it, not on the viewer's black
+        picture = arena_picture(environment, 500)
+        if picture is None and floor is not None:
+            picture = np.full((2, 2, 3), floor, np.uint8)
+        if picture is not None:
+            rows, columns = picture.shape[:2]
             stream.log(
                 f"{root}/map",
-                rr.Transform3D(translation=[x0, y0, 0], scale=[(x1 - x0) / 2, (y1 - y0) / 2, 1]),
+                rr.Transform3D(
+                    translation=[x0, y0, 0], scale=[(x1 - x0) / columns, (y1 - y0) / rows, 1]
+                ),
                 static=True,
             )
-            stream.log(
-                f"{root}/map",
-                rr.Image(np.full((2, 2, 3), floor, np.uint8)),
-                static=True,
-            )
+            stream.log(f"{root}/map", rr.Image(picture), static=True)
         mins, sizes, colours, labels = [[x0, y0]], [[x1 - x0, y1 - y0]], [[120, 120, 120]], [""]
         if region is not None:
             (r0, r1), (s0, s1) = region

@@ -116,3 +116,24 @@ def test_environments_declare_their_extras_and_the_tools_ask_for_them():
     points = np.array([[300.0, 300.0], [0.0, 0.0], [100.0, 550.0]])
     assert np.array_equal(reachable("maze", points), distance_to_walls(points) > ROBOT_RADIUS)
     assert reachable("ant", points).all()
+
+
+def test_the_ant_and_the_kuka_draw_their_arena_from_above_where_their_start_is():
+    from taxons.environment import arena_picture, make_environment, start_position
+
+    assert arena_picture("maze", 100) is None  # its walls are its picture (obstacle_map)
+    # the torso (blue) and the cube (red) over their starts, rows along y from the bounds'
+    # first y: what the recording lays over the bounds
+    for name, colour, metres in (("ant", 2, 0.5), ("kuka", 0, 0.1)):
+        picture = arena_picture(name, 200)
+        (x0, x1), (y0, y1) = make_environment(name, {}).spec.bounds
+        assert picture.dtype == np.uint8 and picture.shape[1] == 200
+        assert picture.shape[0] == round(200 * (y1 - y0) / (x1 - x0))
+        others = [c for c in range(3) if c != colour]
+        mask = (picture[..., colour] > 150) & (picture[..., others].max(axis=2) < 90)
+        rows, columns = np.nonzero(mask)
+        x = x0 + (columns.mean() + 0.5) / picture.shape[1] * (x1 - x0)
+        y = y0 + (rows.mean() + 0.5) / picture.shape[0] * (y1 - y0)
+        assert np.allclose((x, y), start_position(name), atol=0.02), name
+        # the torso's 0.5 m and the cube's 0.1 m wide, at 200 pixels over x1 - x0
+        assert abs(np.ptp(columns) + 1 - metres * 200 / (x1 - x0)) <= 3, name
