@@ -106,3 +106,11 @@ def wait_for_generation(store: Path, generation: int, proc, timeout: float = 300
             pass
         time.sleep(0.1)
     raise AssertionError(f"{store} never reached generation {generation}")
+
+
+def pytest_collection_modifyitems(items):
+    # under pytest-xdist (scripts/test), the Ray tests share one worker: two local Ray
+    # instances at once would each claim a share of the machine's memory and cores
+    for item in items:
+        if item.get_closest_marker("ray") is not None:
+            item.add_marker(pytest.mark.xdist_group("ray"))
