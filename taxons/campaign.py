@@ -276,17 +276,17 @@ def resumes(store: Path) -> bool:
     A store with an archive file is resumed whatever state it is in, because ``resume_run``
     is what sorts out a store stopped before its first checkpoint, a finished one or a
     damaged one."""
-    from taxons.store import ARCHIVE_FILE
+    from taxons.store import is_store
 
-    return (store / ARCHIVE_FILE).exists()
+    return is_store(store)
 
 
 def generations_done(store: Path) -> int | None:
     """Generations a run's store holds, or None when it has none (or cannot be read as is:
     ``taxons resume`` then sorts it out)."""
-    from taxons.store import Store, StoreError
+    from taxons.store import Store, StoreError, is_store
 
-    if not (store / "archive.h5").exists():
+    if not is_store(store):
         return None
     try:
         with Store.open(store) as s:

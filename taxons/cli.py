@@ -39,7 +39,7 @@ from taxons.run import (
     start_run,
     validate,
 )
-from taxons.store import ARCHIVE_FILE, Store, StoreError, StoreLock
+from taxons.store import Store, StoreError, StoreLock, is_store, stores_under
 
 if TYPE_CHECKING:  # torch comes with them: imported by the commands that run a search
     from taxons.search import GenerationReport
@@ -455,8 +455,8 @@ def _percent(value: float) -> str:
 def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
     """Print the generation, evaluations, archive size and coverage of a store, or of every
     store under a directory (a campaign's, say) with the progress of them all."""
-    if store_dir.is_dir() and not (store_dir / ARCHIVE_FILE).exists():
-        stores = sorted(p.parent for p in store_dir.rglob(ARCHIVE_FILE))
+    if store_dir.is_dir() and not is_store(store_dir):
+        stores = stores_under(store_dir)
         if stores:
             _status_of_many(store_dir, stores, as_json)
             return

@@ -50,7 +50,7 @@ from taxons.coverage import uniformity
 from taxons.figures import coverage_figure, display_name, final_figure, heatmap_figure
 from taxons.methods import METHODS
 from taxons.provenance import describe as describe_provenance
-from taxons.store import Store
+from taxons.store import ARCHIVE_FILE, Store, stores_under
 
 __all__ = [
     "DIGEST_SUFFIX",
@@ -142,14 +142,13 @@ def find_stores(paths: list[Path]) -> list[Path]:
             raise FileNotFoundError(f"{path}: no such store, run digest or campaign")
         if path.is_file() and _is_digest(path):
             found = [path]
-        elif (path / "archive.h5").exists():
-            found = [path]
         else:
-            found = sorted(p.parent for p in path.rglob("archive.h5"))
-            found += sorted(path.rglob(f"*{DIGEST_SUFFIX}"))
+            found = stores_under(path)
+            if found != [path]:
+                found += sorted(path.rglob(f"*{DIGEST_SUFFIX}"))
         if not found:
             raise FileNotFoundError(
-                f"{path}: holds no run store (no archive.h5 under it) and no run digest "
+                f"{path}: holds no run store (no {ARCHIVE_FILE} under it) and no run digest "
                 f"(*{DIGEST_SUFFIX})"
             )
         stores += found

@@ -73,6 +73,8 @@ __all__ = [
     "Store",
     "StoreError",
     "StoreLock",
+    "stores_under",
+    "is_store",
 ]
 
 ARCHIVE_FILE = "archive.h5"
@@ -155,6 +157,21 @@ DATASET_ATTRIBUTES: dict[str, tuple[str, str]] = {
 }
 
 LOCK_FILE = "lock"
+
+
+def is_store(path: str | Path) -> bool:
+    """Whether ``path`` is a run's store directory (it holds an archive file, whatever state
+    that file is in: opening it says whether it is whole)."""
+    return (Path(path) / ARCHIVE_FILE).is_file()
+
+
+def stores_under(root: str | Path) -> list[Path]:
+    """``root`` itself where it is a store, else every store under it (a campaign's, say),
+    sorted; empty where there is none."""
+    root = Path(root)
+    if is_store(root):
+        return [root]
+    return sorted(p.parent for p in root.rglob(ARCHIVE_FILE) if p.is_file())
 
 
 def writable(path: Path) -> bool:

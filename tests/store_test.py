@@ -100,3 +100,21 @@ def test_the_run_s_facts_are_properties(written, tmp_path):
     del written.file.attrs["run_id"]
     assert written.run_id == written.run_id != run_id
     written.close()
+
+
+def test_stores_are_found_at_or_under_a_directory(tmp_path):
+    from taxons.store import ARCHIVE_FILE, is_store, stores_under
+
+    for run in ("c/ant/nt/seed-1", "c/ant/nt/seed-0", "c/maze/taxons/seed-0"):
+        (tmp_path / run).mkdir(parents=True)
+        (tmp_path / run / ARCHIVE_FILE).write_bytes(b"")  # found by name: opening checks it
+    (tmp_path / "c/empty").mkdir()
+    (tmp_path / "c/odd" / ARCHIVE_FILE).mkdir(parents=True)  # a directory is no archive
+    assert stores_under(tmp_path / "c") == [
+        tmp_path / "c/ant/nt/seed-0",
+        tmp_path / "c/ant/nt/seed-1",
+        tmp_path / "c/maze/taxons/seed-0",
+    ]
+    assert stores_under(tmp_path / "c/ant/nt/seed-0") == [tmp_path / "c/ant/nt/seed-0"]
+    assert stores_under(tmp_path / "c/empty") == []
+    assert is_store(tmp_path / "c/maze/taxons/seed-0") and not is_store(tmp_path / "c/odd")
