@@ -115,9 +115,8 @@ def _cpu_has_bf16() -> bool:
     """Whether this CPU computes in bf16 natively (AVX512-BF16 or AMX tiles).
 
     oneDNN also "supports" bf16 on any AVX-512 CPU by emulating it, which
-    ``torch.ops.mkldnn._is_mkldnn_bf16_supported()`` reports as support: on such a CPU (the
-    development machine: AVX-512 with VNNI, no AVX512-BF16, no AMX) the paper's autoencoder
-    trains 3x slower in bf16 than in fp32 (docs/performance.md). Only the instructions count.
+    ``torch.ops.mkldnn._is_mkldnn_bf16_supported()`` reports as support, and emulated bf16 is
+    slower than fp32 (docs/performance.md). Only the instructions count.
     """
     probes = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
     return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
@@ -126,13 +125,10 @@ def _cpu_has_bf16() -> bool:
 def resolve_precision(precision: str, device: torch.device) -> str:
     """Turns the job's ``precision`` ("auto", "fp32" or "bf16") into "fp32" or "bf16".
 
-    "auto" is fp32: after one of TAXONS's trainings, one of two bf16 autocast trainings ended
-    with a held-out loss 8.2% above the fp32 trainings' mean, where four fp32 trainings (two
-    layouts, two minibatch orders) stayed within 4.4% of it (``benchmarks/autoencoder_speed.py``,
-    docs/performance.md): outside the 5% that would let it count as the same training. "bf16"
-    asks for it anyway, and gets it where the hardware
-    computes in bf16 (CUDA with bf16, a CPU with AVX512-BF16 or AMX); elsewhere it falls back
-    to fp32, since emulated bf16 is slower than fp32.
+    "auto" is fp32, as bf16 autocast trainings are not yet within the tolerance that would make
+    them the same training (docs/performance.md). "bf16" gets bf16 where the hardware computes
+    in it (CUDA with bf16, a CPU with AVX512-BF16 or AMX) and fp32 elsewhere, since emulated
+    bf16 is slower than fp32.
     """
     if precision in ("fp32", "auto"):
         return "fp32"

@@ -609,8 +609,8 @@ class Store:
     def damaged(self) -> list[str]:
         """Reads every chunk of every dataset and returns one line per damaged one (an
         unreadable object header, a Fletcher-32 checksum mismatch); empty when all read.
-        Stores written before checksums were on (taxons 0.1.0 before issue 14) can only fail
-        on their metadata, whose checksums HDF5 always keeps."""
+        A store written without chunk checksums can only fail on its metadata, whose
+        checksums HDF5 always keeps."""
         problems = []
         for name in self.DATASETS:
             try:
