@@ -418,7 +418,7 @@ class Recorder:
             centred = finite - finite.mean(axis=0)
             _, _, vt = np.linalg.svd(centred, full_matrices=False)
             # the repertoire's colours where each code has its position
-            same = colours is not None and len(finite) == len(colours)
+            same = colours is not None and len(finite) == len(latents) == len(colours)
             log(
                 "latent/pca",
                 rr.Points2D(

@@ -50,7 +50,7 @@ from taxons.coverage import uniformity
 from taxons.figures import coverage_figure, display_name, final_figure, heatmap_figure
 from taxons.methods import METHODS
 from taxons.provenance import describe as describe_provenance
-from taxons.store import ARCHIVE_FILE, Store, stores_under
+from taxons.store import ARCHIVE_FILE, Store, is_store, stores_under
 
 __all__ = [
     "DIGEST_SUFFIX",
@@ -140,12 +140,10 @@ def find_stores(paths: list[Path]) -> list[Path]:
             path = load_campaign(path).store
         if not path.exists():
             raise FileNotFoundError(f"{path}: no such store, run digest or campaign")
-        if path.is_file() and _is_digest(path):
+        if (path.is_file() and _is_digest(path)) or is_store(path):
             found = [path]
         else:
-            found = stores_under(path)
-            if found != [path]:
-                found += sorted(path.rglob(f"*{DIGEST_SUFFIX}"))
+            found = stores_under(path) + sorted(path.rglob(f"*{DIGEST_SUFFIX}"))
         if not found:
             raise FileNotFoundError(
                 f"{path}: holds no run store (no {ARCHIVE_FILE} under it) and no run digest "
