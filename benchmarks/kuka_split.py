@@ -14,13 +14,14 @@ import numpy as np
 import pybullet
 import pybullet_data
 
-from taxons.kuka import ARM_BASE, READY_POSE, TABLE_BASE, Kuka, _quiet_stdout
+from taxons._fds import quiet_output
+from taxons.kuka import ARM_BASE, READY_POSE, TABLE_BASE, Kuka
 
 
 def reload_seconds(repeats: int = 10) -> float:
     """A whole ``resetSimulation`` and reload of the arm and the table, in a client of its
     own: the alternative to the rebuilt start."""
-    with _quiet_stdout():
+    with quiet_output():
         c = pybullet.connect(pybullet.DIRECT)
         pybullet.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=c)
         start = time.perf_counter()

@@ -973,6 +973,84 @@ def export(
     click.echo(f"exported {n} {'policy' if n == 1 else 'policies'} to {out} (see {out / 'README'})")
 
 
+def _window_size(ctx, param, value: str) -> tuple[int, int]:
+    match = re.fullmatch(r"([1-9][0-9]{2,4})x([1-9][0-9]{2,4})", value)
+    if match is None:
+        raise click.BadParameter(f"expected WIDTHxHEIGHT in points, e.g. 2400x1300, got {value!r}")
+    return int(match[1]), int(match[2])
+
+
+@main.command(
+    epilog=(
+        "Examples: taxons view store/maze ; taxons view store/maze --at 100 ; "
+        "taxons view store/maze --screenshot maze.png"
+    )
+)
+@click.argument("store_dir", type=click.Path(path_type=Path))
+@click.option(
+    "--at",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Open after this many generations [default: all the store has].",
+)
+@click.option(
+    "--screenshot",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Write the viewer's window to this PNG (a headless viewer), then quit.",
+)
+@click.option(
+    "--window-size",
+    "window",
+    default="2400x1300",
+    callback=_window_size,
+    help="The viewer window's size in points [default: 2400x1300].",
+)
+def view(store_dir: Path, at: int | None, screenshot: Path | None, window) -> None:
+    """Open a run's recordings in the rerun viewer at its last generation (or --at), paused,
+    with this version's layout; a recording opened with plain `rerun` starts at generation 0
+    and plays."""
+    from taxons.environment import make_environment
+    from taxons.recording import ViewerError, recordings_of, show
+
+    if screenshot is not None and not screenshot.parent.is_dir():
+        _fail(f"{screenshot}: no such directory {screenshot.parent}")
+    try:
+        with Store.open(store_dir) as store:
+            job = store.job
+            run_id = store.run_id
+            done = len(store.history()["generation"])
+    except (StoreError, JobError) as exc:
+        _fail(str(exc))
+    if not recordings_of(store_dir):
+        _fail(f"{store_dir}: no recording (run*.rrd) to show")
+    if done == 0:
+        _fail(f"{store_dir}: no generation recorded yet")
+    if at is not None and at > done:
+        _fail(f"{store_dir}: --at {at}: the store has {done} generations")
+    generations = at or done
+    bounds = make_environment(job.environment.name, job.environment.options).spec.bounds
+    try:
+        address = show(
+            store_dir,
+            environment=job.environment.name,
+            bounds=bounds,
+            run_id=run_id,
+            generation=generations - 1,
+            screenshot=screenshot,
+            window=window,
+        )
+    except ViewerError as exc:
+        _fail_now(str(exc))
+    if screenshot is not None:
+        click.echo(f"{screenshot}: {store_dir} after {generations} generations")
+    else:
+        click.echo(
+            f"{store_dir}: open in the rerun viewer at {address}, after {generations} "
+            "generations, paused (press play, or drag the time cursor at the bottom)"
+        )
+
+
 @main.command(
     # so that "replay S -1" reaches the index check rather than click's "no such option"
     context_settings={"ignore_unknown_options": True},

@@ -37,10 +37,10 @@ would cost 41 ms, 22 % (``python -m benchmarks.kuka_split``).
 from __future__ import annotations
 
 import contextlib
-import os
 
 import numpy as np
 
+from taxons._fds import quiet_output
 from taxons.environment import FRAME_SHAPE, EnvironmentSpec, Outcome
 
 __all__ = ["Kuka", "joint_targets"]
@@ -59,23 +59,7 @@ READY_POSE = np.radians([0.0, 90.0, 0.0, -50.0, 0.0, 90.0, 0.0])
 CAMERA = {"target": (0.6, 0.0, 0.0), "distance": 1.2, "yaw": 90.0, "pitch": -45.0}
 
 
-@contextlib.contextmanager
-def _quiet_stdout():
-    """pybullet's C code prints its build time and URDF warnings straight to file descriptors
-    1 and 2, which would garble the progress bar and any JSON the CLI writes."""
-    saved = [os.dup(1), os.dup(2)]
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
-            os.dup2(devnull.fileno(), 2)
-            yield
-    finally:
-        for fd, target in zip(saved, (1, 2), strict=True):
-            os.dup2(fd, target)
-            os.close(fd)
-
-
-with _quiet_stdout():
+with quiet_output():
     import pybullet
     import pybullet_data
 
@@ -148,7 +132,7 @@ class Kuka:
         if self._client is not None:
             return self._client
         p = pybullet
-        with _quiet_stdout():
+        with quiet_output():
             client = p.connect(p.DIRECT)
             p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
             p.setGravity(0, 0, -10, physicsClientId=client)

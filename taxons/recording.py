@@ -46,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from taxons._fds import quiet_output
 from taxons.coverage import coverage_grid
 from taxons.environment import (
     arena_picture,
@@ -58,13 +59,16 @@ from taxons.search import Archive, GenerationReport
 
 __all__ = [
     "Recorder",
+    "ViewerError",
     "direction_colours",
     "finalise_recordings",
     "flush_recording",
     "import_rerun",
     "log_world",
     "recording_path",
+    "recordings_of",
     "relative_spread",
+    "show",
     "write_replay",
 ]
 
@@ -120,7 +124,7 @@ def finalise_recordings(store: Path) -> list[Path]:
     import sys
 
     finalised = []
-    for path in sorted(store.glob("run*.rrd")):
+    for path in recordings_of(store):
         with path.open("rb") as f:
             f.seek(max(0, path.stat().st_size - 16))
             if RRD_FOOTER_MAGIC in f.read():
@@ -649,3 +653,153 @@ def write_replay(
 
 def _spread(points: np.ndarray) -> float:
     return float(np.abs(points).max()) if len(points) else 1.0
+
+
+class ViewerError(RuntimeError):
+    """The viewer could not be started or could not show the recording (one line, for the CLI)."""
+
+
+def recordings_of(store: Path) -> list[Path]:
+    """``store``'s recording files in the order they were written: ``run.rrd``, ``run-2.rrd``,
+    ... (numerically, so ``run-10.rrd`` comes after ``run-9.rrd``)."""
+
+    def order(path: Path) -> int:
+        tail = path.stem.removeprefix("run").removeprefix("-")
+        return int(tail) if tail.isdigit() else 1
+
+    files = [p for p in store.glob("run*.rrd") if p.stem == "run" or p.stem[4:].isdigit()]
+    return sorted(files, key=order)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _viewer_executable() -> str:
+    # the viewer that ships with this environment's rerun-sdk, whatever PATH holds
+    import sys
+
+    beside = Path(sys.executable).with_name("rerun")
+    found = str(beside) if beside.exists() else shutil.which("rerun")
+    if found is None:
+        raise ViewerError("no rerun viewer found (it ships with rerun-sdk: pip install rerun-sdk)")
+    return found
+
+
+def show(
+    store: Path,
+    *,
+    environment: str,
+    bounds: np.ndarray | None,
+    run_id: str,
+    generation: int,
+    screenshot: Path | None = None,
+    window: tuple[int, int] = (2400, 1300),
+    timeout: float = 120.0,
+) -> str:
+    """Opens every recording of ``store`` as one recording in a rerun viewer, laid out by this
+    version's blueprint (a recording keeps the blueprint of the version that wrote it), with the
+    time cursor paused at ``generation``.
+
+    A recording opened plainly starts at generation 0 and plays, so a first look at a finished
+    run shows an almost empty archive; this opens it where the run ended (or anywhere).
+
+    Args:
+        store: the run's directory, holding ``run*.rrd``.
+        environment, bounds: the run's environment and its spec's bounds (the blueprint's views
+            are fitted to them).
+        run_id: the store's run id, which is the recording id of every one of its files.
+        generation: where the time cursor stops (0-based, as the timeline counts).
+        screenshot: if given, a headless viewer draws the window and writes this PNG, then
+            quits; otherwise a viewer window opens and outlives this call.
+        window: the window's size in logical points.
+        timeout: seconds to wait for the recordings to load up to ``generation``.
+
+    Returns:
+        The viewer's address (``rerun+http://127.0.0.1:PORT/proxy``).
+
+    Raises:
+        ViewerError: no recording, no viewer, a viewer that cannot draw here (no graphics
+            adapter), or recordings that do not reach ``generation`` within ``timeout``.
+    """
+    import time
+
+    files = recordings_of(store)
+    if not files:
+        raise ViewerError(f"{store}: no recording (run*.rrd) to show")
+    rr = import_rerun()
+    port = _free_port()
+    width, height = window
+    try:
+        with quiet_output():  # the viewer's own log lines go where its output goes
+            viewer = rr.Viewer.spawn(
+                headless=screenshot is not None,
+                port=port,
+                hide_welcome_screen=True,
+                detach_process=screenshot is None,
+                executable_path=_viewer_executable(),
+                extra_args=["--window-size", f"{width}x{height}"],
+            )
+    except (RuntimeError, OSError) as exc:
+        raise ViewerError(f"the rerun viewer did not start: {str(exc).splitlines()[0]}") from None
+    try:
+        try:
+            viewer.open([str(f) for f in files])
+        except ConnectionError as exc:
+            raise ViewerError(f"the rerun viewer did not start: {exc}") from None
+        recording = None
+        deadline = time.monotonic() + timeout
+        while recording is None:
+            for r in viewer.get_state().recordings:
+                ends = [t.end for t in r.timelines if t.name == "generation"]
+                if r.location.endswith(f"recording_id={run_id}") and ends and ends[0] is not None:
+                    if ends[0] >= generation:
+                        recording = r
+            if recording is None:
+                if time.monotonic() > deadline:
+                    raise ViewerError(
+                        f"{store}: the recordings did not reach generation {generation} "
+                        f"within {timeout:.0f} s"
+                    )
+                time.sleep(0.25)
+        # a file opened in the viewer joins a dataset of its own, whose id stands in for the
+        # application id; a blueprint sent under that id is the one the recording takes
+        application = recording.location.split("app_id=")[1].split("&")[0]
+        _, y_down = ground_truth_axes(environment)
+        stream = rr.RecordingStream(application, recording_id=run_id)
+        stream.set_sinks(rr.GrpcSink(viewer.url))
+        stream.send_blueprint(_blueprint(bounds, y_down), make_active=True, make_default=True)
+        stream.flush()
+        stream.disconnect()
+        viewer.set_location(recording.location)
+        viewer.set_time("generation", sequence=generation, play_state="paused")
+        if screenshot is not None:
+            _settled_screenshot(viewer, Path(screenshot).resolve(), deadline)
+        return viewer.url
+    finally:
+        if screenshot is not None:
+            viewer.quit()
+
+
+def _settled_screenshot(viewer, path: Path, deadline: float) -> None:
+    """Screenshots until two in a row are the same picture: the viewer draws what it has
+    loaded, and a view's data can arrive a few frames after the cursor moved."""
+    import time
+
+    from PIL import Image
+
+    previous = None
+    while True:
+        viewer.save_screenshot(str(path))
+        with Image.open(path) as image:
+            pixels = np.asarray(image.convert("RGB"))
+        if previous is not None and np.array_equal(pixels, previous):
+            return
+        if time.monotonic() > deadline:
+            return
+        previous = pixels
+        time.sleep(1.0)

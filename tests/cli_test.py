@@ -1,6 +1,7 @@
 """End to end: the CLI as a user runs it, on the smoke job, with real worker processes."""
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -355,3 +356,21 @@ def test_progress_without_a_terminal_is_plain_lines(tmp_path):
     lines = [line for line in result.stderr.splitlines() if line.startswith("generation ")]
     assert [line.split(":")[0] for line in lines] == [f"generation {g} of 4" for g in (1, 2, 3, 4)]
     assert all("metric novelty" in line or "metric surprise" in line for line in lines)
+
+
+def test_view_names_what_it_cannot_show(smoke_stores, tmp_path):
+    # each refusal comes before a viewer is started, in one line, exit code 2
+    store = smoke_stores[1]
+    beyond = run("view", str(store), "--at", "999", "--screenshot", str(tmp_path / "x.png"))
+    assert beyond.returncode == 2 and "--at 999: the store has" in beyond.stderr
+    missing = run("view", str(tmp_path / "nothing"))
+    assert missing.returncode == 2 and "nothing" in missing.stderr
+    nowhere = run("view", str(store), "--screenshot", str(tmp_path / "no" / "x.png"))
+    assert nowhere.returncode == 2 and "no such directory" in nowhere.stderr
+    size = run("view", str(store), "--window-size", "big")
+    assert size.returncode == 2 and "WIDTHxHEIGHT" in size.stderr
+    bare = tmp_path / "bare"
+    shutil.copytree(store, bare, ignore=shutil.ignore_patterns("*.rrd", "lock"))
+    unrecorded = run("view", str(bare))
+    assert unrecorded.returncode == 2 and "no recording (run*.rrd)" in unrecorded.stderr
+    assert not (tmp_path / "x.png").exists()
