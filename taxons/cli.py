@@ -1093,6 +1093,7 @@ def replay(store_dir: Path, index: int, recording: Path | None, force: bool) -> 
             frame=frame,
             stored_frame=rep.archive["frames"][index],
             trajectory=trajectory,
+            options=rep.job.environment.options,
         )
     except OSError as exc:
         _fail_now(str(exc))

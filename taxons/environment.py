@@ -203,13 +203,14 @@ def arena_style(name: str) -> tuple[tuple[int, int, int] | None, np.ndarray | No
     )
 
 
-def arena_picture(name: str, size: int) -> np.ndarray | None:
-    """Environment ``name``'s arena seen from above over its bounds, drawn by its default
-    environment's ``arena_picture(size)``: (rows, columns, 3) uint8, rows along y from the
-    bounds' first y, columns along x, the longer side ``size``; None where it draws none."""
+def arena_picture(name: str, size: int, options: dict[str, Any] | None = None) -> np.ndarray | None:
+    """Environment ``name``'s arena seen from above over its bounds, drawn by
+    ``arena_picture(size)`` of the environment built with the job's ``options`` (its defaults
+    where None): (rows, columns, 3) uint8, rows along y from the bounds' first y, columns along
+    x, the longer side ``size``; None where it draws none."""
     if not callable(getattr(environment_class(name), "arena_picture", None)):
         return None
-    environment = make_environment(name, {})
+    environment = make_environment(name, options)
     try:
         return np.asarray(environment.arena_picture(size), dtype=np.uint8)
     finally:

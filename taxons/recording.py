@@ -278,6 +278,7 @@ class Recorder:
         reconstruct: the run's autoencoder's reconstruction of a batch of frames, shown under
             them; None for methods without an autoencoder.
         method: the run's method, for the note on what its panels show.
+        options: the job's environment options, with which the arena's picture is drawn.
     """
 
     def __init__(
@@ -292,6 +293,7 @@ class Recorder:
         every: int = 10,
         reconstruct: Callable[[np.ndarray], np.ndarray] | None = None,
         method: str = "",
+        options: dict | None = None,
     ):
         rr = import_rerun()
         self.reconstruct = reconstruct
@@ -324,7 +326,7 @@ class Recorder:
             start if start is not None or self.bounds is None else self.bounds.mean(axis=1)
         )
         if self.bounds is not None:
-            log_world(self.stream, rr, environment, self.bounds)
+            log_world(self.stream, rr, environment, self.bounds, options=options)
             if start is not None:
                 self.stream.log(
                     "world/start",
@@ -376,6 +378,7 @@ class Recorder:
                 run.state.autoencoder.reconstruct if METHODS[job.method].uses_autoencoder else None
             ),
             method=job.method,
+            options=job.environment.options,
         )
 
     def log_run(self, run, report: GenerationReport) -> None:
@@ -497,8 +500,16 @@ def flush_recording(stream, path: Path) -> None:
         raise OSError(f"writing the recording {path} failed: {exc}") from exc
 
 
-def log_world(stream, rr, environment: str, bounds: np.ndarray, root: str = "world") -> None:
-    """Logs the ground-truth space's picture and axes under ``root`` (static).
+def log_world(
+    stream,
+    rr,
+    environment: str,
+    bounds: np.ndarray,
+    root: str = "world",
+    options: dict | None = None,
+) -> None:
+    """Logs the ground-truth space's picture and axes under ``root`` (static); ``options`` are
+    the job's environment options, with which the arena's picture is drawn.
 
     ``root/map`` is the maze's walls (one pixel per world unit, so positions fall on the
     picture as they are) or the arena seen from above (the ant's floor, the kuka's table, from
@@ -531,7 +542,7 @@ def log_world(stream, rr, environment: str, bounds: np.ndarray, root: str = "wor
         floor, region = arena_style(environment)
         # the arena from above (else its floor's colour) as an image over the bounds, so the
         # points sit on the arena as the frames show it, not on the viewer's black
-        picture = arena_picture(environment, 500)
+        picture = arena_picture(environment, 500, options)
         if picture is None and floor is not None:
             picture = np.full((2, 2, 3), floor, np.uint8)
         if picture is not None:
@@ -598,8 +609,10 @@ def write_replay(
     frame: np.ndarray,
     stored_frame: np.ndarray,
     trajectory: np.ndarray | None,
+    options: dict | None = None,
 ) -> None:
-    """Writes a replayed policy's recording to ``path``, with a blueprint of its own.
+    """Writes a replayed policy's recording to ``path``, with a blueprint of its own
+    (``options``: the job's environment options, for the arena's picture).
 
     ``replay/world``: the trajectory (``replay/world/trajectory``) and the position along it
     (``replay/world/position``, on a ``step`` timeline) over the environment's map and axes, in
@@ -633,7 +646,7 @@ def write_replay(
     )
     stream.save(str(path), default_blueprint=blueprint)
     if world:
-        log_world(stream, rr, environment, np.asarray(bounds), root="replay/world")
+        log_world(stream, rr, environment, np.asarray(bounds), root="replay/world", options=options)
     stream.log("replay/final_frame", rr.Image(frame), static=True)
     stream.log("replay/stored_frame", rr.Image(stored_frame), static=True)
     if trajectory is not None and len(trajectory):

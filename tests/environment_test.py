@@ -137,3 +137,46 @@ def test_the_ant_and_the_kuka_draw_their_arena_from_above_where_their_start_is()
         assert np.allclose((x, y), start_position(name), atol=0.02), name
         # the torso's 0.5 m and the cube's 0.1 m wide, at 200 pixels over x1 - x0
         assert abs(np.ptp(columns) + 1 - metres * 200 / (x1 - x0)) <= 3, name
+
+
+class ShadedArena:
+    """An environment of a user's whose arena picture needs an option with no default."""
+
+    def __init__(self, *, shade: int):
+        from taxons.environment import EnvironmentSpec
+
+        self.shade = shade
+        self.spec = EnvironmentSpec(
+            name="shaded",
+            param_count=2,
+            bounds=np.array([[0.0, 1.0], [0.0, 1.0]]),
+            param_limit=1.0,
+        )
+
+    def arena_picture(self, size: int) -> np.ndarray:
+        return np.full((size, size, 3), self.shade, np.uint8)
+
+
+def test_the_arena_picture_is_drawn_with_the_jobs_options(monkeypatch):
+    from taxons import recording
+    from taxons.environment import arena_picture
+
+    name = "tests.environment_test:ShadedArena"
+    assert (arena_picture(name, 4, {"shade": 7}) == 7).all()
+    with pytest.raises(TypeError, match="shade"):
+        arena_picture(name, 4)
+    # the recording asks for its picture with the options it was given
+    asked = []
+    monkeypatch.setattr(
+        recording, "arena_picture", lambda *args: asked.append(args) or arena_picture(*args)
+    )
+
+    class Stream:
+        def log(self, path, entity, static=False):
+            pass
+
+    rr = recording.import_rerun()
+    recording.log_world(
+        Stream(), rr, name, np.array([[0.0, 1.0], [0.0, 1.0]]), options={"shade": 9}
+    )
+    assert asked == [(name, 500, {"shade": 9})]
