@@ -23,7 +23,8 @@ import numpy as np
 from taxons.environment import FRAME_SHAPE
 from taxons.job import load_job
 from taxons.maze import HardMaze
-from taxons.store import GenerationRecord, Store
+from taxons.records import GenerationHistory, GenerationRecord
+from taxons.store import Store
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -48,19 +49,19 @@ def write_run(path: Path, generations: int, checksums: bool) -> tuple[float, flo
                 positions=rng.uniform(0, 600, (q, 2)).astype(np.float32),
                 score=rng.random(q).astype(np.float32),
                 metric=0,
-                history={
-                    "generation": g,
-                    "coverage": 0.0,
-                    "archive_size": (g + 1) * q,
-                    "metric": 0,
-                    "evaluations": (g + 1) * m,
-                    "ae_loss": float("nan"),
-                    "wall_time": 0.0,
-                    "time_evaluate": 0.0,
-                    "time_autoencoder": 0.0,
-                    "time_novelty": 0.0,
-                    "faults": 0,
-                },
+                history=GenerationHistory(
+                    generation=g,
+                    coverage=0.0,
+                    archive_size=(g + 1) * q,
+                    metric=0,
+                    evaluations=(g + 1) * m,
+                    ae_loss=float("nan"),
+                    wall_time=0.0,
+                    time_evaluate=0.0,
+                    time_autoencoder=0.0,
+                    time_novelty=0.0,
+                    faults=0,
+                ),
                 relabelled=relabel,
                 buffer_frames=rng.integers(0, 256, (m, *FRAME_SHAPE), dtype=np.uint8),
             )

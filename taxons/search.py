@@ -29,7 +29,7 @@ initialisation, and the random descriptors, scores and policies of ``rns`` and `
 Nothing random happens in the workers, so results do not depend on how many there are.
 
 The loop is pure: :meth:`Search.step` returns what the generation produced (a
-:class:`~taxons.store.GenerationRecord` and a :class:`GenerationReport`) and writes nothing.
+:class:`~taxons.records.GenerationRecord` and a :class:`GenerationReport`) and writes nothing.
 Its state is one :class:`SearchState`, built fresh (:meth:`SearchState.fresh`) or from a
 checkpoint (:meth:`SearchState.restored`), and mirrored into a checkpoint by
 :meth:`SearchState.to_checkpoint`. The store, the checkpoint files and the order they are
@@ -51,7 +51,7 @@ from taxons.environment import EnvironmentSpec, Outcome
 from taxons.job import Job
 from taxons.methods import METHODS, RANDOM, SURPRISE, descriptor_dim
 from taxons.novelty import NoveltyIndex, novelty
-from taxons.store import GenerationRecord
+from taxons.records import GenerationHistory, GenerationRecord
 
 __all__ = [
     "Archive",
@@ -417,19 +417,19 @@ class Search:
             metric=metric,
             relabelled=st.archive.latents[:-q] if retrained else None,
             buffer_frames=outcome.frames,
-            history={
-                "generation": st.generation,
-                "coverage": cov,
-                "archive_size": len(st.archive),
-                "metric": metric,
-                "evaluations": st.evaluations,
-                "ae_loss": loss,
-                "wall_time": self.elapsed_before + t4 - self.started,
-                "faults": self.faults() - faults_before,
-                "time_evaluate": t1 - t0,
-                "time_autoencoder": (t2 - t1) + (t4 - t3),
-                "time_novelty": t3 - t2,
-            },
+            history=GenerationHistory(
+                generation=st.generation,
+                coverage=cov,
+                archive_size=len(st.archive),
+                metric=metric,
+                evaluations=st.evaluations,
+                ae_loss=loss,
+                wall_time=self.elapsed_before + t4 - self.started,
+                faults=self.faults() - faults_before,
+                time_evaluate=t1 - t0,
+                time_autoencoder=(t2 - t1) + (t4 - t3),
+                time_novelty=t3 - t2,
+            ),
         )
         st.generation += 1
         report = GenerationReport(

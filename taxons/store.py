@@ -52,7 +52,6 @@ import os
 import re
 import time
 import uuid
-from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
@@ -63,6 +62,7 @@ from taxons.checkpoint import CHECKPOINT_DIR, fault_point
 from taxons.environment import FRAME_SHAPE, EnvironmentSpec
 from taxons.job import Job, parse_job
 from taxons.methods import METRIC_NAMES, descriptor_dim
+from taxons.records import HISTORY_FIELDS, GenerationRecord
 
 __all__ = [
     "ARCHIVE_FIELDS",
@@ -82,42 +82,9 @@ FORMAT_VERSION = 1
 
 ARCHIVE_FIELDS = ("params", "frames", "latents", "positions", "generation", "score", "metric")
 
-HISTORY_FIELDS: dict[str, str] = {
-    "generation": "int32",
-    "coverage": "float64",
-    "archive_size": "int64",
-    "metric": "int8",
-    "evaluations": "int64",
-    "ae_loss": "float64",
-    "wall_time": "float64",
-    "time_evaluate": "float64",
-    "time_autoencoder": "float64",
-    "time_novelty": "float64",
-    "time_store": "float64",
-    "time_checkpoint": "float64",
-    "faults": "int64",
-}
-
 
 class StoreError(Exception):
     """A store that is missing, not a store, or cannot be used; the message says which."""
-
-
-@dataclass(frozen=True)
-class GenerationRecord:
-    """One generation's additions to the store."""
-
-    params: np.ndarray
-    frames: np.ndarray
-    latents: np.ndarray
-    positions: np.ndarray
-    score: np.ndarray
-    metric: int
-    history: dict[str, float]
-    relabelled: np.ndarray | None = None
-    """New latent codes of every row archived before this generation (after a training)."""
-    buffer_frames: np.ndarray | None = None
-    """The whole population's frames, for the training buffer."""
 
 
 #: what each dataset holds, written into its ``description`` and ``units`` attributes so a
@@ -682,7 +649,7 @@ class Store:
 
     def _append(self, record: GenerationRecord) -> None:
         start = time.perf_counter()
-        g = int(record.history["generation"])
+        g = int(record.history.generation)
         ds_ = self._datasets()
         n, q = self.archive_size, len(record.params)
         if record.relabelled is not None:
@@ -711,18 +678,18 @@ class Store:
             ds[g % ds.shape[0]] = record.buffer_frames
         fault_point("store-rows", g)
         row = self.generations_done
-        history = {"time_store": 0.0, "time_checkpoint": 0.0, **record.history}
+        history = record.history
         for name in HISTORY_FIELDS:
             if name != "generation":
                 ds = ds_[f"history/{name}"]
                 ds.resize(row + 1, axis=0)
-                ds[row] = history[name]
+                ds[row] = getattr(history, name)
         # "generation" last, in a flush of its own: SWMR orders what readers see only between
         # flushes, and this column's length is the number of complete generations they see
         self.file.flush()
         ds = ds_["history/generation"]
         ds.resize(row + 1, axis=0)
-        ds[row] = history["generation"]
+        ds[row] = history.generation
         self.file.flush()
         _fsync(self.file)
         ds_["history/time_store"][row] = time.perf_counter() - start
