@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from taxons.checkpoint import fault_point
+from taxons.faults import fault_point
 
 __all__ = ["Autoencoder", "AutoencoderNet", "TrainingReport", "resolve_precision"]
 

@@ -27,14 +27,14 @@ import hashlib
 import io
 import json
 import os
-import signal
 import zipfile
 import zlib
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
+
+from taxons.faults import fault_point
+from taxons.records import Checkpoint, autoencoder_file
 
 __all__ = [
     "CHECKPOINT_DIR",
@@ -42,6 +42,7 @@ __all__ = [
     "CheckpointError",
     "MissingCheckpointError",
     "atomic_write",
+    "autoencoder_file",
     "checkpoint_problem",
     "fault_point",
     "file_sha256",
@@ -56,58 +57,12 @@ STATE_FILE = "state.npz"
 STATE_VERSION = 1
 
 
-def fault_point(name: str, index: int) -> None:
-    """Kills this process (SIGKILL) at a named point when TAXONS_FAULT is "name:index".
-
-    A hook for the crash tests: it lets them kill a run in the middle of a store write or a
-    training, moments a kill at a random time hits only rarely. Points: ``store-latents``,
-    ``store-rows`` and ``checkpoint`` (index: the generation), ``training`` (index: the number
-    of trainings before this one).
-    """
-    if os.environ.get("TAXONS_FAULT") == f"{name}:{index}":
-        os.kill(os.getpid(), signal.SIGKILL)
-
-
 class CheckpointError(Exception):
     """A checkpoint that is missing or unreadable; the message names the file."""
 
 
 class MissingCheckpointError(CheckpointError):
     """No checkpoint at all: the run was stopped before its first one."""
-
-
-@dataclass(frozen=True)
-class Checkpoint:
-    """The search's state after ``generation`` complete generations.
-
-    Attributes:
-        generation: generations done.
-        evaluations: episodes run so far.
-        elapsed: seconds of search so far (summed over every session of the run).
-        archive_size: rows of the archive that belong to these generations.
-        population: float32 (M, P), the population as the next generation will mutate it.
-        latents: float32 (archive_size, L), every archived latent code.
-        rng: name -> numpy bit generator state.
-        trainings: autoencoder trainings so far.
-        last_training: generation index of the last training, -1 before the first.
-        autoencoder_file: file name in the checkpoint directory with the network's state.
-        faults: worker faults so far.
-        autoencoder_sha256: SHA-256 (hex) of the autoencoder file; empty in a checkpoint
-            written before taxons recorded it (its file is then loaded unchecked).
-    """
-
-    generation: int
-    evaluations: int
-    elapsed: float
-    archive_size: int
-    population: np.ndarray
-    latents: np.ndarray
-    rng: dict[str, Any]
-    trainings: int
-    last_training: int
-    autoencoder_file: str
-    faults: int
-    autoencoder_sha256: str = ""
 
 
 def _fsync_dir(path: Path) -> None:
@@ -185,10 +140,6 @@ def _entries_sha256(entries: dict[str, np.ndarray]) -> str:
         digest.update(f"{name}:{array.dtype.str}:{array.shape}:".encode())
         digest.update(array.tobytes())
     return digest.hexdigest()
-
-
-def autoencoder_file(trainings: int) -> str:
-    return f"autoencoder-{trainings}.pt"
 
 
 def file_sha256(path: Path) -> str:

@@ -1,17 +1,26 @@
-"""What one generation of the search hands to whoever keeps it: the rows it archived and one
-typed row of history. The search builds them and writes nothing; the store writes them.
+"""What the search hands to whoever keeps it: each generation's archived rows and one typed row
+of history (``GenerationRecord``, ``GenerationHistory``), and its whole state between
+generations (``Checkpoint``). The search builds them and writes nothing; the store and
+``taxons.checkpoint`` write them.
 
-Below the search and the store alike, so that the algorithm imports no storage code (no h5py)
-and the history's columns are named once, here, for both.
+Below the search and the storage code alike, so that the algorithm imports no storage code (no
+h5py) and the history's columns are named once, here, for both.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
+from typing import Any
 
 import numpy as np
 
-__all__ = ["HISTORY_FIELDS", "GenerationHistory", "GenerationRecord"]
+__all__ = [
+    "HISTORY_FIELDS",
+    "Checkpoint",
+    "GenerationHistory",
+    "GenerationRecord",
+    "autoencoder_file",
+]
 
 
 def _column(dtype: str, default=None):
@@ -73,3 +82,41 @@ class GenerationRecord:
     """New latent codes of every row archived before this generation (after a training)."""
     buffer_frames: np.ndarray | None = None
     """The whole population's frames, for the training buffer."""
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """The search's state after ``generation`` complete generations.
+
+    Attributes:
+        generation: generations done.
+        evaluations: episodes run so far.
+        elapsed: seconds of search so far (summed over every session of the run).
+        archive_size: rows of the archive that belong to these generations.
+        population: float32 (M, P), the population as the next generation will mutate it.
+        latents: float32 (archive_size, L), every archived latent code.
+        rng: name -> numpy bit generator state.
+        trainings: autoencoder trainings so far.
+        last_training: generation index of the last training, -1 before the first.
+        autoencoder_file: file name in the checkpoint directory with the network's state.
+        faults: worker faults so far.
+        autoencoder_sha256: SHA-256 (hex) of the autoencoder file; empty in a checkpoint
+            written before taxons recorded it (its file is then loaded unchecked).
+    """
+
+    generation: int
+    evaluations: int
+    elapsed: float
+    archive_size: int
+    population: np.ndarray
+    latents: np.ndarray
+    rng: dict[str, Any]
+    trainings: int
+    last_training: int
+    autoencoder_file: str
+    faults: int
+    autoencoder_sha256: str = ""
+
+
+def autoencoder_file(trainings: int) -> str:
+    return f"autoencoder-{trainings}.pt"

@@ -30,7 +30,6 @@ from taxons.checkpoint import (
     CHECKPOINT_DIR,
     CheckpointError,
     MissingCheckpointError,
-    fault_point,
     file_sha256,
     load_autoencoder,
     load_checkpoint,
@@ -45,6 +44,7 @@ from taxons.environment import (
     make_environment,
     resolve_environment,
 )
+from taxons.faults import fault_point
 from taxons.job import Job, JobError, parse_job
 from taxons.pool import PoolError
 from taxons.provenance import session_provenance

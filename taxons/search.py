@@ -45,13 +45,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from taxons.autoencoder import Autoencoder
-from taxons.checkpoint import Checkpoint, autoencoder_file
 from taxons.coverage import coverage
 from taxons.environment import EnvironmentSpec, Outcome
 from taxons.job import Job
 from taxons.methods import METHODS, RANDOM, SURPRISE, descriptor_dim
 from taxons.novelty import NoveltyIndex, novelty
-from taxons.records import GenerationHistory, GenerationRecord
+from taxons.records import Checkpoint, GenerationHistory, GenerationRecord, autoencoder_file
 
 __all__ = [
     "Archive",

@@ -58,8 +58,9 @@ import h5py
 import numpy as np
 
 from taxons import __version__
-from taxons.checkpoint import CHECKPOINT_DIR, fault_point
+from taxons.checkpoint import CHECKPOINT_DIR
 from taxons.environment import FRAME_SHAPE, EnvironmentSpec
+from taxons.faults import fault_point
 from taxons.job import Job, parse_job
 from taxons.methods import METRIC_NAMES, descriptor_dim
 from taxons.records import HISTORY_FIELDS, GenerationRecord
