@@ -50,7 +50,7 @@ BENCHMARKS = [
     Benchmark("store-checksums", ("benchmarks.store_checksums", "--dir", "store")),
     Benchmark("maze-run", ("benchmarks.generation_split", "store/maze"), "store/maze"),
     Benchmark("maze-resume", ("benchmarks.resume_startup", "store/maze"), "store/maze"),
-    # the default job and the paper's set-up, each run alone on an idle machine (docs/results.md)
+    # the default job and the paper's set-up, each run alone on an idle machine (docs/notebook)
     Benchmark(
         "maze-default-run",
         ("benchmarks.generation_split", "store/timing/maze"),

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The "coverage along the way" rows of docs/results.md (issue 13, archive-1000 and
+# The "coverage along the way" rows of docs/notebook/README.md (issue 13, archive-1000 and
 # default-1000): each run's coverage at the generations given, from taxons status --json --at:
 # archive-trained, the default (seed 0 is store/maze), NT and NS on the same seed.
 at() { .venv/bin/taxons status "$1" --json $(for g in $2; do echo --at $g; done) | python3 -c "import json,sys; print(' / '.join(f\"{p['coverage']:.2f}\" for p in json.load(sys.stdin)['at']))"; }

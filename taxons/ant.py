@@ -89,7 +89,7 @@ class Ant:
             ``frame_skip * timestep``; ``timestep = 0.025`` with ``frame_skip = 2`` keeps the
             standard 0.05 s with 2.5x fewer RK4 steps (2.4x cheaper); random gaits end as
             with the standard ant's, but NS covers 0.4 points more at 100 generations (p =
-            0.027 over 5 seeds, docs/results.md), so it is an option, not the default.
+            0.027 over 5 seeds, docs/notebook/README.md), so it is an option, not the default.
     """
 
     #: positions in metres, y up (as the top camera shows them)

@@ -41,7 +41,7 @@ class AutoencoderNet(nn.Module):
         latent_dim: size of the code.
         code_activation: "selu" (the paper's text and code) or "linear" (no activation after
             the code layer; with SELU, training drives every code unit into its negative
-            saturation, see docs/results.md).
+            saturation, see docs/notebook/README.md).
         batch_norm: a BatchNorm after every convolution's activation, encoder and decoder
             (not after the output layer), with the convolutions' biases dropped, as in the
             paper's code (its text does not mention it). Descriptors are always taken in
@@ -350,7 +350,7 @@ class Autoencoder:
         needs ~800 steps to reach a mostly white frame's 0.8; with BatchNorm the output's mean
         level comes from that bias alone (the normalised features have zero mean), and with
         the paper's 5 epochs on 3000 frames (118 steps a training) the network spends its
-        first seven trainings learning the background (docs/results.md).
+        first seven trainings learning the background (docs/notebook/README.md).
         """
         mean = frames.reshape(-1, frames.shape[-1]).mean(axis=0, dtype=np.float64) / 255.0
         if self.input_mean is not None:

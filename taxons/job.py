@@ -150,7 +150,7 @@ NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9._-]*"
 
 #: what the autoencoder trains on every I generations: the buffer of the last I generations'
 #: final frames (the paper's text), the buffer and every archived frame (the paper's code), or
-#: the archive alone (see docs/results.md)
+#: the archive alone (see docs/notebook/README.md)
 TRAINING_SETS = ("buffer", "buffer+archive", "archive")
 #: "none": the frames as they are (the paper); "per-pixel": each pixel and colour standardised
 #: by the training frames' mean and standard deviation (taxons.autoencoder)

@@ -394,7 +394,7 @@ class Recorder:
         log("metrics/evaluations", rr.Scalars(report.evaluations))
         if not np.isnan(report.ae_loss):
             log("metrics/ae_loss", rr.Scalars(report.ae_loss))
-            # a training that throws the network off (docs/results.md): marked where it lands
+            # a training that throws the network off (docs/notebook): marked where it lands
             if report.ae_loss > 3 * self.last_loss:
                 log("metrics/ae_loss/jump", rr.Scalars(report.ae_loss))
             self.last_loss = report.ae_loss

@@ -450,7 +450,7 @@ class Search:
         the archive; returns the last epoch's loss."""
         st, a = self.state, self.job.autoencoder
         # the buffer is the population's last I generations, bunched where it is now;
-        # the archive is spread over every place the search has been (docs/results.md)
+        # the archive is spread over every place the search has been (docs/notebook/README.md)
         frames = np.concatenate(
             {
                 "buffer": st.buffer,

@@ -12,7 +12,7 @@ import pytest
 from taxons.campaign import load_campaign
 from taxons.job import JobError
 from taxons.store import LOCK_FILE, Store
-from tests.conftest import TINY_JOB, run_taxons, wait_for_generation
+from tests.conftest import ROOT, TINY_JOB, run_taxons, wait_for_generation
 from tests.resume_test import assert_same_run
 
 # campaign runs get cores // parallel torch threads (here 1), and the autoencoder's float sums
@@ -387,3 +387,15 @@ def test_a_module_beside_the_job_is_not_imported_unless_put_on_the_path(tiny, tm
     env = {**os.environ, "PYTHONPATH": str(tmp_path)}
     chosen = subprocess.run(start, cwd=tmp_path, capture_output=True, text=True, env=env)
     assert marker.exists() and chosen.returncode == 2
+
+
+CAMPAIGN_FILES = sorted((ROOT / "jobs" / "campaigns").glob("*.toml")) + sorted(
+    (ROOT / "docs" / "notebook" / "jobs" / "campaigns").glob("*.toml")
+)
+
+
+@pytest.mark.parametrize("path", CAMPAIGN_FILES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_shipped_campaign_loads_with_the_jobs_it_names(path):
+    # a campaign names its jobs relative to itself: a moved file must still find them
+    plan = load_campaign(path)
+    assert plan.runs and all(run.job_file.is_file() and run.generations >= 1 for run in plan.runs)

@@ -29,7 +29,7 @@ def test_paper_job_has_the_paper_settings():
 def test_defaults_are_maze_toml_and_the_paper_job_differs_in_three_keys():
     defaults = parse_job('name = "x"\n[environment]\nsteps = 2000')
     assert defaults == load_job(ROOT / "jobs" / "maze.toml").with_overrides(name="x")
-    # the paper's set-up departs from them in three autoencoder keys (docs/results.md, issue 13)
+    # the paper's set-up departs from them in three autoencoder keys (docs/notebook, issue 13)
     paper = load_job(ROOT / "jobs" / "maze-paper.toml").with_overrides(name="x")
     assert (
         replace(
@@ -51,10 +51,11 @@ def _raw(path: Path) -> dict:
     return tomllib.loads(path.read_text())
 
 
-SHIPPED = sorted((ROOT / "jobs").glob("*.toml")) + sorted((ROOT / "jobs" / "screen").glob("*.toml"))
+SCREENED = ROOT / "docs" / "notebook" / "jobs" / "screen"  # the notebook's variants
+SHIPPED = sorted((ROOT / "jobs").glob("*.toml")) + sorted(SCREENED.glob("*.toml"))
 
 
-@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: str(p.relative_to(ROOT / "jobs")))
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: str(p.relative_to(ROOT)))
 def test_every_key_a_job_file_omits_takes_maze_tomls_value(path):
     """The README's rule: every key is commented in jobs/maze.toml, and a job file that omits
     one gets that value; an omitted environment option gets the environment's own default."""
@@ -156,7 +157,7 @@ def test_backend_keys_round_trip():
     assert parse_job('name = "x"').backend == "local"
 
 
-@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: str(p.relative_to(ROOT / "jobs")))
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: str(p.relative_to(ROOT)))
 def test_every_shipped_job_file_is_valid(path):
     from taxons.run import check_environment
 
