@@ -28,6 +28,10 @@ generator per purpose (initial population, mutation, metric choice, training ord
 initialisation, and the random descriptors, scores and policies of ``rns`` and ``rs``).
 Nothing random happens in the workers, so results do not depend on how many there are.
 
+A generation is :meth:`Search.ask` (step 1: the population to evaluate) and
+:meth:`Search.tell` (steps 3-6, given the population's outcome), so a script can evaluate with
+an evaluator of its own; :meth:`Search.step` is the two around the search's own evaluator.
+
 The loop is pure: :meth:`Search.step` returns what the generation produced (a
 :class:`~taxons.records.GenerationRecord` and a :class:`GenerationReport`) and writes nothing.
 Its state is one :class:`SearchState`, built fresh (:meth:`SearchState.fresh`) or from a
@@ -295,7 +299,8 @@ class Search:
         state: where the search starts (:meth:`SearchState.fresh` or
             :meth:`SearchState.restored`); the search advances it in place.
         evaluate: maps a (M, P) float32 population to its :class:`Outcome` (usually
-            :meth:`taxons.pool.EvaluatorPool.evaluate`).
+            :meth:`taxons.pool.EvaluatorPool.evaluate`), for :meth:`step`; None for a search
+            driven by :meth:`ask` and :meth:`tell` alone.
         initial_params: draws policies from the environment's prior (``rs`` draws a new
             population every generation).
         faults: returns the evaluator's fault count so far (for the history).
@@ -311,7 +316,7 @@ class Search:
         job: Job,
         spec: EnvironmentSpec,
         state: SearchState,
-        evaluate: Evaluator,
+        evaluate: Evaluator | None = None,
         initial_params: Callable[[np.random.Generator, int], np.ndarray],
         faults: Callable[[], int] = lambda: 0,
         always_surprise: bool = False,
@@ -328,6 +333,8 @@ class Search:
         self.novelty_index = NoveltyIndex(k=job.search.novelty_k)
         self.elapsed_before = state.elapsed
         self.started = time.perf_counter()
+        # (start time, evaluator faults) of the generation asked for and not yet told
+        self._asked: tuple[float, int] | None = None
 
     # the state's parts most readers want
     archive = property(lambda self: self.state.archive)
@@ -346,11 +353,26 @@ class Search:
         return self.state.to_checkpoint(elapsed=self.elapsed(), faults=self.faults())
 
     def step(self) -> tuple[GenerationRecord, GenerationReport]:
-        """Runs one generation; returns what the store keeps of it and what is shown."""
-        st, s, a, method = self.state, self.job.search, self.job.autoencoder, self.method
+        """Runs one generation with the search's own evaluator: :meth:`ask`, evaluate,
+        :meth:`tell`. Returns what the store keeps of it and what is shown."""
+        if self.evaluate is None:
+            raise RuntimeError("step() needs the search's evaluate; use ask() and tell()")
+        return self.tell(self.evaluate(self.ask()))
+
+    def ask(self) -> np.ndarray:
+        """The generation's population to evaluate, (M, P) float32: the last one mutated (or,
+        for ``rs``, a new draw from the prior). Each ``ask`` must be followed by one
+        :meth:`tell` with its outcome before the next ``ask``.
+
+        Raises:
+            RuntimeError: the previous population was asked for and not told.
+        """
+        if self._asked is not None:
+            raise RuntimeError("ask() again before tell(): evaluate the population asked for")
+        st, s = self.state, self.job.search
         t0 = time.perf_counter()
         # 1. mutate (or, for rs, draw a new population)
-        if method.random_policies:
+        if self.method.random_policies:
             st.population = self.initial_params(st.rngs["random"], s.population)
         else:
             st.population = mutate(
@@ -360,9 +382,33 @@ class Search:
                 sigma=s.mutation_sigma,
                 limit=self.spec.param_limit,
             )
-        # 2. evaluate
-        faults_before = self.faults()
-        outcome = self.evaluate(st.population)
+        self._asked = (t0, self.faults())
+        return st.population
+
+    def tell(self, outcome: Outcome) -> tuple[GenerationRecord, GenerationReport]:
+        """Completes the generation :meth:`ask` began, with its population's ``outcome`` (from
+        any evaluator: frames and positions in population order): describe, score, select
+        into the archive, and train when the generation is a training one.
+
+        Returns:
+            What the store keeps of the generation, and what is shown of it.
+
+        Raises:
+            RuntimeError: nothing was asked for.
+            ValueError: the outcome is not one per policy asked for.
+        """
+        if self._asked is None:
+            raise RuntimeError("tell() without ask(): there is no population to tell about")
+        st, s, a, method = self.state, self.job.search, self.job.autoencoder, self.method
+        if len(outcome.frames) != len(st.population) or len(outcome.positions) != len(
+            st.population
+        ):
+            raise ValueError(
+                f"the outcome has {len(outcome.frames)} frames and {len(outcome.positions)} "
+                f"positions for a population of {len(st.population)}"
+            )
+        (t0, faults_before), self._asked = self._asked, None
+        # 2. the population was evaluated between ask and tell
         st.evaluations += len(st.population)
         t1 = time.perf_counter()
 

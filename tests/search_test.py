@@ -222,3 +222,51 @@ def test_the_surprise_is_computed_only_where_it_selects_and_nothing_else_changes
             assert report.surprise is None
         metrics.append(report.metric)
     assert SURPRISE in metrics and NOVELTY in metrics[2:]
+
+
+def test_ask_and_tell_with_an_evaluator_of_ones_own_is_step_to_the_bit():
+    job = parse_job(SMALL_JOB).with_overrides(generations=8)
+    env = HardMaze(**job.environment.options)
+    states = [SearchState.fresh(job, env.spec, env.initial_params) for _ in range(2)]
+    stepped = Search(
+        job=job,
+        spec=env.spec,
+        state=states[0],
+        evaluate=env.evaluate,
+        initial_params=env.initial_params,
+    )
+    driven = Search(job=job, spec=env.spec, state=states[1], initial_params=env.initial_params)
+    for _ in range(8):
+        record, _ = stepped.step()
+        population = driven.ask()
+        told, _ = driven.tell(env.evaluate(population.copy()))
+        assert np.array_equal(record.params, told.params) and record.metric == told.metric
+        assert record.history.generation == told.history.generation
+    assert states[0].autoencoder.trainings == states[1].autoencoder.trainings >= 1
+    for name in ("params", "frames", "positions"):
+        assert np.array_equal(
+            np.concatenate(getattr(states[0].archive, name)),
+            np.concatenate(getattr(states[1].archive, name)),
+        ), name
+    assert np.array_equal(states[0].archive.latents, states[1].archive.latents)
+
+
+def test_ask_and_tell_must_alternate():
+    job = parse_job(SMALL_JOB)
+    env = HardMaze(**job.environment.options)
+    state = SearchState.fresh(job, env.spec, env.initial_params)
+    search = Search(job=job, spec=env.spec, state=state, initial_params=env.initial_params)
+    with pytest.raises(RuntimeError, match="without ask"):
+        search.tell(env.evaluate(state.population))
+    with pytest.raises(RuntimeError, match="use ask"):
+        search.step()
+    before = state.evaluations
+    population = search.ask()
+    with pytest.raises(RuntimeError, match="again before tell"):
+        search.ask()
+    outcome = env.evaluate(population)
+    short = type(outcome)(frames=outcome.frames[:-1], positions=outcome.positions[:-1])
+    with pytest.raises(ValueError, match="for a population of"):
+        search.tell(short)
+    search.tell(outcome)  # the refused outcomes left the generation open
+    assert state.generation == 1 and state.evaluations == before + len(population)
