@@ -270,3 +270,14 @@ def test_ask_and_tell_must_alternate():
         search.tell(short)
     search.tell(outcome)  # the refused outcomes left the generation open
     assert state.generation == 1 and state.evaluations == before + len(population)
+
+
+def test_the_readmes_ask_and_tell_example_runs(monkeypatch, capsys):
+    from tests.conftest import ROOT
+
+    blocks = (ROOT / "README.md").read_text().split("```python\n")
+    example = next(b.split("```")[0] for b in blocks if "search.ask()" in b)
+    monkeypatch.chdir(ROOT)
+    exec(compile(example, "README.md", "exec"), {})
+    size, coverage = capsys.readouterr().out.split()
+    assert int(size) > 0 and float(coverage) > 0
