@@ -24,6 +24,7 @@ from taxons.environment import FRAME_SHAPE
 from taxons.job import load_job
 from taxons.maze import HardMaze
 from taxons.records import GenerationHistory, GenerationRecord
+from taxons.run import store_schema
 from taxons.store import Store
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -37,7 +38,8 @@ def write_run(path: Path, generations: int, checksums: bool) -> tuple[float, flo
     m, q = job.search.population, job.search.archive_per_generation
     interval = job.autoencoder.train_interval
     seconds = 0.0
-    with Store.create(path, job=job, spec=spec, checksums=checksums, force=True) as store:
+    schema = store_schema(job, spec)
+    with Store.create(path, schema=schema, checksums=checksums, force=True) as store:
         for g in range(generations):
             relabel = None
             if g and g % interval == 0:

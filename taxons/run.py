@@ -50,7 +50,7 @@ from taxons.pool import PoolError
 from taxons.provenance import session_provenance
 from taxons.ray_pool import RayMissingError, require_ray
 from taxons.resources import check_resources
-from taxons.store import ARCHIVE_FILE, Store, StoreError, StoreLock
+from taxons.store import ARCHIVE_FILE, Store, StoreError, StoreLock, StoreSchema
 
 # the search (and torch with it) is imported where a run is built: validating a job, the
 # errors and `taxons status` or a campaign's parent then start in a fraction of a second
@@ -64,6 +64,7 @@ __all__ = [
     "check_environment",
     "resume_run",
     "start_run",
+    "store_schema",
     "validate",
 ]
 
@@ -310,6 +311,26 @@ class Run:
         self.close()
 
 
+def store_schema(job: Job, spec: EnvironmentSpec) -> StoreSchema:
+    """How a store for ``job`` on an environment of ``spec`` is sized: descriptors as wide as
+    the method's, a training buffer of two training intervals of populations."""
+    from taxons.methods import descriptor_dim
+
+    return StoreSchema(
+        param_count=spec.param_count,
+        descriptor_dim=descriptor_dim(
+            job.method, latent_dim=job.autoencoder.latent_dim, param_count=spec.param_count
+        ),
+        population=job.search.population,
+        buffer_slots=2 * job.autoencoder.train_interval,
+        bounds=spec.bounds,
+        job_text=job.to_toml(),
+        seed=job.seed,
+        environment=job.environment.name,
+        method=job.method,
+    )
+
+
 def start_run(job: Job, environment: Environment, path: str | Path, *, force: bool = False) -> Run:
     """Creates the store of a new run and its generation-0 checkpoint (so that a run killed
     before its first generation resumes).
@@ -321,8 +342,7 @@ def start_run(job: Job, environment: Environment, path: str | Path, *, force: bo
     try:
         store = Store.create(
             path,
-            job=job,
-            spec=environment.spec,
+            schema=store_schema(job, environment.spec),
             force=force,
             provenance=session_provenance(generation=0),
         )

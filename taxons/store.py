@@ -52,6 +52,7 @@ import os
 import re
 import time
 import uuid
+from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
@@ -59,10 +60,10 @@ import numpy as np
 
 from taxons import __version__
 from taxons.checkpoint import CHECKPOINT_DIR
-from taxons.environment import FRAME_SHAPE, EnvironmentSpec
+from taxons.environment import FRAME_SHAPE
 from taxons.faults import fault_point
 from taxons.job import Job, parse_job
-from taxons.methods import METRIC_NAMES, descriptor_dim
+from taxons.methods import METRIC_NAMES
 from taxons.records import HISTORY_FIELDS, GenerationRecord
 
 __all__ = [
@@ -74,6 +75,7 @@ __all__ = [
     "Store",
     "StoreError",
     "StoreLock",
+    "StoreSchema",
     "stores_under",
     "is_store",
 ]
@@ -86,6 +88,34 @@ ARCHIVE_FIELDS = ("params", "frames", "latents", "positions", "generation", "sco
 
 class StoreError(Exception):
     """A store that is missing, not a store, or cannot be used; the message says which."""
+
+
+@dataclass(frozen=True)
+class StoreSchema:
+    """What a new store is sized by, and what it records about its run.
+
+    The store knows no job and no method: the session turns its job into one of these
+    (:func:`taxons.run.store_schema`).
+
+    Attributes:
+        param_count: parameters of a policy (``archive/params``' width).
+        descriptor_dim: width of an outcome descriptor (``archive/latents``).
+        population: policies a generation evaluates (a training-buffer slot's rows).
+        buffer_slots: generations of frames the training buffer holds.
+        bounds: ((x0, x1), (y0, y1)) of the ground truth; None where there is none.
+        job_text: the run's job as TOML, kept for ``resume`` and readers.
+        seed, environment, method: the run's facts, as attributes readers filter by.
+    """
+
+    param_count: int
+    descriptor_dim: int
+    population: int
+    buffer_slots: int
+    bounds: np.ndarray | None
+    job_text: str
+    seed: int
+    environment: str
+    method: str
 
 
 #: what each dataset holds, written into its ``description`` and ``units`` attributes so a
@@ -236,13 +266,12 @@ class Store:
         cls,
         path: str | Path,
         *,
-        job: Job,
-        spec: EnvironmentSpec,
+        schema: StoreSchema,
         force: bool = False,
         checksums: bool = True,
         provenance: dict | None = None,
     ) -> Store:
-        """Makes a new store at ``path``.
+        """Makes a new store at ``path``, its datasets sized by ``schema``.
 
         ``provenance`` is the first session's record (:func:`taxons.provenance.session_provenance`),
         kept as :attr:`provenance`.
@@ -270,7 +299,7 @@ class Store:
         lock.acquire()
         try:
             return cls._create_file(
-                path, lock, job=job, spec=spec, checksums=checksums, provenance=provenance
+                path, lock, schema=schema, checksums=checksums, provenance=provenance
             )
         except BaseException:
             lock.release()
@@ -282,8 +311,7 @@ class Store:
         path: Path,
         lock: StoreLock,
         *,
-        job: Job,
-        spec: EnvironmentSpec,
+        schema: StoreSchema,
         checksums: bool,
         provenance: dict | None,
     ) -> Store:
@@ -298,21 +326,21 @@ class Store:
         partial = path / (ARCHIVE_FILE + ".partial")
         file = h5py.File(partial, "w", libver="latest")
         attrs = file.attrs
-        attrs["job"] = job.to_toml()
+        attrs["job"] = schema.job_text
         attrs["version"] = __version__
         attrs["format_version"] = FORMAT_VERSION
-        attrs["seed"] = job.seed
-        attrs["environment"] = job.environment.name
-        attrs["method"] = job.method
-        attrs["param_count"] = spec.param_count
+        attrs["seed"] = schema.seed
+        attrs["environment"] = schema.environment
+        attrs["method"] = schema.method
+        attrs["param_count"] = schema.param_count
         # NaN bounds: the environment has no ground truth, so there is no coverage
-        attrs["bounds"] = spec.bounds if spec.bounds is not None else np.full((2, 2), np.nan)
+        bounds = schema.bounds
+        attrs["bounds"] = bounds if bounds is not None else np.full((2, 2), np.nan)
         attrs["metric_names"] = list(METRIC_NAMES)
         # names the run across sessions, for its recordings (taxons.recording)
         attrs["run_id"] = str(uuid.uuid4())
         attrs["provenance"] = json.dumps([provenance] if provenance else [])
-        P = spec.param_count
-        L = descriptor_dim(job.method, latent_dim=job.autoencoder.latent_dim, param_count=P)
+        P, L = schema.param_count, schema.descriptor_dim
         arc = file.create_group("archive")
         for name, shape, dtype in (
             ("params", (P,), "float32"),
@@ -342,7 +370,7 @@ class Store:
                 chunks=(1024,),
                 fletcher32=checksums,
             )
-        slots, m = 2 * job.autoencoder.train_interval, job.search.population
+        slots, m = schema.buffer_slots, schema.population
         file.create_dataset(
             "buffer/frames",
             shape=(slots, m, *FRAME_SHAPE),

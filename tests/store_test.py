@@ -118,3 +118,33 @@ def test_stores_are_found_at_or_under_a_directory(tmp_path):
     assert stores_under(tmp_path / "c/ant/nt/seed-0") == [tmp_path / "c/ant/nt/seed-0"]
     assert stores_under(tmp_path / "c/empty") == []
     assert is_store(tmp_path / "c/maze/taxons/seed-0") and not is_store(tmp_path / "c/odd")
+
+
+def test_a_store_is_sized_by_its_schema_alone(tmp_path):
+    import h5py
+    import numpy as np
+
+    from taxons.store import Store, StoreSchema
+
+    schema = StoreSchema(
+        param_count=7,
+        descriptor_dim=3,
+        population=4,
+        buffer_slots=6,
+        bounds=None,
+        job_text='name = "x"\n',
+        seed=5,
+        environment="somewhere",
+        method="taxons",
+    )
+    with Store.create(tmp_path / "s", schema=schema):
+        pass
+    with h5py.File(tmp_path / "s" / "archive.h5", "r") as f:
+        assert f["archive/params"].shape == (0, 7) and f["archive/latents"].shape == (0, 3)
+        assert f["buffer/frames"].shape == (6, 4, 64, 64, 3)
+        assert np.isnan(f.attrs["bounds"]).all()  # no ground truth
+        assert (f.attrs["seed"], f.attrs["environment"], f.attrs["job"]) == (
+            5,
+            "somewhere",
+            'name = "x"\n',
+        )
