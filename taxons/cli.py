@@ -11,7 +11,6 @@ import json
 import math
 import os
 import re
-import shutil
 import signal
 import sys
 import time
@@ -938,7 +937,7 @@ def export(
 ) -> None:
     """Write the archive of STORE_DIR as CSV, .npy, PNG frames, a contact sheet and a coverage
     heatmap, with a README saying what each file is."""
-    from taxons.repertoire import EXPORT_OUTPUTS
+    from taxons.repertoire import clear_export
 
     rep = _repertoire(store_dir)
     try:
@@ -951,18 +950,10 @@ def export(
         _fail(f"--generations {generations}: an empty range (A:B takes A <= g < B)")
     if span is not None and span[0] >= done:
         _fail(f"--generations {generations}: the store has generations 0-{done - 1} only")
-    if out.is_dir() and any(out.iterdir()):
-        others = sorted(p.name for p in out.iterdir() if p.name not in EXPORT_OUTPUTS)
-        if not force:
-            _fail(f"{out}: not empty; use --force to replace an earlier export, or another --to")
-        if others:
-            _fail(f"{out}: holds files no export writes ({', '.join(others[:3])}); not replacing")
-        for name in EXPORT_OUTPUTS:
-            target = out / name
-            if target.is_dir():
-                shutil.rmtree(target)
-            else:
-                target.unlink(missing_ok=True)
+    try:
+        clear_export(out, replace=force)
+    except FileExistsError as exc:
+        _fail(str(exc))
     try:
         written = rep.export(out, generations=span, indices=chosen)
     except IndexError as exc:

@@ -14,6 +14,7 @@ re-running every pick.
 from __future__ import annotations
 
 import csv
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,7 +28,7 @@ from taxons.job import Job
 from taxons.methods import METHODS, METRIC_NAMES
 from taxons.store import Store
 
-__all__ = ["EXPORT_OUTPUTS", "ReachResult", "Repertoire", "load_goal_image"]
+__all__ = ["EXPORT_OUTPUTS", "ReachResult", "Repertoire", "clear_export", "load_goal_image"]
 
 
 @dataclass(frozen=True)
@@ -252,6 +253,34 @@ EXPORT_OUTPUTS = (
     "coverage.png",
     "README",
 )
+
+
+def clear_export(out: Path, *, replace: bool) -> None:
+    """Makes ``out`` ready for an export: absent or empty as it is, or, with ``replace``, an
+    earlier export's files removed. Nothing is removed unless everything in ``out`` is a name
+    an export writes.
+
+    Raises:
+        FileExistsError: ``out`` is not empty and ``replace`` is false, or it holds files no
+            export writes (the message names up to three).
+    """
+    if not (out.is_dir() and any(out.iterdir())):
+        return
+    if not replace:
+        raise FileExistsError(
+            f"{out}: not empty; use --force to replace an earlier export, or another --to"
+        )
+    others = sorted(p.name for p in out.iterdir() if p.name not in EXPORT_OUTPUTS)
+    if others:
+        raise FileExistsError(
+            f"{out}: holds files no export writes ({', '.join(others[:3])}); not replacing"
+        )
+    for name in EXPORT_OUTPUTS:
+        target = out / name
+        if target.is_dir():
+            shutil.rmtree(target)
+        else:
+            target.unlink(missing_ok=True)
 
 
 def _export_readme(rep: Repertoire, chosen: np.ndarray, width: int, heatmap: bool) -> str:
