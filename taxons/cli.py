@@ -1178,14 +1178,6 @@ def reach(
                 f"(bounds {rep.bounds.tolist()}); heatmap {out / 'reach-error.png'}"
             )
             return
-        if goal_position is not None and np.isfinite(rep.bounds).all():
-            (x0, x1), (y0, y1) = rep.bounds
-            gx, gy = goal_position
-            if not (x0 <= gx <= x1 and y0 <= gy <= y1):
-                raise ValueError(
-                    f"--goal-position {gx:g} {gy:g}: outside the environment's bounds "
-                    f"x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}]"
-                )
         notes: list[str] = []
         if goal is not None:
             frame = load_goal_image(goal, notes)

@@ -124,12 +124,26 @@ class Repertoire:
         return outcome.positions[0], outcome.frames[0], trajectory
 
     def goal_frame(self, position: np.ndarray) -> np.ndarray:
+        """The environment's own picture of an outcome ending at ``position`` (x, y).
+
+        Raises:
+            ValueError: ``position`` lies outside the environment's bounds, or the environment
+                cannot render a goal.
+        """
+        gx, gy = (float(v) for v in np.asarray(position, dtype=np.float64).reshape(2))
+        if np.isfinite(self.bounds).all():
+            (x0, x1), (y0, y1) = self.bounds
+            if not (x0 <= gx <= x1 and y0 <= gy <= y1):
+                raise ValueError(
+                    f"goal position {gx:g} {gy:g}: outside the environment's bounds "
+                    f"x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}]"
+                )
         env = self.environment
         if getattr(env, "render_goal", None) is None:  # optional (taxons.environment)
             raise ValueError(
                 f"environment {self.job.environment.name!r} cannot render a goal for a position"
             )
-        return env.render_goal(np.asarray(position, dtype=np.float64))
+        return env.render_goal(np.array([gx, gy]))
 
     def nearest(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Index of the archived policy nearest each goal frame in outcome space, and the

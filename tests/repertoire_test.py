@@ -188,6 +188,9 @@ def test_reach_names_impossible_goals_and_what_it_did_to_an_image(finished, tmp_
     store, _ = finished
     outside = taxons("reach", store, "--goal-position", 5000, -3, "--out", tmp_path / "r")
     assert outside.returncode == 2 and "outside the environment's bounds" in outside.stderr
+    assert not (tmp_path / "r").exists()
+    with pytest.raises(ValueError, match="outside the environment's bounds"):
+        Repertoire(store).goal_frame((5000, -3))  # a script is told the same
     goal = tmp_path / "grey.png"
     Image.fromarray(np.full((32, 48), 200, np.uint8)).save(goal)
     out = taxons("reach", store, "--goal", goal, "--out", tmp_path / "g")
