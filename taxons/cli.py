@@ -1001,17 +1001,17 @@ def view(store_dir: Path, at: int | None, screenshot: Path | None, window) -> No
     """Open a run's recordings in the rerun viewer at its last generation (or --at), paused,
     with this version's layout; a recording opened with plain `rerun` starts at generation 0
     and plays."""
-    from taxons.environment import make_environment
     from taxons.recording import ViewerError, recordings_of, show
 
     if screenshot is not None and not screenshot.parent.is_dir():
         _fail(f"{screenshot}: no such directory {screenshot.parent}")
     try:
         with Store.open(store_dir) as store:
-            job = store.job
+            environment = store.identity["environment"]
+            bounds = store.bounds
             run_id = store.run_id
             done = len(store.history()["generation"])
-    except (StoreError, JobError) as exc:
+    except StoreError as exc:
         _fail(str(exc))
     if not recordings_of(store_dir):
         _fail(f"{store_dir}: no recording (run*.rrd) to show")
@@ -1020,11 +1020,10 @@ def view(store_dir: Path, at: int | None, screenshot: Path | None, window) -> No
     if at is not None and at > done:
         _fail(f"{store_dir}: --at {at}: the store has {done} generations")
     generations = at or done
-    bounds = make_environment(job.environment.name, job.environment.options).spec.bounds
     try:
         address = show(
             store_dir,
-            environment=job.environment.name,
+            environment=environment,
             bounds=bounds,
             run_id=run_id,
             generation=generations - 1,

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 import shutil
 import uuid
 from collections.abc import Callable
@@ -91,6 +92,12 @@ def import_rerun():
     import rerun
 
     return rerun
+
+
+def _known_bounds(bounds) -> np.ndarray | None:
+    """The bounds as an array, or None where the environment has no ground truth (None or NaN,
+    as a store records it)."""
+    return None if bounds is None or np.isnan(bounds).any() else np.asarray(bounds)
 
 
 def recording_path(store: Path) -> Path:
@@ -308,7 +315,7 @@ class Recorder:
             sinks.append(rr.GrpcSink())
         elif viewer is not None:
             sinks.append(rr.GrpcSink(viewer))
-        self.bounds = None if bounds is None or np.isnan(bounds).any() else np.asarray(bounds)
+        self.bounds = _known_bounds(bounds)
         _, y_down = ground_truth_axes(environment)
         self.stream.set_sinks(*sinks, default_blueprint=_blueprint(self.bounds, y_down))
         start = start_position(environment)
@@ -675,13 +682,12 @@ class ViewerError(RuntimeError):
 def recordings_of(store: Path) -> list[Path]:
     """``store``'s recording files in the order they were written: ``run.rrd``, ``run-2.rrd``,
     ... (numerically, so ``run-10.rrd`` comes after ``run-9.rrd``)."""
-
-    def order(path: Path) -> int:
-        tail = path.stem.removeprefix("run").removeprefix("-")
-        return int(tail) if tail.isdigit() else 1
-
-    files = [p for p in store.glob("run*.rrd") if p.stem == "run" or p.stem[4:].isdigit()]
-    return sorted(files, key=order)
+    numbered = {}
+    for path in store.glob("run*.rrd"):
+        match = re.fullmatch(r"run(?:-([0-9]+))?", path.stem)
+        if match:
+            numbered[path] = int(match[1] or 1)
+    return sorted(numbered, key=numbered.get)
 
 
 def _free_port() -> int:
@@ -723,8 +729,8 @@ def show(
 
     Args:
         store: the run's directory, holding ``run*.rrd``.
-        environment, bounds: the run's environment and its spec's bounds (the blueprint's views
-            are fitted to them).
+        environment, bounds: the run's environment and its ground truth's bounds, None or NaN
+            where it has none (the blueprint's views are fitted to them).
         run_id: the store's run id, which is the recording id of every one of its files.
         generation: where the time cursor stops (0-based, as the timeline counts).
         screenshot: if given, a headless viewer draws the window and writes this PNG, then
@@ -745,6 +751,7 @@ def show(
     if not files:
         raise ViewerError(f"{store}: no recording (run*.rrd) to show")
     rr = import_rerun()
+    executable = _viewer_executable()
     port = _free_port()
     width, height = window
     try:
@@ -754,7 +761,7 @@ def show(
                 port=port,
                 hide_welcome_screen=True,
                 detach_process=screenshot is None,
-                executable_path=_viewer_executable(),
+                executable_path=executable,
                 extra_args=["--window-size", f"{width}x{height}"],
             )
     except (RuntimeError, OSError) as exc:
@@ -768,10 +775,9 @@ def show(
         deadline = time.monotonic() + timeout
         while recording is None:
             for r in viewer.get_state().recordings:
-                ends = [t.end for t in r.timelines if t.name == "generation"]
-                if r.location.endswith(f"recording_id={run_id}") and ends and ends[0] is not None:
-                    if ends[0] >= generation:
-                        recording = r
+                ends = [t.end for t in r.timelines if t.name == "generation" and t.end is not None]
+                if r.location.endswith(f"recording_id={run_id}") and ends and ends[0] >= generation:
+                    recording = r
             if recording is None:
                 if time.monotonic() > deadline:
                     raise ViewerError(
@@ -785,7 +791,8 @@ def show(
         _, y_down = ground_truth_axes(environment)
         stream = rr.RecordingStream(application, recording_id=run_id)
         stream.set_sinks(rr.GrpcSink(viewer.url))
-        stream.send_blueprint(_blueprint(bounds, y_down), make_active=True, make_default=True)
+        blueprint = _blueprint(_known_bounds(bounds), y_down)
+        stream.send_blueprint(blueprint, make_active=True, make_default=True)
         stream.flush()
         stream.disconnect()
         viewer.set_location(recording.location)

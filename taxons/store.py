@@ -94,8 +94,8 @@ class StoreError(Exception):
 class StoreSchema:
     """What a new store is sized by, and what it records about its run.
 
-    The store knows no job and no method: the session turns its job into one of these
-    (:func:`taxons.run.store_schema`).
+    The store sizes nothing from a job or a method: the session turns its job into one of
+    these (:func:`taxons.run.store_schema`); the job's text is kept only to be read back.
 
     Attributes:
         param_count: parameters of a policy (``archive/params``' width).
