@@ -18,8 +18,8 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-import taxons.ant as ant_module
-from taxons.ant import ARENA, Ant, dmp_controls
+import taxons.envs.ant as ant_module
+from taxons.envs.ant import ARENA, Ant, dmp_controls
 
 
 def uninterrupted(env: Ant, params: np.ndarray) -> np.ndarray:
@@ -54,7 +54,7 @@ def main() -> None:
     env = Ant()
     sets = {"random": env.initial_params(np.random.default_rng(0), args.policies)}
     if args.store:
-        from taxons.store import Store
+        from taxons.io.store import Store
 
         with Store.open(args.store) as store:
             params = store.archive()["params"]

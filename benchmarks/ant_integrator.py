@@ -19,7 +19,7 @@ import time
 import numpy as np
 from scipy.stats import ks_2samp
 
-from taxons.ant import ARENA, Ant
+from taxons.envs.ant import ARENA, Ant
 
 SETTINGS = [
     ("rk4 0.01 x5 (standard)", {}),

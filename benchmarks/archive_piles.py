@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from taxons.coverage import coverage_cells, coverage_grid
-from taxons.repertoire import Repertoire
+from taxons.core.coverage import coverage_cells, coverage_grid
+from taxons.tools.repertoire import Repertoire
 
 
 def piles(store: Path) -> dict:

@@ -16,8 +16,8 @@ import argparse
 import numpy as np
 from scipy.stats import spearmanr
 
-from taxons.autoencoder import Autoencoder
-from taxons.maze import ROBOT_RADIUS, HardMaze, distance_to_walls
+from taxons.core.autoencoder import Autoencoder
+from taxons.envs.maze import ROBOT_RADIUS, HardMaze, distance_to_walls
 
 
 def main() -> None:

@@ -23,8 +23,8 @@ import time
 import numpy as np
 import torch
 
-from taxons.autoencoder import Autoencoder, resolve_precision
-from taxons.maze import ROBOT_RADIUS, HardMaze, distance_to_walls
+from taxons.core.autoencoder import Autoencoder, resolve_precision
+from taxons.envs.maze import ROBOT_RADIUS, HardMaze, distance_to_walls
 
 TOLERANCE = 0.05
 ORDERS = (1, 2)  # seeds of the minibatch order; every variant trains with each

@@ -21,9 +21,9 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from taxons.campaign import load_campaign, run_campaign  # noqa: E402
-from taxons.ray_campaign import run_campaign_on_ray  # noqa: E402
-from taxons.store import ARCHIVE_FIELDS, ARCHIVE_FILE, Store  # noqa: E402
+from taxons.io.store import ARCHIVE_FIELDS, ARCHIVE_FILE, Store  # noqa: E402
+from taxons.run.campaign import load_campaign, run_campaign  # noqa: E402
+from taxons.run.ray_campaign import run_campaign_on_ray  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 

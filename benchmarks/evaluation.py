@@ -28,8 +28,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-from taxons.environment import make_environment  # noqa: E402
-from taxons.pool import EvaluatorPool  # noqa: E402
+from taxons.envs.environment import make_environment  # noqa: E402
+from taxons.run.pool import EvaluatorPool  # noqa: E402
 
 # name -> (environment, options, policies per call)
 SETUPS = {
@@ -60,7 +60,7 @@ def rate(evaluate: Callable, params: np.ndarray, repeats: int) -> float:
 def raw_evaluations_per_second(name: str, env, params: np.ndarray, repeats: int) -> float:
     """Evaluations/s of the bare simulator stepping the episodes of ``params``."""
     if name == "maze":
-        from taxons.maze import BOXES, START, simulate
+        from taxons.envs.maze import BOXES, START, simulate
 
         starts = np.tile(np.array(START), (len(params), 1))
         nothing = np.zeros((len(params), 0, 2))
@@ -68,7 +68,7 @@ def raw_evaluations_per_second(name: str, env, params: np.ndarray, repeats: int)
     elif name == "ant":
         import mujoco.rollout
 
-        from taxons.ant import dmp_controls
+        from taxons.envs.ant import dmp_controls
 
         controls = np.repeat(dmp_controls(params, env.steps), env.frame_skip, axis=1)
         state = np.tile(env.initial_state, (len(params), 1))
@@ -104,7 +104,7 @@ def _kuka_replay(env, params: np.ndarray) -> Callable[[], None]:
     ends when the cube leaves the table) is counted in one evaluation beforehand."""
     import pybullet
 
-    from taxons.kuka import joint_targets
+    from taxons.envs.kuka import joint_targets
 
     env._connect()
     c, lengths = env._client, []

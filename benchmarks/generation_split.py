@@ -25,7 +25,7 @@ import sys
 
 import numpy as np
 
-from taxons.store import Store
+from taxons.io.store import Store
 
 
 def main() -> None:

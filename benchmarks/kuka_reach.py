@@ -12,7 +12,7 @@ import argparse
 
 import numpy as np
 
-from taxons.kuka import CUBE_START, GENE_LIMIT, READY_POSE, Kuka
+from taxons.envs.kuka import CUBE_START, GENE_LIMIT, READY_POSE, Kuka
 
 
 def main() -> None:

@@ -14,8 +14,8 @@ import numpy as np
 import pybullet
 import pybullet_data
 
-from taxons._fds import quiet_output
-from taxons.kuka import ARM_BASE, READY_POSE, TABLE_BASE, Kuka
+from taxons.envs.kuka import ARM_BASE, READY_POSE, TABLE_BASE, Kuka
+from taxons.util.fds import quiet_output
 
 
 def reload_seconds(repeats: int = 10) -> float:

@@ -20,8 +20,8 @@ import numpy as np
 import pybullet as p
 import pybullet_data
 
-from taxons._fds import quiet_output
-from taxons.kuka import ARM_BASE, CUBE_HALF, CUBE_START, N_JOINTS, Kuka, joint_targets
+from taxons.envs.kuka import ARM_BASE, CUBE_HALF, CUBE_START, N_JOINTS, Kuka, joint_targets
+from taxons.util.fds import quiet_output
 
 PUSHED = 1e-3  # metres: a cube moved farther than this was pushed, nearer it only drifted
 

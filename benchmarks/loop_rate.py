@@ -19,10 +19,10 @@ import time
 import numpy as np
 import torch
 
-from taxons.environment import make_environment
-from taxons.job import load_job
-from taxons.pool import EvaluatorPool
-from taxons.search import Search, SearchState
+from taxons.core.job import load_job
+from taxons.core.search import Search, SearchState
+from taxons.envs.environment import make_environment
+from taxons.run.pool import EvaluatorPool
 
 
 def main() -> None:

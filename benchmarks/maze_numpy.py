@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from taxons.maze import (
+from taxons.envs.maze import (
     BOXES,
     LASER_ANGLES,
     LASER_RANGE,

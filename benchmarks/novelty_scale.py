@@ -1,6 +1,6 @@
 """Novelty at scale: 100 queries, k = 15, against archives of 1e4, 1e5 and 1e6 10-D
-descriptors, with ``taxons.novelty.novelty`` (a scipy cKDTree built per call), the cKDTree's
-query alone (built once, one thread), :class:`taxons.novelty.NoveltyIndex` as the search uses
+descriptors, with ``taxons.core.novelty.novelty`` (a scipy cKDTree built per call), the cKDTree's
+query alone (built once, one thread), :class:`taxons.core.novelty.NoveltyIndex` as the search uses
 it (the archive's tree kept; the archive grows by Q = 5 rows a call, as in a generation) and a
 plain NumPy brute force, all in the same run and checked to agree.
 
@@ -16,7 +16,7 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-from taxons.novelty import THREADS_FROM, NoveltyIndex, novelty
+from taxons.core.novelty import THREADS_FROM, NoveltyIndex, novelty
 
 K, QUERIES, DIM, Q = 15, 100, 10, 5
 GENERATIONS = 30

@@ -15,10 +15,10 @@ import time
 
 import numpy as np
 
-from taxons.coverage import coverage
-from taxons.job import Job
-from taxons.maze import HardMaze
-from taxons.search import mutate, novelty, select
+from taxons.core.coverage import coverage
+from taxons.core.job import Job
+from taxons.core.search import mutate, novelty, select
+from taxons.envs.maze import HardMaze
 
 
 def main() -> None:

@@ -7,7 +7,7 @@
 For each store: generations done, final coverage, the autoencoder's last training losses
 against the loss of predicting the training frames' mean frame (a network below that line
 reconstructs the robot; one at it has learned only the background), and
-:func:`taxons.outcome_space.summarise` of the archive's codes against its ground-truth
+:func:`taxons.core.outcome_space.summarise` of the archive's codes against its ground-truth
 positions (code spread, distance rank correlation, neighbour agreement). With ``--figure``,
 one row per store: the archive's positions coloured by the code's first two principal
 components, and archived frames above their reconstructions. With ``--markdown``, a table of
@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from taxons.outcome_space import summarise
-from taxons.repertoire import Repertoire
-from taxons.store import Store
+from taxons.core.outcome_space import summarise
+from taxons.io.store import Store
+from taxons.tools.repertoire import Repertoire
 
 
 def mean_frame_loss(frames: np.ndarray) -> float:
@@ -55,7 +55,7 @@ def _options(job) -> str:
     """The job's autoencoder and environment options that differ from the defaults."""
     from dataclasses import asdict
 
-    from taxons.job import AutoencoderConfig
+    from taxons.core.job import AutoencoderConfig
 
     changed = [
         f"{k} = {v!r}"
@@ -112,7 +112,7 @@ def figure(runs: dict[Path, Repertoire], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from taxons.environment import ground_truth_axes, start_position
+    from taxons.envs.environment import ground_truth_axes, start_position
 
     # the frames' strip is six frames wide: a wider column for it, so it fills its panel
     fig, axes = plt.subplots(

@@ -25,11 +25,11 @@ import time
 
 import numpy as np
 
-from taxons.autoencoder import Autoencoder
-from taxons.maze import HardMaze
-from taxons.novelty import NoveltyIndex
-from taxons.pool import EvaluatorPool
-from taxons.search import mutate
+from taxons.core.autoencoder import Autoencoder
+from taxons.core.novelty import NoveltyIndex
+from taxons.core.search import mutate
+from taxons.envs.maze import HardMaze
+from taxons.run.pool import EvaluatorPool
 
 M, Q, K, BUFFER, EPOCHS = 100, 5, 15, 3000, 5
 

@@ -20,9 +20,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 from benchmarks.evaluation import SETUPS  # noqa: E402
-from taxons.environment import make_environment  # noqa: E402
-from taxons.pool import EvaluatorPool  # noqa: E402
-from taxons.ray_pool import RayEvaluatorPool  # noqa: E402
+from taxons.envs.environment import make_environment  # noqa: E402
+from taxons.run.pool import EvaluatorPool  # noqa: E402
+from taxons.run.ray_pool import RayEvaluatorPool  # noqa: E402
 
 
 def rate(pool, params: np.ndarray, repeats: int) -> tuple[float, object]:

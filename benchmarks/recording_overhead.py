@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from taxons.job import load_job
-from taxons.maze import HardMaze
-from taxons.pool import InProcessPool
-from taxons.recording import Recorder
-from taxons.run import start_run
+from taxons.core.job import load_job
+from taxons.envs.maze import HardMaze
+from taxons.io.recording import Recorder
+from taxons.run.pool import InProcessPool
+from taxons.run.session import start_run
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -3,7 +3,7 @@
     .venv/bin/python -m benchmarks.resume_startup store/maze
 
 Works on a copy of the store (in a temporary directory), so the store itself is not touched.
-Prints the seconds :func:`taxons.run.resume_run` takes (checking the lock and every chunk,
+Prints the seconds :func:`taxons.run.session.resume_run` takes (checking the lock and every chunk,
 validating the job, loading the checkpoint, reopening and cutting back the store, and
 rebuilding the search's state from the archive and the training buffer), beside the median
 time of one generation of that run, as a ratio.
@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from taxons.run import resume_run
-from taxons.store import Store
+from taxons.io.store import Store
+from taxons.run.session import resume_run
 
 
 def main() -> None:

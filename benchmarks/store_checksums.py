@@ -20,12 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from taxons.environment import FRAME_SHAPE
-from taxons.job import load_job
-from taxons.maze import HardMaze
-from taxons.records import GenerationHistory, GenerationRecord
-from taxons.run import store_schema
-from taxons.store import Store
+from taxons.core.job import load_job
+from taxons.core.records import GenerationHistory, GenerationRecord
+from taxons.envs.environment import FRAME_SHAPE
+from taxons.envs.maze import HardMaze
+from taxons.io.store import Store
+from taxons.run.session import store_schema
 
 ROOT = Path(__file__).resolve().parent.parent
 

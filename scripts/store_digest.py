@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from taxons.store import ARCHIVE_FIELDS, ARCHIVE_FILE, HISTORY_FIELDS, Store
+from taxons.io.store import ARCHIVE_FIELDS, ARCHIVE_FILE, HISTORY_FIELDS, Store
 
 
 def digest(path: Path) -> str:

@@ -22,14 +22,14 @@ import numpy as np
 from tqdm import tqdm
 
 from taxons import __version__
-from taxons.checkpoint import CHECKPOINT_DIR, CheckpointError, checkpoint_problem
-from taxons.environment import ground_truth_axes
-from taxons.job import BACKENDS, METHODS, NAME_PATTERN, Job, JobError, load_job
-from taxons.methods import METRIC_NAMES
-from taxons.pool import EvaluatorPool, PoolError
-from taxons.provenance import describe as describe_provenance
-from taxons.ray_pool import RayEvaluatorPool, RayMissingError, require_ray
-from taxons.run import (
+from taxons.core.job import BACKENDS, METHODS, NAME_PATTERN, Job, JobError, load_job
+from taxons.core.methods import METRIC_NAMES
+from taxons.envs.environment import ground_truth_axes
+from taxons.io.checkpoint import CHECKPOINT_DIR, CheckpointError, checkpoint_problem
+from taxons.io.store import Store, StoreError, StoreLock, is_store, stores_under
+from taxons.run.pool import EvaluatorPool, PoolError
+from taxons.run.ray_pool import RayEvaluatorPool, RayMissingError, require_ray
+from taxons.run.session import (
     Run,
     RunComplete,
     RunError,
@@ -38,10 +38,10 @@ from taxons.run import (
     start_run,
     validate,
 )
-from taxons.store import Store, StoreError, StoreLock, is_store, stores_under
+from taxons.util.provenance import describe as describe_provenance
 
 if TYPE_CHECKING:  # torch comes with them: imported by the commands that run a search
-    from taxons.search import GenerationReport
+    from taxons.core.search import GenerationReport
 
 __all__ = ["main"]
 
@@ -133,7 +133,7 @@ worker_timeout_option = click.option(
 @click.version_option(__version__, prog_name="taxons")
 def main() -> None:
     """TAXONS: a repertoire of diverse controllers learnt from final camera frames."""
-    from taxons.campaign import die_with_parent
+    from taxons.run.campaign import die_with_parent
 
     die_with_parent()
 
@@ -346,7 +346,7 @@ def _execute(
             f"{'one per core' if workers is None else workers} process(es)) and the recording",
             err=True,
         )
-    from taxons.recording import Recorder
+    from taxons.io.recording import Recorder
 
     try:
         with run, _pool(job, workers, worker_timeout) as pool:
@@ -629,7 +629,7 @@ def verify(store_dir: Path, replay: int, seed: int) -> None:
     """Check a store whole: every chunk's checksum, the lengths and shapes, the values, the
     checkpoint against the archive, and optionally replayed policies. Prints one line per
     problem and exits 1 if there is any; only reads."""
-    from taxons.verify import verify_store
+    from taxons.tools.verify import verify_store
 
     try:
         verdict = verify_store(store_dir, replay=replay, seed=seed)
@@ -721,7 +721,7 @@ def campaign(
     run a part of the campaign, into the same stores: running it again without them does the
     rest.
     """
-    from taxons.campaign import load_campaign, run_campaign
+    from taxons.run.campaign import load_campaign, run_campaign
 
     try:
         plan = load_campaign(
@@ -755,7 +755,7 @@ def campaign(
     given = [f"{flag} {v}" for flag, values in options for v in values if v is not None]
     again = " ".join([f"taxons campaign {campaign_file}", *given])
     if plan.backend == "ray":
-        from taxons.ray_campaign import SharedStoreError, run_campaign_on_ray
+        from taxons.run.ray_campaign import SharedStoreError, run_campaign_on_ray
 
         try:
             finished, given_up, stopped = run_campaign_on_ray(plan, echo=echo)
@@ -804,7 +804,7 @@ def report(paths: tuple[Path, ...], out: Path, heatmap: Path | None, compare: st
     """Figures, tables and statistics of the stores, campaign directories or campaign files
     in PATHS, or of run digests (the runs/*.run.npz an earlier report wrote, one per run: a
     report made again, or extended by new seeds, without the stores)."""
-    from taxons.report import ReportError, find_stores, write_report
+    from taxons.tools.report import ReportError, find_stores, write_report
 
     if compare is not None and not re.fullmatch(NAME_PATTERN, compare):
         _fail(
@@ -863,9 +863,9 @@ def reproduce(
     generation that differs)."""
     import torch
 
-    from taxons.job import parse_job
-    from taxons.report import ReportError, load_digest, load_run
-    from taxons.reproduce import compare_runs, recorded_threads
+    from taxons.core.job import parse_job
+    from taxons.tools.report import ReportError, load_digest, load_run
+    from taxons.tools.reproduce import compare_runs, recorded_threads
 
     try:
         recorded = load_digest(digest)
@@ -897,7 +897,7 @@ def reproduce(
 
 
 def _repertoire(store_dir: Path):
-    from taxons.repertoire import Repertoire
+    from taxons.tools.repertoire import Repertoire
 
     try:
         return Repertoire(store_dir)
@@ -937,7 +937,7 @@ def export(
 ) -> None:
     """Write the archive of STORE_DIR as CSV, .npy, PNG frames, a contact sheet and a coverage
     heatmap, with a README saying what each file is."""
-    from taxons.repertoire import clear_export
+    from taxons.tools.repertoire import clear_export
 
     rep = _repertoire(store_dir)
     try:
@@ -1001,7 +1001,7 @@ def view(store_dir: Path, at: int | None, screenshot: Path | None, window) -> No
     """Open a run's recordings in the rerun viewer at its last generation (or --at), paused,
     with this version's layout; a recording opened with plain `rerun` starts at generation 0
     and plays."""
-    from taxons.recording import ViewerError, recordings_of, show
+    from taxons.io.recording import ViewerError, recordings_of, show
 
     if screenshot is not None and not screenshot.parent.is_dir():
         _fail(f"{screenshot}: no such directory {screenshot.parent}")
@@ -1072,7 +1072,7 @@ def replay(store_dir: Path, index: int, recording: Path | None, force: bool) -> 
     same = np.array_equal(frame, rep.archive["frames"][index]) and np.array_equal(
         position, stored, equal_nan=True
     )
-    from taxons.recording import write_replay
+    from taxons.io.recording import write_replay
 
     path.parent.mkdir(exist_ok=True)
     try:
@@ -1142,8 +1142,8 @@ def reach(
 ) -> None:
     """Goal reaching (the paper's Section VI): pick the archived policy whose outcome
     descriptor is nearest the goal observation's, and replay it."""
-    from taxons.figures import save_png
-    from taxons.repertoire import load_goal_image
+    from taxons.io.figures import save_png
+    from taxons.tools.repertoire import load_goal_image
 
     if sum(x is not None and x is not False for x in (goal, goal_position, grid_eval)) != 1:
         _fail("give exactly one of --goal IMAGE, --goal-position X Y, --evaluate")
@@ -1156,7 +1156,7 @@ def reach(
         if grid_eval:
             result = rep.evaluate_reaching(cells)
             errors = result["errors"]
-            from taxons.figures import heatmap_figure
+            from taxons.io.figures import heatmap_figure
 
             out.mkdir(parents=True, exist_ok=True)
             heatmap_figure(

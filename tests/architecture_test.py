@@ -1,55 +1,91 @@
-"""The layers of docs/architecture.md, checked against the imports the code really makes."""
+"""The layers of docs/architecture.md, checked against the imports the code really makes.
+
+The subpackages are the floors (``util`` at the bottom, ``cli`` at the top); inside them the
+layers below order the modules further. A module may import from its own layer and those
+below, never from above, and no imports go round in a circle.
+"""
 
 import ast
+import importlib
+import subprocess
+import sys
+import warnings
 from pathlib import Path
+
+import pytest
 
 from tests.conftest import ROOT
 
 PACKAGE = ROOT / "taxons"
 
-# bottom to top; a module may import from its own layer and the layers below, never above
+PACKAGES = ["util", "envs", "core", "io", "run", "tools", "cli"]  # bottom to top
+
+# bottom to top, each inside one package, in the packages' order
 LAYERS = {
-    "base": {"_fds", "faults", "provenance"},
-    "world": {"environment", "maze", "ant", "kuka", "gym"},
-    "parts": {"coverage", "novelty", "autoencoder", "methods", "records", "outcome_space"},
-    "algorithm": {"job", "search"},
-    "edges": {"store", "checkpoint", "pool", "ray_pool", "recording", "figures", "resources"},
-    "session": {"run"},
-    "interface": {
-        "campaign",
-        "ray_campaign",
-        "report",
-        "verify",
-        "repertoire",
-        "reproduce",
-        "cli",
+    "base": {"util.fds", "util.faults", "util.provenance", "util.exports", "util.moved"},
+    "world": {"envs.environment", "envs.maze", "envs.ant", "envs.kuka", "envs.gym"},
+    "parts": {
+        "core.coverage",
+        "core.novelty",
+        "core.autoencoder",
+        "core.methods",
+        "core.records",
+        "core.outcome_space",
     },
+    "algorithm": {"core.job", "core.search"},
+    "storage": {"io.store", "io.checkpoint", "io.recording", "io.figures"},
+    "evaluators": {"run.pool", "run.ray_pool", "run.resources"},
+    "session": {"run.session"},
+    "campaigns": {"run.campaign", "run.ray_campaign"},
+    "tools": {"tools.report", "tools.verify", "tools.repertoire", "tools.reproduce"},
+    "interface": {"cli"},
 }
 LEVEL = {module: level for level, modules in enumerate(LAYERS.values()) for module in modules}
 
 
+def module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
 def imports_of(path: Path) -> set[str]:
-    """The taxons modules ``path`` imports, at its top or inside functions."""
+    """The taxons modules ``path`` imports (dotted below ``taxons``), at its top or inside
+    functions; ``from taxons.envs import maze`` counts as importing ``envs.maze``."""
+    modules = {module_name(p) for p in PACKAGE.rglob("*.py")}
     found = set()
     for node in ast.walk(ast.parse(path.read_text())):
         names = []
         if isinstance(node, ast.ImportFrom) and node.module:
-            names = [node.module]
+            names = [node.module] + [f"{node.module}.{alias.name}" for alias in node.names]
         elif isinstance(node, ast.Import):
             names = [alias.name for alias in node.names]
         for name in names:
             parts = name.split(".")
-            if parts[0] == "taxons" and len(parts) > 1:
-                found.add(parts[1])
+            if parts[0] == "taxons" and len(parts) > 1 and ".".join(parts[1:]) in modules:
+                found.add(".".join(parts[1:]))
     return found
 
 
 def graph() -> dict[str, set[str]]:
-    return {path.stem: imports_of(path) for path in PACKAGE.glob("*.py") if path.stem != "__init__"}
+    return {
+        module_name(path): imports_of(path)
+        for path in PACKAGE.rglob("*.py")
+        if path.name != "__init__.py"
+    }
 
 
 def test_every_module_has_a_layer():
     assert set(graph()) == set(LEVEL), "give a new module its layer here and in the doc"
+
+
+def test_the_layers_stack_in_the_packages_order():
+    floors = [
+        {PACKAGES.index(module.split(".")[0]) for module in modules}
+        for modules in LAYERS.values()
+    ]
+    assert all(len(floor) == 1 for floor in floors), "a layer lies inside one package"
+    order = [floor.pop() for floor in floors]
+    assert order == sorted(order)
 
 
 def test_no_module_imports_from_a_layer_above_its_own():
@@ -61,6 +97,13 @@ def test_no_module_imports_from_a_layer_above_its_own():
         if target in LEVEL and LEVEL[target] > LEVEL[module]
     ]
     assert upward == []
+
+
+def test_a_package_face_imports_nothing_above_util():
+    """A subpackage's ``__init__`` hands names on lazily, so importing ``taxons.run.pool`` in
+    a spawned evaluator does not import the run session (and torch) along with it."""
+    for init in PACKAGE.glob("*/__init__.py"):
+        assert {m.split(".")[0] for m in imports_of(init)} <= {"util"}, init
 
 
 def test_the_imports_make_no_circle():
@@ -80,3 +123,41 @@ def test_the_imports_make_no_circle():
 
     for module in sorted(edges):
         visit(module)
+
+
+@pytest.mark.parametrize("old", ["taxons.maze", "taxons.store", "taxons.search", "taxons.report"])
+def test_an_old_module_name_gives_the_moved_module_and_warns(old):
+    from taxons.util.moved import MOVED
+
+    sys.modules.pop(old, None)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        module = importlib.import_module(old)
+    assert module is importlib.import_module(MOVED[old])
+    assert any(
+        issubclass(w.category, DeprecationWarning) and MOVED[old] in str(w.message) for w in caught
+    )
+
+
+def test_every_old_name_is_a_module_that_exists():
+    from taxons.util.moved import MOVED
+
+    modules = {"taxons." + module_name(p) for p in PACKAGE.rglob("*.py")}
+    assert set(MOVED.values()) <= modules
+    assert not set(MOVED) & modules
+
+
+def test_old_imports_and_registry_targets_work_in_a_fresh_interpreter():
+    probe = (
+        "import warnings; warnings.simplefilter('ignore')\n"
+        "from taxons.maze import HardMaze\n"
+        "from taxons.store import Store\n"
+        "from taxons.run import start_run, RunError\n"
+        "import taxons.envs.maze, taxons.io.store, taxons.run.session\n"
+        "from taxons.envs.environment import resolve_environment\n"
+        "assert HardMaze is taxons.envs.maze.HardMaze and Store is taxons.io.store.Store\n"
+        "assert start_run is taxons.run.session.start_run\n"
+        "assert resolve_environment('taxons.maze:HardMaze') is HardMaze\n"
+    )
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=ROOT)
+    assert done.returncode == 0, done.stderr

@@ -11,11 +11,10 @@ import pytest
 from click.testing import CliRunner
 
 from taxons.cli import main
-from taxons.coverage import coverage
-from taxons.job import load_job, parse_job
-from taxons.store import HISTORY_FIELDS
-
-from .conftest import SMOKE_JOB, TINY_JOB
+from taxons.core.coverage import coverage
+from taxons.core.job import load_job, parse_job
+from taxons.io.store import HISTORY_FIELDS
+from tests.conftest import SMOKE_JOB, TINY_JOB
 
 pytestmark = pytest.mark.slow
 
@@ -70,7 +69,7 @@ def test_smoke_run_store_layout(smoke_stores):
         assert (f.attrs["seed"], f.attrs["environment"], f.attrs["method"]) == (0, "maze", "taxons")
         assert f.attrs["version"] and f.attrs["format_version"] == 1
         # the archived frames are the frames of the archived policies
-        from taxons.maze import HardMaze
+        from taxons.envs.maze import HardMaze
 
         replay = HardMaze(**job.environment.options).evaluate(arc["params"][::7])
         assert np.array_equal(replay.frames, arc["frames"][::7])
@@ -139,7 +138,7 @@ def test_status(smoke_stores):
 
 def test_status_says_whether_a_run_is_done_running_or_stopped(smoke_stores):
     from taxons.cli import _run_state
-    from taxons.store import StoreLock
+    from taxons.io.store import StoreLock
 
     store = smoke_stores[1]
     assert _run_state(store, 12, 12) == "done"
@@ -258,8 +257,8 @@ def test_a_second_signal_during_shutdown_still_stops_with_the_signals_code(tmp_p
     # own handler (exit 128 + signal at once), not Python's default ("Aborted!", exit 1)
     import signal
 
-    from taxons.pool import EvaluatorPool
-    from taxons.store import Store
+    from taxons.io.store import Store
+    from taxons.run.pool import EvaluatorPool
 
     seen = {}
     for cls, name in ((EvaluatorPool, "pool"), (Store, "store")):

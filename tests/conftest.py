@@ -70,16 +70,16 @@ def run_taxons(*args, timeout: float = 300, **kwargs):
 
 
 def make_run(job, env, path):
-    """A new run in ``path`` (:func:`taxons.run.start_run`), to execute in this process:
+    """A new run in ``path`` (:func:`taxons.run.session.start_run`), to execute in this process:
     ``run.execute(InProcessPool(env), generations=N)``."""
-    from taxons.run import start_run
+    from taxons.run.session import start_run
 
     return start_run(job, env, path)
 
 
 def run_generations(job, env, path, generations):
     """A run of ``generations`` in this process; returns it, its store still open."""
-    from taxons.pool import InProcessPool
+    from taxons.run.pool import InProcessPool
 
     run = make_run(job, env, path)
     run.execute(InProcessPool(env), generations=generations)
@@ -91,7 +91,7 @@ def wait_for_generation(store: Path, generation: int, proc, timeout: float = 300
     process's output if ``proc`` ends first."""
     import time
 
-    from taxons.store import Store
+    from taxons.io.store import Store
 
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

@@ -8,7 +8,7 @@ import os
 import signal
 import time
 
-from taxons.maze import HardMaze
+from taxons.envs.maze import HardMaze
 
 
 def _claim(marker: str) -> bool:

@@ -1,0 +1,517 @@
+"""The TAXONS search loop (Algorithm 1 of Paolo et al., 2020), from plain parts.
+
+One generation, read top to bottom in :meth:`Search.step`:
+
+1. **mutate** every policy of the population (each parameter, with probability ``p_d``, gets
+   N(0, sigma) noise; parameters stay within the environment's limit);
+2. **evaluate** them in the environment (the evaluator pool) into final frames and positions;
+3. **describe** each frame with the autoencoder: the outcome descriptor is its encoder code,
+   its surprise the reconstruction error; the frames go to the training buffer;
+4. **score**: novelty is the mean distance to the k nearest descriptors among the archive and
+   the current population (itself excluded); a fair coin picks novelty or surprise as this
+   generation's metric;
+5. **select**: the Q best by that metric enter the archive (the repertoire) and replace the Q
+   worst in the population;
+6. every I generations the autoencoder trains J epochs on the buffer, the buffer is emptied and
+   every archived frame is re-encoded, so archived descriptors always match the autoencoder.
+
+Before the first training the autoencoder is random and its reconstruction error says nothing
+about how often an outcome was seen, so selection uses novelty only (as the paper's code did);
+the coin is still drawn so that the random streams do not depend on the training schedule.
+
+The job's ``method`` picks one of the paper's eight variants of this loop (the TAXONS
+ablations and the baselines, :mod:`taxons.core.methods`): what the descriptor in step 4 is, which
+metric selects, whether step 6 happens, and whether step 1 mutates or draws new policies.
+
+Random state is explicit: a :class:`numpy.random.SeedSequence` from the job's seed spawns one
+generator per purpose (initial population, mutation, metric choice, training order, network
+initialisation, and the random descriptors, scores and policies of ``rns`` and ``rs``).
+Nothing random happens in the workers, so results do not depend on how many there are.
+
+A generation is :meth:`Search.ask` (step 1: the population to evaluate) and
+:meth:`Search.tell` (steps 3-6, given the population's outcome), so a script can evaluate with
+an evaluator of its own; :meth:`Search.step` is the two around the search's own evaluator.
+
+The loop is pure: :meth:`Search.step` returns what the generation produced (a
+:class:`~taxons.core.records.GenerationRecord` and a :class:`GenerationReport`) and writes nothing.
+Its state is one :class:`SearchState`, built fresh (:meth:`SearchState.fresh`) or from a
+checkpoint (:meth:`SearchState.restored`), and mirrored into a checkpoint by
+:meth:`SearchState.to_checkpoint`. The store, the checkpoint files and the order they are
+written in belong to :mod:`taxons.run.session`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from taxons.core.autoencoder import Autoencoder
+from taxons.core.coverage import coverage
+from taxons.core.job import Job
+from taxons.core.methods import METHODS, RANDOM, SURPRISE, descriptor_dim
+from taxons.core.novelty import NoveltyIndex, novelty
+from taxons.core.records import Checkpoint, GenerationHistory, GenerationRecord, autoencoder_file
+from taxons.envs.environment import EnvironmentSpec, Outcome
+
+__all__ = [
+    "Archive",
+    "GenerationReport",
+    "Search",
+    "SearchState",
+    "make_autoencoder",
+    "mutate",
+    "novelty",
+    "select",
+]
+
+Evaluator = Callable[[np.ndarray], Outcome]
+
+#: The generators a search draws from, spawned in this order from the job's seed (the
+#: initial population's and the network's are used once, at the start). Spawned children
+#: depend only on their index, so a stream added at the end leaves every earlier stream (and
+#: every earlier run) unchanged.
+STREAMS = ("init", "mutation", "metric", "training", "torch", "random")
+
+
+def mutate(
+    params: np.ndarray, rng: np.random.Generator, *, rate: float, sigma: float, limit: float
+) -> np.ndarray:
+    """A mutated copy of ``params``: each entry, with probability ``rate``, gets N(0, sigma)
+    noise; the result is clipped to [-limit, limit]."""
+    mask = rng.random(params.shape) < rate
+    noise = rng.normal(0.0, sigma, size=params.shape)
+    out = params.astype(np.float64) + np.where(mask, noise, 0.0)
+    return np.clip(out, -limit, limit).astype(np.float32)
+
+
+def select(scores: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the ``q`` best (highest) and ``q`` worst scores; ties go to the lower index."""
+    order = np.argsort(-np.asarray(scores), kind="stable")
+    return order[:q], order[len(order) - q :]
+
+
+def make_autoencoder(job: Job, *, seed: int = 0) -> Autoencoder:
+    """The job's autoencoder, its weights drawn from ``seed`` (load a state over them to
+    restore one)."""
+    a = job.autoencoder
+    return Autoencoder(
+        seed=seed,
+        latent_dim=a.latent_dim,
+        learning_rate=a.learning_rate,
+        batch_size=a.batch_size,
+        precision=a.precision,
+        device=a.device,
+        code_activation=a.code_activation,
+        batch_norm=a.batch_norm,
+        output_bias=a.output_bias,
+        input_normalisation=a.input_normalisation,
+        input_std_floor=a.input_std_floor,
+    )
+
+
+@dataclass
+class Archive:
+    """The repertoire in memory (the store holds the same rows on disk), one entry of
+    ``params``, ``frames`` and ``positions`` per generation."""
+
+    params: list[np.ndarray] = field(default_factory=list)
+    frames: list[np.ndarray] = field(default_factory=list)
+    positions: list[np.ndarray] = field(default_factory=list)
+    latents: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return sum(len(p) for p in self.params)
+
+    def all_frames(self) -> np.ndarray:
+        return np.concatenate(self.frames) if self.frames else np.zeros((0, 64, 64, 3), np.uint8)
+
+    def all_positions(self) -> np.ndarray:
+        return np.concatenate(self.positions) if self.positions else np.zeros((0, 2), np.float32)
+
+
+@dataclass
+class SearchState:
+    """Everything that carries a search from one generation to the next.
+
+    Both ways of building one (:meth:`fresh`, :meth:`restored`) and its mirror
+    (:meth:`to_checkpoint`) name every field: the dataclass has no defaults, so a field
+    added here and forgotten on one path fails at once rather than drifting.
+
+    Attributes:
+        generation: generations done.
+        evaluations: episodes run so far.
+        elapsed: seconds of search in the sessions before this one.
+        population: float32 (M, P), the population the next generation mutates.
+        archive: the repertoire, with every archived latent code.
+        rngs: the generators still drawn from (mutation, metric, training, random).
+        autoencoder: the network, with its optimiser and its count of trainings.
+        buffer: the final frames of each generation since the last training (methods that
+            train), oldest first.
+        last_training: generation index of the last training, -1 before the first.
+        faults: worker faults so far (the pool's count, restored with the run).
+    """
+
+    generation: int
+    evaluations: int
+    elapsed: float
+    population: np.ndarray
+    archive: Archive
+    rngs: dict[str, np.random.Generator]
+    autoencoder: Autoencoder
+    buffer: list[np.ndarray]
+    last_training: int
+    faults: int
+
+    @classmethod
+    def fresh(
+        cls,
+        job: Job,
+        spec: EnvironmentSpec,
+        initial_params: Callable[[np.random.Generator, int], np.ndarray],
+    ) -> SearchState:
+        """The state before the first generation, drawn from the job's seed."""
+        seeds = dict(
+            zip(STREAMS, np.random.SeedSequence(job.seed).spawn(len(STREAMS)), strict=True)
+        )
+        width = descriptor_dim(
+            job.method, latent_dim=job.autoencoder.latent_dim, param_count=spec.param_count
+        )
+        return cls(
+            generation=0,
+            evaluations=0,
+            elapsed=0.0,
+            population=initial_params(np.random.default_rng(seeds["init"]), job.search.population),
+            archive=Archive(latents=np.zeros((0, width), np.float32)),
+            rngs={
+                name: np.random.default_rng(seeds[name])
+                for name in ("mutation", "metric", "training", "random")
+            },
+            autoencoder=make_autoencoder(job, seed=int(seeds["torch"].generate_state(1)[0])),
+            buffer=[],
+            last_training=-1,
+            faults=0,
+        )
+
+    @classmethod
+    def restored(
+        cls,
+        job: Job,
+        checkpoint: Checkpoint,
+        *,
+        autoencoder_state: dict,
+        archive_rows: dict[str, np.ndarray],
+        buffered: np.ndarray,
+    ) -> SearchState:
+        """The state a checkpoint describes, exactly as it was.
+
+        Args:
+            job: the run's job.
+            checkpoint: the run's last checkpoint.
+            autoencoder_state: the state in the checkpoint's autoencoder file.
+            archive_rows: the store's archive, cut back to the checkpoint
+                (:meth:`taxons.io.store.Store.archive` after :meth:`~taxons.io.store.Store.reopen`).
+            buffered: the store's buffered frames of the generations since the last training
+                (:meth:`taxons.io.store.Store.buffer`).
+        """
+        rngs = {}
+        for name, state in checkpoint.rng.items():
+            rng = np.random.default_rng()
+            rng.bit_generator.state = state
+            rngs[name] = rng
+        if "random" not in rngs:  # a checkpoint of a taxons run before rns and rs existed
+            seeds = np.random.SeedSequence(job.seed).spawn(len(STREAMS))
+            rngs["random"] = np.random.default_rng(seeds[STREAMS.index("random")])
+        autoencoder = make_autoencoder(job)
+        autoencoder.load_state_dict(autoencoder_state)
+        q, m = job.search.archive_per_generation, job.search.population
+
+        def per_generation(values: np.ndarray, size: int) -> list[np.ndarray]:
+            return [values[i : i + size] for i in range(0, len(values), size)]
+
+        return cls(
+            generation=checkpoint.generation,
+            evaluations=checkpoint.evaluations,
+            elapsed=checkpoint.elapsed,
+            population=checkpoint.population.copy(),
+            archive=Archive(
+                params=per_generation(archive_rows["params"], q),
+                frames=per_generation(archive_rows["frames"], q),
+                positions=per_generation(archive_rows["positions"], q),
+                latents=checkpoint.latents.copy(),
+            ),
+            rngs=rngs,
+            autoencoder=autoencoder,
+            buffer=per_generation(buffered, m),
+            last_training=checkpoint.last_training,
+            faults=checkpoint.faults,
+        )
+
+    @property
+    def autoencoder_file(self) -> str:
+        """The checkpoint directory's file for the autoencoder as it is now."""
+        return autoencoder_file(self.autoencoder.trainings)
+
+    def to_checkpoint(self, *, elapsed: float, faults: int) -> Checkpoint:
+        """The checkpoint of this state (``elapsed``: seconds of search over every session;
+        ``faults``: the pool's count now)."""
+        return Checkpoint(
+            generation=self.generation,
+            evaluations=self.evaluations,
+            elapsed=elapsed,
+            archive_size=len(self.archive),
+            population=self.population,
+            latents=self.archive.latents,
+            rng={name: rng.bit_generator.state for name, rng in self.rngs.items()},
+            trainings=self.autoencoder.trainings,
+            last_training=self.last_training,
+            autoencoder_file=self.autoencoder_file,
+            faults=faults,
+        )
+
+
+@dataclass(frozen=True)
+class GenerationReport:
+    """What :meth:`Search.step` returns for display (progress bar, recording)."""
+
+    generation: int
+    metric: int
+    archive_size: int
+    evaluations: int
+    coverage: float
+    ae_loss: float
+    seconds: float
+    #: the generation's population: its final frames, and its novelty and surprise where the
+    #: method computes them (None otherwise); for display, not copied
+    frames: np.ndarray | None = None
+    novelty: np.ndarray | None = None
+    surprise: np.ndarray | None = None
+
+
+class Search:
+    """One TAXONS run: Algorithm 1 over a :class:`SearchState`.
+
+    Args:
+        job: the validated job.
+        spec: the environment's static facts.
+        state: where the search starts (:meth:`SearchState.fresh` or
+            :meth:`SearchState.restored`); the search advances it in place.
+        evaluate: maps a (M, P) float32 population to its :class:`Outcome` (usually
+            :meth:`taxons.run.pool.EvaluatorPool.evaluate`), for :meth:`step`; None for a search
+            driven by :meth:`ask` and :meth:`tell` alone.
+        initial_params: draws policies from the environment's prior (``rs`` draws a new
+            population every generation).
+        faults: returns the evaluator's fault count so far (for the history).
+        always_surprise: compute the population's surprise in every generation, not only in
+            those that select by it (the decoder is a third of describing a population). The
+            archive and the store are the same either way; only the report's ``surprise``
+            (shown in the recordings) is ``None`` in the other generations.
+    """
+
+    def __init__(
+        self,
+        *,
+        job: Job,
+        spec: EnvironmentSpec,
+        state: SearchState,
+        evaluate: Evaluator | None = None,
+        initial_params: Callable[[np.random.Generator, int], np.ndarray],
+        faults: Callable[[], int] = lambda: 0,
+        always_surprise: bool = False,
+    ):
+        self.job = job
+        self.always_surprise = always_surprise
+        self.spec = spec
+        self.state = state
+        self.evaluate = evaluate
+        self.initial_params = initial_params
+        self.faults = faults
+        self.method = METHODS[job.method]
+        # the archive's k-d tree, kept between generations (rebuilt after a re-encoding)
+        self.novelty_index = NoveltyIndex(k=job.search.novelty_k)
+        self.elapsed_before = state.elapsed
+        self.started = time.perf_counter()
+        # (start time, evaluator faults) of the generation asked for and not yet told
+        self._asked: tuple[float, int] | None = None
+
+    # the state's parts most readers want
+    archive = property(lambda self: self.state.archive)
+    autoencoder = property(lambda self: self.state.autoencoder)
+    population = property(lambda self: self.state.population)
+    generation = property(lambda self: self.state.generation)
+    evaluations = property(lambda self: self.state.evaluations)
+    last_training = property(lambda self: self.state.last_training)
+
+    def elapsed(self) -> float:
+        """Seconds of search so far, over every session of this run."""
+        return self.elapsed_before + time.perf_counter() - self.started
+
+    def checkpoint(self) -> Checkpoint:
+        """The checkpoint of the generations done so far."""
+        return self.state.to_checkpoint(elapsed=self.elapsed(), faults=self.faults())
+
+    def step(self) -> tuple[GenerationRecord, GenerationReport]:
+        """Runs one generation with the search's own evaluator: :meth:`ask`, evaluate,
+        :meth:`tell`. Returns what the store keeps of it and what is shown."""
+        if self.evaluate is None:
+            raise RuntimeError("step() needs the search's evaluate; use ask() and tell()")
+        return self.tell(self.evaluate(self.ask()))
+
+    def ask(self) -> np.ndarray:
+        """The generation's population to evaluate, (M, P) float32: the last one mutated (or,
+        for ``rs``, a new draw from the prior). Each ``ask`` must be followed by one
+        :meth:`tell` with its outcome before the next ``ask``.
+
+        Raises:
+            RuntimeError: the previous population was asked for and not told.
+        """
+        if self._asked is not None:
+            raise RuntimeError("ask() again before tell(): evaluate the population asked for")
+        st, s = self.state, self.job.search
+        t0 = time.perf_counter()
+        # 1. mutate (or, for rs, draw a new population)
+        if self.method.random_policies:
+            st.population = self.initial_params(st.rngs["random"], s.population)
+        else:
+            st.population = mutate(
+                st.population,
+                st.rngs["mutation"],
+                rate=s.mutation_rate,
+                sigma=s.mutation_sigma,
+                limit=self.spec.param_limit,
+            )
+        self._asked = (t0, self.faults())
+        return st.population
+
+    def tell(self, outcome: Outcome) -> tuple[GenerationRecord, GenerationReport]:
+        """Completes the generation :meth:`ask` began, with its population's ``outcome`` (from
+        any evaluator: frames and positions in population order): describe, score, select
+        into the archive, and train when the generation is a training one.
+
+        Returns:
+            What the store keeps of the generation, and what is shown of it.
+
+        Raises:
+            RuntimeError: nothing was asked for.
+            ValueError: the outcome is not one per policy asked for.
+        """
+        if self._asked is None:
+            raise RuntimeError("tell() without ask(): there is no population to tell about")
+        st, s, a, method = self.state, self.job.search, self.job.autoencoder, self.method
+        if len(outcome.frames) != len(st.population) or len(outcome.positions) != len(
+            st.population
+        ):
+            raise ValueError(
+                f"the outcome has {len(outcome.frames)} frames and {len(outcome.positions)} "
+                f"positions for a population of {len(st.population)}"
+            )
+        (t0, faults_before), self._asked = self._asked, None
+        # 2. the population was evaluated between ask and tell
+        st.evaluations += len(st.population)
+        t1 = time.perf_counter()
+
+        # 3. describe; the metric is drawn first (from its own stream) so that the surprise
+        # is computed only in the generations that select by it
+        metric = method.choose_metric(st.rngs["metric"], st.autoencoder.trainings)
+        latents, surprise = method.describe(
+            outcome,
+            st.population,
+            st.autoencoder,
+            st.rngs["random"],
+            metric == SURPRISE or self.always_surprise,
+        )
+        if method.trains:
+            st.buffer.append(outcome.frames)
+        t2 = time.perf_counter()
+
+        # 4. score
+        novelty_scores = None
+        if metric == RANDOM:
+            scores = st.rngs["random"].random(s.population)
+        else:
+            # novelty is computed in surprise generations too: the recordings show both
+            novelty_scores = self.novelty_index.novelty(latents, st.archive.latents)
+            scores = surprise if metric == SURPRISE else novelty_scores
+
+        # 5. select into the archive, and replace the worst
+        best, worst = select(scores, s.archive_per_generation)
+        st.archive.params.append(st.population[best].copy())
+        st.archive.frames.append(outcome.frames[best])
+        st.archive.positions.append(outcome.positions[best])
+        st.archive.latents = np.concatenate([st.archive.latents, latents[best]])
+        st.population[worst] = st.population[best]
+        t3 = time.perf_counter()
+
+        # 6. every I generations, train and re-encode the archive
+        loss = float("nan")
+        retrained = method.trains and (st.generation + 1) % a.train_interval == 0
+        if retrained:
+            loss = self._train()
+        t4 = time.perf_counter()
+
+        q = len(best)
+        cov = coverage(st.archive.all_positions(), self.spec.bounds, self.job.coverage.grid)
+        record = GenerationRecord(
+            params=st.archive.params[-1],
+            frames=st.archive.frames[-1],
+            latents=st.archive.latents[-q:],
+            positions=st.archive.positions[-1],
+            score=scores[best].astype(np.float32),
+            metric=metric,
+            relabelled=st.archive.latents[:-q] if retrained else None,
+            buffer_frames=outcome.frames,
+            history=GenerationHistory(
+                generation=st.generation,
+                coverage=cov,
+                archive_size=len(st.archive),
+                metric=metric,
+                evaluations=st.evaluations,
+                ae_loss=loss,
+                wall_time=self.elapsed_before + t4 - self.started,
+                faults=self.faults() - faults_before,
+                time_evaluate=t1 - t0,
+                time_autoencoder=(t2 - t1) + (t4 - t3),
+                time_novelty=t3 - t2,
+            ),
+        )
+        st.generation += 1
+        report = GenerationReport(
+            generation=st.generation - 1,
+            metric=metric,
+            archive_size=len(st.archive),
+            evaluations=st.evaluations,
+            coverage=cov,
+            ae_loss=loss,
+            seconds=time.perf_counter() - t0,
+            frames=outcome.frames,
+            novelty=novelty_scores,
+            surprise=surprise,
+        )
+        return record, report
+
+    def _train(self) -> float:
+        """Trains the autoencoder on the job's training set, empties the buffer and re-encodes
+        the archive; returns the last epoch's loss."""
+        st, a = self.state, self.job.autoencoder
+        # the buffer is the population's last I generations, bunched where it is now;
+        # the archive is spread over every place the search has been (docs/notebook/README.md)
+        frames = np.concatenate(
+            {
+                "buffer": st.buffer,
+                "buffer+archive": st.buffer + st.archive.frames,
+                "archive": st.archive.frames,
+            }[a.training_set]
+        )
+        if a.training_frames:
+            # a fixed size whatever the set's: the cost of a training stays the paper's
+            # (M x I frames), and a small archive is seen as often as a full buffer
+            draw = st.rngs["training"].integers(0, len(frames), a.training_frames)
+            frames = frames[np.sort(draw)]
+        report = st.autoencoder.train(frames, epochs=a.epochs, rng=st.rngs["training"])
+        st.buffer.clear()
+        st.last_training = st.generation
+        st.archive.latents = st.autoencoder.encode(st.archive.all_frames())
+        self.novelty_index.invalidate()
+        return report.epoch_losses[-1]

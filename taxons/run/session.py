@@ -1,0 +1,468 @@
+"""A run's session: validating its job, starting or resuming it, stepping it, stopping it.
+
+The search (:mod:`taxons.core.search`) is pure; this module puts it between the disk and the
+evaluator pool. It owns the order that makes every kill safe, one generation at a time:
+
+1. the search steps (nothing is written);
+2. the store appends the generation and fsyncs (:meth:`taxons.io.store.Store.append`);
+3. the checkpoint is written: a new autoencoder file first when the network trained since
+   the last one, then ``state.npz`` pointing at it, then older autoencoder files removed.
+
+A kill between 2 and 3 leaves a checkpoint one generation behind the store, which
+:meth:`Store.reopen <taxons.io.store.Store.reopen>` cuts back to on resume.
+
+Every problem a user can cause or meet (a bad job, a store in use or damaged, a failed pool,
+a full disk) is a :class:`RunError` with the one-line message and the exit code that the CLI
+gives; benchmarks and tests drive runs through the same entry points: :func:`validate`,
+:func:`start_run`, :func:`resume_run` and :meth:`Run.execute`.
+"""
+
+from __future__ import annotations
+
+import inspect
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from taxons.core.job import Job, JobError, parse_job
+from taxons.envs.environment import (
+    Environment,
+    EnvironmentSpec,
+    UnknownEnvironmentError,
+    make_environment,
+    resolve_environment,
+)
+from taxons.io.checkpoint import (
+    CHECKPOINT_DIR,
+    CheckpointError,
+    MissingCheckpointError,
+    file_sha256,
+    load_autoencoder,
+    load_checkpoint,
+    remove_stale_autoencoders,
+    save_autoencoder,
+    save_checkpoint,
+)
+from taxons.io.store import ARCHIVE_FILE, Store, StoreError, StoreLock, StoreSchema
+from taxons.run.pool import PoolError
+from taxons.run.ray_pool import RayMissingError, require_ray
+from taxons.run.resources import check_resources
+from taxons.util.faults import fault_point
+from taxons.util.provenance import session_provenance
+
+# the search (and torch with it) is imported where a run is built: validating a job, the
+# errors and `taxons status` or a campaign's parent then start in a fraction of a second
+if TYPE_CHECKING:
+    from taxons.core.search import GenerationReport, Search, SearchState
+
+__all__ = [
+    "Run",
+    "RunComplete",
+    "RunError",
+    "check_environment",
+    "resume_run",
+    "start_run",
+    "store_schema",
+    "validate",
+]
+
+
+class RunError(Exception):
+    """A run that cannot start or go on, with the CLI's one-line message and exit code.
+
+    Attributes:
+        message: what went wrong, naming the file, key or store.
+        code: 2 for what the user can fix before anything runs (a bad job, a store in use
+            or damaged), 1 for a run that failed midway (the pool, the disk).
+        abrupt: the process must leave without the interpreter's teardown: after a failed
+            write, HDF5 (a broken store) and rerun (a stopped file writer) would try their
+            writes again there, HDF5 crashing the process and rerun waiting for ever.
+    """
+
+    def __init__(self, message: str, *, code: int = 2, abrupt: bool = False):
+        super().__init__(message)
+        self.message, self.code, self.abrupt = message, code, abrupt
+
+
+class RunComplete(Exception):
+    """:func:`resume_run` on a run that has already done its budget."""
+
+    def __init__(self, path: Path, generations: int):
+        super().__init__(
+            f"{path}: the run is complete ({generations} generations); "
+            "use --generations to extend it"
+        )
+        self.generations = generations
+
+
+def check_environment(job: Job, source: str) -> Environment:
+    """Builds the job's environment in this process to validate its options.
+
+    Raises:
+        JobError: the environment is unknown or rejects its options.
+    """
+    env = job.environment
+    try:
+        cls = resolve_environment(env.name)
+    except UnknownEnvironmentError as exc:
+        raise JobError(f"{source}: environment.name: {exc}") from None
+    # a module:Class can name anything importable: say so in one line when it is no class an
+    # environment can be built from, before calling it
+    not_one = f"{source}: environment.name: {env.name!r} is not an environment class"
+    if not inspect.isclass(cls):
+        raise JobError(f"{not_one} (it is a {type(cls).__name__})")
+    try:
+        params = inspect.signature(cls).parameters.values()
+    except (TypeError, ValueError):
+        raise JobError(f"{not_one} (its constructor has no signature to check)") from None
+    known = [p.name for p in params if p.kind is inspect.Parameter.KEYWORD_ONLY]
+    open_ended = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params)
+    unknown = [] if open_ended else sorted(set(env.options) - set(known))
+    if unknown:
+        raise JobError(
+            f"{source}: environment.{unknown[0]}: unknown option for {env.name!r} "
+            f"(known: {', '.join(known)})"
+        )
+    try:
+        environment = make_environment(env.name, env.options)
+    except (TypeError, ValueError) as exc:
+        raise JobError(f"{source}: {exc}") from None
+    missing = [
+        name for name in ("spec", "initial_params", "evaluate") if not hasattr(environment, name)
+    ]
+    if missing or not isinstance(environment.spec, EnvironmentSpec):
+        lacks = ", ".join(missing) or "spec (an EnvironmentSpec)"
+        raise JobError(f"{not_one}: it has no {lacks} (taxons.envs.environment.Environment)")
+    if job.method == "ns" and environment.spec.bounds is None:
+        raise JobError(
+            f"{source}: method: 'ns' searches on the ground-truth position, which "
+            f"{env.name!r} does not give (set environment.position)"
+        )
+    return environment
+
+
+def validate(
+    job: Job, source: str, *, workers: int | None = None, address: str | None = None
+) -> Environment:
+    """Everything checked before a run writes anything: the environment and its options, the
+    backend, and the memory the run will need.
+
+    Args:
+        job: the job, with its overrides.
+        source: names the job in messages (its file, or the store it is read from).
+        workers: the evaluator processes asked for (None: the default).
+        address: the Ray address asked for on the command line, if any.
+
+    Returns:
+        The job's environment, built in this process.
+
+    Raises:
+        RunError: the first problem found (exit code 2).
+    """
+    try:
+        environment = check_environment(job, source)
+        if address and job.backend != "ray":
+            raise JobError("--address: a Ray cluster's address, only with --backend ray")
+        if job.backend == "ray":
+            require_ray()
+        check_resources(job, environment.spec, source, workers=workers)
+    except (JobError, RayMissingError) as exc:
+        raise RunError(str(exc)) from None
+    return environment
+
+
+@dataclass
+class Run:
+    """An open run: its store (locked for writing) and its search's state.
+
+    Built by :func:`start_run` or :func:`resume_run`; close it (or use it as a context
+    manager) to release the store.
+
+    Attributes:
+        job: the job, with this session's overrides.
+        environment: the job's environment, built in this process.
+        store: the run's store, open for writing.
+        state: the search's state, advanced by :meth:`execute`.
+        started_at: generations done when this session began.
+        restarted: a store stopped before its first checkpoint, begun again by resume.
+    """
+
+    job: Job
+    environment: Environment
+    store: Store
+    state: SearchState
+    started_at: int = 0
+    restarted: bool = False
+    search: Search | None = field(default=None, init=False)
+    _saved_autoencoder: str | None = field(default=None, init=False)
+    _autoencoder_sha256: str = field(default="", init=False)
+    _checkpointed: int = field(default=-1, init=False)
+
+    @property
+    def path(self) -> Path:
+        return self.store.path
+
+    @property
+    def checkpoint_dir(self) -> Path:
+        return self.store.path / CHECKPOINT_DIR
+
+    def execute(
+        self,
+        pool,
+        *,
+        on_generation: Callable[[GenerationReport], None] | None = None,
+        should_stop: Callable[[], bool] = lambda: False,
+        generations: int | None = None,
+    ) -> bool:
+        """Runs generations on ``pool`` until the job's budget is done or ``should_stop()``
+        says so between two generations; the last generation is always checkpointed.
+
+        Args:
+            pool: evaluates populations (``evaluate``) and counts worker faults (``faults``,
+                set here to the run's count so far).
+            on_generation: called after each generation is stored and checkpointed.
+            should_stop: asked before each generation.
+            generations: stop once this many are done in total (None: the job's budget, which
+                it must not exceed). A later call goes on exactly where this one stopped.
+
+        Returns:
+            True when the budget is done.
+
+        Raises:
+            RunError: the pool failed (code 1), or a write failed (code 1, abrupt).
+        """
+        budget = self.job.generations if generations is None else generations
+        if budget > self.job.generations:
+            raise ValueError(
+                f"generations={budget}: more than the job's budget of {self.job.generations}"
+            )
+        pool.faults = self.state.faults
+        from taxons.core.search import Search
+
+        self.search = search = Search(
+            job=self.job,
+            spec=self.environment.spec,
+            state=self.state,
+            evaluate=pool.evaluate,
+            initial_params=self.environment.initial_params,
+            faults=lambda: pool.faults,
+        )
+        every = self.job.checkpoint_interval
+        try:
+            while self.state.generation < budget and not should_stop():
+                record, report = search.step()
+                self.store.append(record)
+                self.state.faults = pool.faults
+                if self.state.generation % every == 0:
+                    self.store.note_checkpoint(self._checkpoint())
+                if on_generation is not None:
+                    on_generation(report)
+            if self._checkpointed < self.state.generation:
+                self._checkpoint()
+            # the time of this call carried over, so that a later one's wall times go on
+            self.state.elapsed = search.elapsed()
+        except PoolError as exc:
+            raise RunError(
+                f"{exc}; the store keeps every checkpointed generation: "
+                f"'taxons resume {self.path}' continues",
+                code=1,
+            ) from None
+        except OSError as exc:
+            raise RunError(
+                f"writing {self.path} failed: {exc}; the store keeps every checkpointed "
+                f"generation: free space or fix the cause, then 'taxons resume {self.path}'",
+                code=1,
+                abrupt=True,
+            ) from None
+        return self.state.generation >= self.job.generations
+
+    def _checkpoint(self) -> float:
+        """Writes the checkpoint of the generations done; returns the seconds it took."""
+        start = time.perf_counter()
+        fault_point("checkpoint", self.state.generation - 1)
+        keep = self.state.autoencoder_file
+        if keep != self._saved_autoencoder:
+            # a new name, written before the checkpoint that points at it
+            a = self.state.autoencoder
+            _, self._autoencoder_sha256 = save_autoencoder(
+                self.checkpoint_dir, a.trainings, a.state_dict()
+            )
+            self._saved_autoencoder = keep
+        checkpoint = (
+            self.search.checkpoint()
+            if self.search is not None
+            else self.state.to_checkpoint(elapsed=self.state.elapsed, faults=self.state.faults)
+        )
+        checkpoint = replace(checkpoint, autoencoder_sha256=self._autoencoder_sha256)
+        save_checkpoint(self.checkpoint_dir, checkpoint)
+        remove_stale_autoencoders(self.checkpoint_dir, keep=keep)
+        self._checkpointed = self.state.generation
+        return time.perf_counter() - start
+
+    def close(self) -> None:
+        self.store.close()
+
+    def __enter__(self) -> Run:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def store_schema(job: Job, spec: EnvironmentSpec) -> StoreSchema:
+    """How a store for ``job`` on an environment of ``spec`` is sized: descriptors as wide as
+    the method's, a training buffer of two training intervals of populations."""
+    from taxons.core.methods import descriptor_dim
+
+    return StoreSchema(
+        param_count=spec.param_count,
+        descriptor_dim=descriptor_dim(
+            job.method, latent_dim=job.autoencoder.latent_dim, param_count=spec.param_count
+        ),
+        population=job.search.population,
+        buffer_slots=2 * job.autoencoder.train_interval,
+        bounds=spec.bounds,
+        job_text=job.to_toml(),
+        seed=job.seed,
+        environment=job.environment.name,
+        method=job.method,
+    )
+
+
+def start_run(job: Job, environment: Environment, path: str | Path, *, force: bool = False) -> Run:
+    """Creates the store of a new run and its generation-0 checkpoint (so that a run killed
+    before its first generation resumes).
+
+    Raises:
+        RunError: the store exists (without ``force``), is in use, or cannot be created.
+    """
+    path = Path(path)
+    try:
+        store = Store.create(
+            path,
+            schema=store_schema(job, environment.spec),
+            force=force,
+            provenance=session_provenance(generation=0),
+        )
+    except StoreError as exc:
+        raise RunError(str(exc)) from None
+    except OSError as exc:
+        raise RunError(f"{path}: cannot create the store: {exc.strerror or exc}") from None
+    from taxons.core.search import SearchState
+
+    run = Run(
+        job=job,
+        environment=environment,
+        store=store,
+        state=SearchState.fresh(job, environment.spec, environment.initial_params),
+    )
+    try:
+        run._checkpoint()
+    except OSError as exc:
+        store.close()
+        raise RunError(f"{path}: cannot write the checkpoint: {exc.strerror or exc}") from None
+    return run
+
+
+def resume_run(
+    path: str | Path,
+    *,
+    generations: int | None = None,
+    backend: str | None = None,
+    address: str | None = None,
+    workers: int | None = None,
+) -> Run:
+    """Opens the run in ``path`` to continue from its last checkpoint, exactly.
+
+    A store stopped before its first checkpoint (no generation written) is begun again. The
+    store is read whole before anything is written, so a damaged one stays as it was.
+
+    Args:
+        path: the run's store.
+        generations: a new total budget (extends a finished run; at least what is done).
+        backend, address: where evaluations run now (any backend resumes any run).
+        workers: the evaluator processes asked for, for the memory check.
+
+    Raises:
+        RunComplete: the run has done its budget (the store is settled for readers).
+        RunError: the store is in use, damaged or unreadable, or the job cannot run here.
+    """
+    path = Path(path)
+    try:
+        # before reading its checkpoint: a live run moves it on (and removes old files)
+        StoreLock.check_free(path)
+        with Store.open(path) as existing:
+            job_text = existing.job_text
+            empty = existing.generations_done == 0
+            damage = existing.damaged()
+        if damage:
+            more = f" (and {len(damage) - 1} more)" if len(damage) > 1 else ""
+            raise StoreError(f"{damage[0]}{more}; 'taxons verify {path}' lists every problem")
+        job = parse_job(job_text, f"{path}/{ARCHIVE_FILE} (job attribute)")
+        job = job.with_overrides(backend=backend, ray_address=address)
+        try:
+            checkpoint = load_checkpoint(path / CHECKPOINT_DIR)
+        except MissingCheckpointError:
+            if not empty:
+                raise
+            checkpoint = None
+        if checkpoint is not None and generations is not None:
+            if generations < checkpoint.generation:
+                raise JobError(
+                    f"--generations {generations}: the run already has {checkpoint.generation}"
+                )
+    except (StoreError, CheckpointError, JobError) as exc:
+        raise RunError(str(exc)) from None
+    job = job.with_overrides(generations=generations)
+    environment = validate(job, str(path), workers=workers, address=address)
+    if checkpoint is None:
+        # stopped before its first checkpoint: nothing to keep, so begin it again
+        run = start_run(job, environment, path, force=True)
+        run.restarted = True
+        return run
+    try:
+        autoencoder_state = load_autoencoder(
+            path / CHECKPOINT_DIR, checkpoint.autoencoder_file, checkpoint.autoencoder_sha256
+        )
+        if checkpoint.generation >= job.generations:
+            Store.settle(path)
+            raise RunComplete(path, checkpoint.generation)
+        store = Store.reopen(
+            path,
+            generation=checkpoint.generation,
+            archive_size=checkpoint.archive_size,
+            latents=checkpoint.latents,
+            job_toml=job.to_toml(),
+            provenance=session_provenance(generation=checkpoint.generation),
+        )
+    except (StoreError, CheckpointError) as exc:
+        raise RunError(str(exc)) from None
+    except OSError as exc:
+        raise RunError(
+            f"{path}: cannot open the store for writing: {exc.strerror or exc}"
+        ) from None
+    from taxons.core.search import SearchState
+
+    try:
+        state = SearchState.restored(
+            job,
+            checkpoint,
+            autoencoder_state=autoencoder_state,
+            archive_rows=store.archive(),
+            buffered=store.buffer(range(checkpoint.last_training + 1, checkpoint.generation)),
+        )
+    except BaseException:
+        store.close()
+        raise
+    run = Run(
+        job=job, environment=environment, store=store, state=state, started_at=checkpoint.generation
+    )
+    run._saved_autoencoder = checkpoint.autoencoder_file
+    # a checkpoint from before the digests were kept gets its file's now, once it has loaded
+    run._autoencoder_sha256 = checkpoint.autoencoder_sha256 or file_sha256(
+        path / CHECKPOINT_DIR / checkpoint.autoencoder_file
+    )
+    run._checkpointed = checkpoint.generation
+    return run

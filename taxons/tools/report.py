@@ -1,0 +1,548 @@
+"""``taxons report``: figures, tables and statistics from run stores and campaigns.
+
+Runs are grouped by their job's name (one experiment: ``maze``, ``ant``, ...), and within a
+group by method. For each group the report writes, into ``--out``:
+
+- ``GROUP-coverage.png`` / ``.svg``: coverage against the number of archived policies, one
+  curve per method (mean over seeds) with a band of one standard deviation;
+- ``GROUP-final.png`` / ``.svg``: final coverage per method, box plots over seeds with every
+  seed drawn as a dot;
+- ``GROUP-heatmap.png``: the coverage grid of one run (``--heatmap STORE``; by default the
+  ``taxons`` run, or else the first method's, with the median final coverage);
+- ``GROUP-table.md`` / ``.csv``: final coverage per method (mean, std, median, seeds) and the
+  uniformity of the archive (1 - Jensen-Shannon distance to the uniform distribution over the
+  grid, :func:`taxons.core.coverage.uniformity`), beside the paper's final figures where it gives
+  them;
+- ``GROUP-seeds.md`` / ``.csv``: each seed's final coverage, one column per method, so a
+  reader sees which seeds are out of order between two methods;
+- ``GROUP-tests.md`` / ``.csv``: two-sided Mann-Whitney U tests between every pair of methods
+  on final coverage, with Holm's step-down correction over the group's pairs (the paper's code
+  applied Sidak's correction under Holm-Bonferroni's name);
+
+and ``report.md`` with every table and figure of every group. "Final" means after the number
+of generations that every run of the group has reached, so that an unfinished campaign still
+compares methods at equal archive sizes; the tables say which.
+
+It also writes ``runs/GROUP-METHOD-seed-S.run.npz``, one *run digest* per run: all that the
+report reads from a store (the coverage history, the archive's positions and generations, the
+bounds, the grid and the job), about 45 KB for a full maze run, whose store is 170 MB. A
+digest is an input like a store, so a report can be made again, or extended with new seeds,
+without the stores:
+``taxons report docs/results/x/runs store/more-seeds --out ...``. Stores are where runs
+live; digests are what a results directory keeps of them.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import zipfile
+from collections import defaultdict
+from dataclasses import dataclass, replace
+from itertools import combinations
+from pathlib import Path
+
+import numpy as np
+
+from taxons.core.coverage import uniformity
+from taxons.core.methods import METHODS
+from taxons.io.figures import coverage_figure, display_name, final_figure, heatmap_figure
+from taxons.io.store import ARCHIVE_FILE, Store, is_store, stores_under
+from taxons.util.provenance import describe as describe_provenance
+
+__all__ = [
+    "DIGEST_SUFFIX",
+    "DigestError",
+    "PAPER_FINAL_COVERAGE",
+    "ReportError",
+    "RunResult",
+    "find_stores",
+    "holm",
+    "load_digest",
+    "load_run",
+    "save_digest",
+    "write_report",
+]
+
+#: The file name ending of a run digest.
+DIGEST_SUFFIX = ".run.npz"
+#: Bumped when a digest's fields change; an older taxons refuses a newer digest by name.
+DIGEST_VERSION = 1
+
+#: Final coverage (%) the paper's text gives (Section V); the others are only in its figures.
+PAPER_FINAL_COVERAGE = {
+    "maze": {"taxons": 66.02, "ns": 72.99},
+    "ant": {"taxons": 41.55, "ns": 55.88},
+    "kuka": {"taxons": 39.2, "ns": 63.9},
+}
+
+#: The budgets (generations of 100 policies) those figures are at (the paper's code; the
+#: kuka's from the paper's text, docs/reference-facts).
+PAPER_BUDGET = {"maze": 1000, "ant": 500, "kuka": 1000}
+
+
+@dataclass
+class RunResult:
+    """What the report reads from one store."""
+
+    store: Path
+    group: str
+    environment: str
+    method: str
+    seed: int
+    archive_size: np.ndarray
+    coverage: np.ndarray
+    positions: np.ndarray
+    archive_generation: np.ndarray
+    bounds: np.ndarray
+    grid: int
+    job_toml: str = ""
+    #: the store's session records as JSON (:attr:`taxons.io.store.Store.provenance`); ``"[]"``
+    #: for a run recorded before taxons kept them
+    provenance: str = "[]"
+
+    @property
+    def generations(self) -> int:
+        return len(self.coverage)
+
+    @property
+    def digest_name(self) -> str:
+        return f"{self.group}-{self.method}-seed-{self.seed}{DIGEST_SUFFIX}"
+
+
+class ReportError(ValueError):
+    """Inputs that cannot make one report (the message names them)."""
+
+
+class DigestError(ReportError):
+    """A run digest that cannot be read: damaged, not a digest, or from a newer taxons."""
+
+
+def _is_digest(path: Path) -> bool:
+    return path.name.endswith(DIGEST_SUFFIX)
+
+
+def find_stores(paths: list[Path]) -> list[Path]:
+    """Every run at or under ``paths``: a store, a run digest, a campaign's directory or file,
+    or a directory of digests (a report's ``runs/``).
+
+    Raises:
+        FileNotFoundError: a path does not exist or holds no store or digest.
+    """
+    from taxons.run.campaign import load_campaign
+
+    stores: list[Path] = []
+    for path in paths:
+        path = Path(path)
+        if path.is_file() and path.suffix == ".toml":
+            path = load_campaign(path).store
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: no such store, run digest or campaign")
+        if (path.is_file() and _is_digest(path)) or is_store(path):
+            found = [path]
+        else:
+            found = stores_under(path) + sorted(path.rglob(f"*{DIGEST_SUFFIX}"))
+        if not found:
+            raise FileNotFoundError(
+                f"{path}: holds no run store (no {ARCHIVE_FILE} under it) and no run digest "
+                f"(*{DIGEST_SUFFIX})"
+            )
+        stores += found
+    return list(dict.fromkeys(stores))
+
+
+def load_run(path: Path) -> RunResult:
+    """What the report reads of one run, from its store or its digest.
+
+    Raises:
+        StoreError: the store cannot be read.
+        DigestError: the digest cannot be read.
+    """
+    if _is_digest(Path(path)):
+        return load_digest(path)
+    with Store.open(path) as store:
+        job, identity = store.job, store.identity
+        history = store.history()
+        archive = store.archive()
+        return RunResult(
+            store=path,
+            group=job.name,
+            environment=str(identity["environment"]),
+            method=str(identity["method"]),
+            seed=int(identity["seed"]),
+            archive_size=history["archive_size"],
+            coverage=history["coverage"],
+            positions=archive["positions"],
+            archive_generation=archive["generation"],
+            bounds=store.bounds,
+            grid=job.coverage.grid,
+            job_toml=store.job_text,
+            provenance=json.dumps(store.provenance),
+        )
+
+
+def save_digest(run: RunResult, path: Path) -> None:
+    """Writes ``run``'s digest to ``path`` (compressed npz; replaced atomically)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        np.savez_compressed(
+            f,
+            version=np.int64(DIGEST_VERSION),
+            group=np.str_(run.group),
+            environment=np.str_(run.environment),
+            method=np.str_(run.method),
+            seed=np.int64(run.seed),
+            archive_size=run.archive_size,
+            coverage=run.coverage,
+            positions=run.positions,
+            archive_generation=run.archive_generation,
+            bounds=run.bounds,
+            grid=np.int64(run.grid),
+            job=np.str_(run.job_toml),
+            provenance=np.str_(run.provenance),
+        )
+    tmp.replace(path)
+
+
+def load_digest(path: Path) -> RunResult:
+    """The :class:`RunResult` saved in a run digest, exactly as its store gave it.
+
+    Raises:
+        DigestError: the file is not a digest this taxons can read (the message says why).
+    """
+    path = Path(path)
+    try:
+        loaded = np.load(path, allow_pickle=False)
+        if not hasattr(loaded, "files"):  # a bare .npy array, not an archive of fields
+            raise ValueError("one array, not a digest's fields")
+        with loaded as d:
+            fields = {name: d[name] for name in d.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise DigestError(f"{path}: not a readable run digest ({exc})") from None
+    version = int(fields.get("version", -1))
+    if version != DIGEST_VERSION:
+        raise DigestError(
+            f"{path}: run digest version {version}, this taxons reads version {DIGEST_VERSION}"
+        )
+    try:
+        return RunResult(
+            store=path,
+            group=str(fields["group"]),
+            environment=str(fields["environment"]),
+            method=str(fields["method"]),
+            seed=int(fields["seed"]),
+            archive_size=fields["archive_size"],
+            coverage=fields["coverage"],
+            positions=fields["positions"],
+            archive_generation=fields["archive_generation"],
+            bounds=fields["bounds"],
+            grid=int(fields["grid"]),
+            job_toml=str(fields["job"]),
+            # optional: digests written before it was kept have none
+            provenance=str(fields.get("provenance", "[]")),
+        )
+    except KeyError as exc:
+        raise DigestError(f"{path}: run digest without its {exc.args[0]!r} field") from None
+
+
+def holm(pvalues: list[float]) -> list[float]:
+    """Holm's step-down adjusted p-values, in the order given (NaN stays NaN).
+
+    Sorted ascending, the i-th of m p-values (i from 0) becomes ``(m - i) p``, made
+    non-decreasing along the order and capped at 1.
+    """
+    p = np.asarray(pvalues, dtype=np.float64)
+    valid = np.flatnonzero(~np.isnan(p))
+    out = np.full(len(p), np.nan)
+    m = len(valid)
+    running = 0.0
+    for rank, i in enumerate(valid[np.argsort(p[valid], kind="stable")]):
+        running = max(running, min(1.0, (m - rank) * p[i]))
+        out[i] = running
+    return out.tolist()
+
+
+def _method_order(methods) -> list[str]:
+    return [m for m in METHODS if m in methods] + sorted(set(methods) - set(METHODS))
+
+
+def _final(run: RunResult, generations: int) -> tuple[float, float]:
+    """Coverage and uniformity of ``run``'s archive after ``generations``."""
+    cov = float(run.coverage[generations - 1])
+    positions = run.positions[run.archive_generation < generations]
+    return cov, uniformity(positions, run.bounds, run.grid)
+
+
+def _tables(group: str, runs: list[RunResult], generations: int):
+    by_method: dict[str, list[RunResult]] = defaultdict(list)
+    for r in runs:
+        by_method[r.method].append(r)
+    methods = _method_order(by_method)
+    finals = {m: [_final(r, generations) for r in by_method[m]] for m in methods}
+    paper = PAPER_FINAL_COVERAGE.get(runs[0].environment, {})
+    table = []
+    for m in methods:
+        cov = np.array([c for c, _ in finals[m]])
+        uni = np.array([u for _, u in finals[m]])
+        table.append(
+            {
+                "method": m,
+                "seeds": len(cov),
+                "mean": cov.mean(),
+                "std": cov.std(ddof=1) if len(cov) > 1 else float("nan"),
+                "median": float(np.median(cov)),
+                "uniformity_mean": float(np.mean(uni)),
+                "paper": paper.get(m.rpartition(":")[2], float("nan")),
+            }
+        )
+    from scipy.stats import mannwhitneyu
+
+    pairs = []
+    for a, b in combinations(methods, 2):
+        x = [c for c, _ in finals[a]]
+        y = [c for c, _ in finals[b]]
+        if len(x) >= 2 and len(y) >= 2:
+            result = mannwhitneyu(x, y, alternative="two-sided")
+            pairs.append({"a": a, "b": b, "U": float(result.statistic), "p": float(result.pvalue)})
+        else:
+            pairs.append({"a": a, "b": b, "U": float("nan"), "p": float("nan")})
+    for pair, adjusted in zip(pairs, holm([p["p"] for p in pairs]), strict=True):
+        pair["p_holm"] = adjusted
+    return methods, by_method, finals, table, pairs
+
+
+def _fmt(value: float, digits: int = 2) -> str:
+    return "" if isinstance(value, float) and math.isnan(value) else f"{value:.{digits}f}"
+
+
+def _pfmt(value: float) -> str:
+    return "n/a" if math.isnan(value) else f"{value:.3g}"
+
+
+def _write_csv(path: Path, rows: list[dict], fields: list[str]) -> None:
+    # One rule for every float: printf's %.6g, 6 significant digits with trailing zeros dropped,
+    # so float sums do not print as 0.8200000000000001 and an integral float (a Mann-Whitney U
+    # of 3.0) prints as 3, whatever the data. Any CSV reader parses either form.
+    def tidy(value):
+        return f"{value:.6g}" if isinstance(value, float) else value
+
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows({k: tidy(v) for k, v in row.items()} for row in rows)
+
+
+def _seed_rows(methods: list[str], by_method, finals) -> list[dict]:
+    """One row per seed: each method's final coverage on it (blank where it has no run)."""
+    rows: dict[int, dict] = {}
+    for m in methods:
+        for run, (cov, _) in zip(by_method[m], finals[m], strict=True):
+            rows.setdefault(run.seed, {"seed": run.seed})[m] = cov
+    return [rows[seed] for seed in sorted(rows)]
+
+
+def _seeds_markdown(group: str, methods: list[str], rows: list[dict], note: str) -> str:
+    out = io.StringIO()
+    out.write(f"Final coverage (%) of `{group}` per seed, {note}\n\n")
+    out.write("| seed | " + " | ".join(methods) + " |\n")
+    out.write("| ---: | " + " | ".join("---:" for _ in methods) + " |\n")
+    for row in rows:
+        cells = [_fmt(row[m]) if m in row else "" for m in methods]
+        out.write(f"| {row['seed']} | " + " | ".join(cells) + " |\n")
+    return out.getvalue()
+
+
+def _smallest_p(n: int) -> float:
+    """The smallest two-sided exact Mann-Whitney p with n runs on each side (complete
+    separation): 2 / C(2n, n)."""
+    return min(1.0, 2.0 / math.comb(2 * n, n))
+
+
+def _markdown_tables(
+    group: str,
+    table: list[dict],
+    pairs: list[dict],
+    note: str,
+    generations: int = 0,
+    budget: int | None = None,
+    ceiling: float | None = None,
+) -> tuple[str, str]:
+    out = io.StringIO()
+    out.write(f"Final coverage (%) of `{group}` {note}\n\n")
+    out.write("| method | seeds | mean | std | median | uniformity | paper, full budget |\n")
+    out.write("| --- | ---: | ---: | ---: | ---: | ---: | ---: |\n")
+    for row in table:
+        out.write(
+            f"| {row['method']} | {row['seeds']} | {_fmt(row['mean'])} | {_fmt(row['std'])} | "
+            f"{_fmt(row['median'])} | {_fmt(row['uniformity_mean'], 3)} | {_fmt(row['paper'])} |\n"
+        )
+    ranked = sorted(table, key=lambda row: -row["mean"])
+    out.write("\nOrder by mean final coverage: " + " > ".join(r["method"] for r in ranked) + "\n")
+    if budget is not None and generations < budget:
+        out.write(
+            f"\nThese runs stop at {generations} generations; the paper's column is its figure "
+            f"at its full budget ({budget} generations), not a comparison at this budget.\n"
+        )
+    if ceiling is not None:
+        # a short run's archive holds fewer policies than the grid has cells, so its coverage
+        # is bounded by the archive's size before the search has any say
+        out.write(
+            f"\nNo run here can exceed {_fmt(ceiling)} %: an archive can fill at most one cell "
+            "per policy it holds.\n"
+        )
+    coverage_table = out.getvalue()
+    out = io.StringIO()
+    out.write(
+        f"Pairwise two-sided Mann-Whitney U tests on the final coverage of `{group}` {note}, "
+        "p-values adjusted with Holm's method over all pairs (n/a: fewer than 2 seeds)\n\n"
+    )
+    seeds = sorted({row["seeds"] for row in table})
+    if seeds and seeds[0] < 5:
+        n = seeds[0]
+        smallest = _smallest_p(n)
+        limit = (
+            ": these tests cannot show a difference at 0.05, whatever the data"
+            if smallest >= 0.05
+            else ", before Holm's adjustment over the pairs"
+        )
+        out.write(
+            f"With {n} seed{'s' if n != 1 else ''} a side the smallest two-sided p the test "
+            f"can give is {smallest:.3g}{limit}.\n\n"
+        )
+    out.write("| methods | U | p | p (Holm) |\n| --- | ---: | ---: | ---: |\n")
+    for p in pairs:
+        out.write(
+            f"| {p['a']} vs {p['b']} | {_fmt(p['U'], 1)} | {_pfmt(p['p'])} | "
+            f"{_pfmt(p['p_holm'])} |\n"
+        )
+    return coverage_table, out.getvalue()
+
+
+def _platforms_markdown(runs: list[RunResult]) -> str:
+    """What the runs ran on, one row per distinct platform, with the runs on it: torch's
+    kernels differ between CPUs and thread counts, so runs of one seed on two rows may differ."""
+    rows: dict[str, list[str]] = defaultdict(list)
+    for r in runs:
+        name = f"{r.group} {r.method} seed {r.seed}"
+        sessions = json.loads(r.provenance or "[]")
+        lines = dict.fromkeys(describe_provenance(s) for s in sessions) or {"not recorded": None}
+        for line in lines:
+            rows[line].append(name)
+    out = ["## What the runs ran on\n"]
+    out.append(
+        "Runs of one seed on two platforms can differ: torch's kernels change with the CPU "
+        "and the thread count (docs/reproducing.md).\n"
+    )
+    out.append("| platform | runs |\n| --- | --- |")
+    for line, names in rows.items():
+        out.append(f"| {line} | {len(names)}: {', '.join(names)} |")
+    return "\n".join(out) + "\n"
+
+
+def write_report(
+    stores: list[Path], out: Path, heatmap: Path | None = None, compare: str | None = None
+) -> Path:
+    """Writes the report of ``stores`` into ``out``; returns the path of ``report.md``.
+
+    With ``compare``, every run goes into one group of that name and its row is
+    ``job:method``: variants of one experiment (job files that differ in an option) side by
+    side, with the same tests as the methods of one job.
+    """
+    runs = [load_run(s) for s in stores]
+    seen: dict[str, Path] = {}
+    for r in runs:
+        if r.digest_name in seen:
+            raise ReportError(
+                f"{seen[r.digest_name]} and {r.store}: the same run twice ({r.group} {r.method} "
+                f"seed {r.seed}); give each run once, as a store or as its digest"
+            )
+        seen[r.digest_name] = r.store
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "runs").mkdir(exist_ok=True)
+    for r in runs:
+        target = out / "runs" / r.digest_name
+        if not (target.exists() and target.resolve() == Path(r.store).resolve()):
+            save_digest(r, target)
+    # runs/ holds this report's runs only, so that a report made from it is this one
+    for stale in (out / "runs").glob(f"*{DIGEST_SUFFIX}"):
+        if stale.name not in seen:
+            stale.unlink()
+    if compare is not None:
+        runs = [replace(r, group=compare, method=f"{r.group}:{r.method}") for r in runs]
+    groups: dict[str, list[RunResult]] = defaultdict(list)
+    for r in runs:
+        groups[r.group].append(r)
+    chosen = Path(heatmap).resolve() if heatmap is not None else None
+    if chosen is not None and chosen not in {r.store.resolve() for r in runs}:
+        raise ValueError(f"--heatmap {heatmap}: not one of the stores in this report")
+    sections = []
+    for group, members in sorted(groups.items()):
+        with_truth = [r for r in members if not np.isnan(r.bounds).any()]
+        if not with_truth:
+            sections.append(f"## {group}\n\nNo ground truth: no coverage to report.\n")
+            continue
+        generations = min(r.generations for r in with_truth)
+        if generations == 0:
+            continue
+        methods, by_method, finals, table, pairs = _tables(group, with_truth, generations)
+        archive = int(with_truth[0].archive_size[generations - 1])
+        note = f"after {generations} generations (archive of {archive} policies)"
+        _write_csv(out / f"{group}-table.csv", table, list(table[0]))
+        _write_csv(out / f"{group}-tests.csv", pairs, ["a", "b", "U", "p", "p_holm"])
+        budget = PAPER_BUDGET.get(with_truth[0].environment)
+        cells = min(r.grid for r in with_truth) ** 2
+        ceiling = 100.0 * archive / cells if archive < cells else None
+        table_md, tests_md = _markdown_tables(
+            group, table, pairs, note, generations, budget, ceiling
+        )
+        (out / f"{group}-table.md").write_text(table_md)
+        (out / f"{group}-tests.md").write_text(tests_md)
+        seed_rows = _seed_rows(methods, by_method, finals)
+        _write_csv(out / f"{group}-seeds.csv", seed_rows, ["seed", *methods])
+        seeds_md = _seeds_markdown(group, methods, seed_rows, note)
+        (out / f"{group}-seeds.md").write_text(seeds_md)
+        target = next((r for r in with_truth if chosen and r.store.resolve() == chosen), None)
+        if target is None:
+            pick = by_method["taxons"] if "taxons" in by_method else by_method[methods[0]]
+            pick = sorted(pick, key=lambda r: r.coverage[generations - 1])
+            target = pick[(len(pick) - 1) // 2]
+        coverage_figure(out, group, methods, by_method, paper_budget=budget)
+        final_figure(
+            out,
+            group,
+            methods,
+            finals,
+            generations=generations,
+            paper=PAPER_FINAL_COVERAGE.get(with_truth[0].environment, {}),
+            paper_budget=budget,
+        )
+        r = target
+        heatmap_figure(
+            positions=r.positions,
+            bounds=r.bounds,
+            grid=r.grid,
+            environment=r.environment,
+            title=(
+                f"{group}: {display_name(r.method)} seed {r.seed} after {r.generations} "
+                f"generations, coverage {float(r.coverage[-1]):.1f}%"
+            ),
+            path=out / f"{group}-heatmap.png",
+        )
+        sections.append(
+            f"## {group}\n\n![coverage]({group}-coverage.png)\n\n![final]({group}-final.png)\n\n"
+            f"![heatmap]({group}-heatmap.png)\n\n{table_md}\n\n{tests_md}\n\n{seeds_md}"
+        )
+    report = out / "report.md"
+    listing = "\n".join(f"- `{s}`" for s in stores)
+    report.write_text(
+        "# taxons report\n\n"
+        + "\n\n".join(sections)
+        + f"\n\n{_platforms_markdown(runs)}"
+        + f"\n\nRuns read (stores and run digests):\n\n{listing}\n\n"
+        + f"Each run's digest is in `runs/`: `taxons report {out}/runs --out DIR` makes this "
+        "report again without the stores.\n"
+    )
+    return report

@@ -1,0 +1,91 @@
+"""``taxons reproduce``: run a committed run digest's job again and compare bit for bit.
+
+A digest (:mod:`taxons.tools.report`) keeps its run's job, its coverage and archive-size histories
+and its archive's positions and generations. Running the job again with the seed and torch
+thread count the digest records gives the same bits on a machine like the one that made it.
+On another CPU, the simulators still agree (NS on the maze reproduces across machines), but
+anything the autoencoder touches may drift once torch's kernels sum in another order; the
+comparison then names the first generation that differs.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import numpy as np
+
+from taxons.tools.report import RunResult
+
+__all__ = ["Comparison", "compare_runs", "recorded_threads"]
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """How a run made again compares with its digest over ``generations`` generations."""
+
+    generations: int
+    #: the first generation (0-based) whose archive size, coverage or archived policies'
+    #: positions differ; ``None`` when every bit agrees
+    diverged_at: int | None
+    #: the first archive row that differs, where the archive differs
+    row: int | None
+    #: final coverage of each over the compared generations (%)
+    coverage: tuple[float, float]
+
+    @property
+    def identical(self) -> bool:
+        return self.diverged_at is None
+
+    def describe(self) -> str:
+        ours, theirs = self.coverage
+        if self.identical:
+            return f"bit-identical over {self.generations} generations (coverage {ours:.2f} %)"
+        where = f" (archive row {self.row})" if self.row is not None else ""
+        return (
+            f"diverges at generation {self.diverged_at}{where}; after {self.generations} "
+            f"generations coverage {ours:.2f} % against the digest's {theirs:.2f} %"
+        )
+
+
+def recorded_threads(run: RunResult) -> int | None:
+    """The torch thread count of the digest's first session, if it recorded one."""
+    sessions = json.loads(run.provenance or "[]")
+    return int(sessions[0]["torch_threads"]) if sessions else None
+
+
+def compare_runs(again: RunResult, digest: RunResult) -> Comparison:
+    """Compares ``again`` with ``digest`` over the generations ``again`` ran (at most the
+    digest's): history rows, then the archive rows archived in those generations.
+
+    Raises:
+        ValueError: ``again`` ran more generations than the digest holds.
+    """
+    n = again.generations
+    if n > digest.generations:
+        raise ValueError(f"ran {n} generations, the digest holds {digest.generations}")
+    first: list[int] = []
+    for name in ("archive_size", "coverage"):
+        ours, theirs = getattr(again, name)[:n], getattr(digest, name)[:n]
+        # NaN == NaN here: a run without ground truth has NaN coverage throughout
+        same = (ours == theirs) | (np.isnan(ours) & np.isnan(theirs))
+        if not same.all():
+            first.append(int(np.argmin(same)))
+    rows = len(again.positions)
+    theirs_rows = int(np.sum(digest.archive_generation < n))
+    row = None
+    common = min(rows, theirs_rows)
+    same_rows = np.all(again.positions[:common] == digest.positions[:common], axis=1) & (
+        again.archive_generation[:common] == digest.archive_generation[:common]
+    )
+    if not same_rows.all():
+        row = int(np.argmin(same_rows))
+    elif rows != theirs_rows:
+        row = common
+    if row is not None:
+        generations = [again.archive_generation, digest.archive_generation]
+        first.append(int(min(g[row] for g in generations if row < len(g))))
+    coverage = (float(again.coverage[n - 1]), float(digest.coverage[n - 1]))
+    return Comparison(
+        generations=n, diverged_at=min(first) if first else None, row=row, coverage=coverage
+    )

@@ -1,0 +1,231 @@
+"""Checking a store whole: ``taxons verify STORE``.
+
+What a run's own reads check as they go (checksums of the chunks they meet, the datasets
+being there) is checked here for the whole store at once, with what only a full look can see:
+
+- every chunk of every dataset reads (Fletcher-32 checksums, object headers);
+- the lengths agree: every history column has one row per complete generation, numbered
+  0, 1, ...; the archive's columns have the same number of rows, at least as many as the
+  last generation's ``archive_size``, archived in generation order; the shapes are the job's;
+- the values are possible: parameters finite and within the environment's limits, ground
+  truth within its bounds (what catches damage in a store written without checksums);
+- the checkpoint agrees with the archive: its generation, archive size, population and latent
+  codes, and its autoencoder file loads;
+- with ``replay``, that many archived policies drawn at random (seeded) are run again and must
+  give their stored frame and position bit for bit.
+
+The check only reads: it never changes the store, and it may run beside a live run (whose
+rows past the last complete generation it leaves alone).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from taxons.core.job import JobError
+from taxons.core.methods import descriptor_dim
+from taxons.envs.environment import FRAME_SHAPE
+from taxons.io.checkpoint import (
+    CHECKPOINT_DIR,
+    CheckpointError,
+    MissingCheckpointError,
+    load_autoencoder,
+    load_checkpoint,
+)
+from taxons.io.store import ARCHIVE_FIELDS, Store
+
+__all__ = ["Verdict", "verify_store"]
+
+
+@dataclass
+class Verdict:
+    """What :func:`verify_store` found.
+
+    Attributes:
+        problems: one line per problem; empty when the store is whole.
+        notes: what was not checked and why (no checksums, no checkpoint yet).
+        generations: complete generations in the store.
+        policies: archived policies of those generations.
+        replayed: archived policies replayed.
+    """
+
+    problems: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    generations: int = 0
+    policies: int = 0
+    replayed: int = 0
+
+
+def verify_store(path: str | Path, *, replay: int = 0, seed: int = 0) -> Verdict:
+    """Checks the store at ``path`` (see the module's docstring).
+
+    Args:
+        path: the store directory.
+        replay: archived policies to run again (0: none).
+        seed: seeds the draw of the policies to replay.
+
+    Raises:
+        StoreError: the store cannot be opened at all (not a store, not HDF5, another format).
+    """
+    path = Path(path)
+    verdict = Verdict()
+    with Store.open(path) as store:
+        verdict.problems += store.damaged()
+        unchecked = store.unchecked()
+        if unchecked:
+            verdict.notes.append(
+                f"{len(unchecked)} of {len(Store.DATASETS)} datasets have no checksums (written "
+                "by an older taxons): damage to their data shows only as impossible values"
+            )
+        if verdict.problems:
+            return verdict  # the rest would read the damaged chunks again
+        try:
+            job = store.job
+        except JobError as exc:
+            verdict.problems.append(f"{store.file.filename}: the job attribute: {exc}")
+            return verdict
+        history, archive = store.history(), store.archive()
+        g = store.generations_done
+        rows = {name: store._dataset(f"archive/{name}").shape[0] for name in ARCHIVE_FIELDS}
+        buffer_shape = store._dataset("buffer/frames").shape
+        bounds = store.bounds
+        param_count = store.param_count
+    verdict.generations, verdict.policies = g, len(archive["params"])
+    problems = verdict.problems
+    where = f"{path}"
+
+    # lengths and shapes
+    if history["generation"].tolist() != list(range(g)):
+        problems.append(f"{where}: /history/generation is not 0, 1, ..., {g - 1}")
+    if len(set(rows.values())) != 1:
+        problems.append(f"{where}: the archive's columns differ in length: {rows}")
+    n = verdict.policies
+    if n > min(rows.values()):
+        problems.append(f"{where}: history says {n} archived policies, the archive holds fewer")
+    sizes = history["archive_size"]
+    if g and np.any(np.diff(sizes) < 0):
+        problems.append(f"{where}: /history/archive_size decreases")
+    gens = archive["generation"]
+    if n and (np.any(np.diff(gens) < 0) or gens.min() < 0 or gens.max() >= g):
+        problems.append(f"{where}: /archive/generation is not in generation order within 0-{g - 1}")
+    latent_dim = descriptor_dim(
+        job.method, latent_dim=job.autoencoder.latent_dim, param_count=param_count
+    )
+    expected = {
+        "params": (param_count,),
+        "frames": FRAME_SHAPE,
+        "latents": (latent_dim,),
+        "positions": (2,),
+    }
+    for name, shape in expected.items():
+        if archive[name].shape[1:] != shape:
+            problems.append(
+                f"{where}: /archive/{name} rows are {archive[name].shape[1:]}, the job's {shape}"
+            )
+    want_buffer = (2 * job.autoencoder.train_interval, job.search.population, *FRAME_SHAPE)
+    if tuple(buffer_shape) != want_buffer:
+        problems.append(
+            f"{where}: /buffer/frames is {tuple(buffer_shape)}, the job's {want_buffer}"
+        )
+
+    # possible values
+    spec = _environment(job).spec
+    params = archive["params"]
+    if n and params.shape[1:] == (param_count,):
+        bad = ~np.isfinite(params).all(axis=1) | (np.abs(params) > spec.param_limit).any(axis=1)
+        if bad.any():
+            first = np.flatnonzero(bad)
+            problems.append(
+                f"{where}: {bad.sum()} archived policies have parameters outside "
+                f"[-{spec.param_limit:g}, {spec.param_limit:g}] (rows {_rows(first)})"
+            )
+    if n and np.isfinite(bounds).all():
+        pos = archive["positions"]
+        span = bounds[:, 1] - bounds[:, 0]
+        lo, hi = bounds[:, 0] - span, bounds[:, 1] + span  # a robot may leave the bounds a little
+        out = ~(np.isfinite(pos).all(axis=1) & (pos >= lo).all(axis=1) & (pos <= hi).all(axis=1))
+        if out.any():
+            problems.append(
+                f"{where}: {out.sum()} archived positions are impossible for the environment "
+                f"(rows {_rows(np.flatnonzero(out))})"
+            )
+
+    # the checkpoint against the archive
+    directory = path / CHECKPOINT_DIR
+    try:
+        checkpoint = load_checkpoint(directory)
+    except MissingCheckpointError:
+        if g:
+            problems.append(f"{where}: {g} generations but no checkpoint")
+        else:
+            verdict.notes.append("no checkpoint yet (stopped before its first generation)")
+        checkpoint = None
+    except CheckpointError as exc:
+        problems.append(str(exc))
+        checkpoint = None
+    if checkpoint is not None:
+        c = checkpoint
+        if c.generation > g:
+            problems.append(
+                f"{where}: the checkpoint is at generation {c.generation}, the store holds {g}"
+            )
+        elif c.generation and c.archive_size != int(sizes[c.generation - 1]):
+            problems.append(
+                f"{where}: the checkpoint has {c.archive_size} archived policies, the history "
+                f"{int(sizes[c.generation - 1])} at its generation"
+            )
+        elif c.generation == g and not np.array_equal(
+            c.latents, archive["latents"][: c.archive_size], equal_nan=True
+        ):
+            problems.append(f"{where}: the checkpoint's latent codes differ from the archive's")
+        if c.population.shape != (job.search.population, param_count):
+            problems.append(
+                f"{where}: the checkpoint's population is {c.population.shape}, the job's "
+                f"{(job.search.population, param_count)}"
+            )
+        try:
+            load_autoencoder(directory, c.autoencoder_file, c.autoencoder_sha256)
+        except CheckpointError as exc:
+            problems.append(str(exc))
+
+    if replay and n and not problems:
+        verdict.replayed = _replay(path, archive, min(replay, n), seed, problems)
+    return verdict
+
+
+def _environment(job):
+    from taxons.envs.environment import make_environment
+
+    return make_environment(job.environment.name, job.environment.options)
+
+
+def _replay(path: Path, archive: dict, count: int, seed: int, problems: list[str]) -> int:
+    from taxons.tools.repertoire import Repertoire
+
+    rep = Repertoire(path)
+    chosen = np.sort(np.random.default_rng(seed).choice(len(archive["params"]), count, False))
+    differ = []
+    for index in chosen:
+        position, frame, _ = rep.replay(int(index))
+        same = np.array_equal(frame, archive["frames"][index]) and np.array_equal(
+            position, archive["positions"][index], equal_nan=True
+        )
+        if not same:
+            differ.append(int(index))
+    close = getattr(rep.environment, "close", None)
+    if close is not None:
+        close()
+    if differ:
+        problems.append(
+            f"{path}: {len(differ)} of {count} replayed policies differ from their stored "
+            f"outcome (rows {_rows(np.array(differ))})"
+        )
+    return count
+
+
+def _rows(indices: np.ndarray, shown: int = 5) -> str:
+    text = ", ".join(str(int(i)) for i in indices[:shown])
+    return text + (f", ... ({len(indices)} in all)" if len(indices) > shown else "")

@@ -1,0 +1,1 @@
+"""Process plumbing below everything: muting C output, the crash tests' hook, provenance."""

@@ -1,0 +1,40 @@
+from taxons.core.methods import METHODS
+from taxons.io.figures import METHOD_COLOURS, display_name, method_of, method_styles
+
+
+def test_every_method_has_its_own_colour_in_every_figure():
+    assert set(METHOD_COLOURS) == set(METHODS)
+    assert len(set(METHOD_COLOURS.values())) == len(METHOD_COLOURS)
+    # the colour follows the method whatever else a report puts beside it
+    alone = method_styles(["nt"])
+    mixed = method_styles(["taxons", "kuka-norm:taxons", "nt", "ns"])
+    assert alone["nt"] == mixed["nt"]
+    assert mixed["taxons"][0] == mixed["kuka-norm:taxons"][0] == METHOD_COLOURS["taxons"]
+    assert mixed["taxons"][1] != mixed["kuka-norm:taxons"][1]
+
+
+def test_display_names():
+    assert [display_name(m) for m in ("taxons", "taxo-n", "nt", "ns")] == [
+        "TAXONS",
+        "TAXO-N",
+        "NT",
+        "NS",
+    ]
+    assert display_name("kuka-norm:taxons") == "TAXONS (kuka-norm)"
+    assert method_of("ant:ns") == "ns" and method_of("rs") == "rs"
+
+
+def test_contact_sheet_scales_and_labels_each_frame():
+    import numpy as np
+
+    from taxons.io.figures import contact_sheet
+
+    frames = np.full((5, 64, 64, 3), 200, np.uint8)
+    plain = contact_sheet(frames)
+    assert plain.shape == (2 * 64 + 2, 3 * 64 + 2 * 2, 3)
+    big = contact_sheet(frames, labels=[f"#{i} g0" for i in range(5)], scale=2)
+    assert big.shape == (2 * (128 + 11) + 2, 3 * 128 + 2 * 2, 3)
+    # the frames are copied at twice the size, and each label is written under its frame
+    assert (big[:128, :128] == 200).all()
+    strip = big[128 : 128 + 11, :128]
+    assert (strip < 100).any() and (big[128 : 128 + 11, 3 * 128 :] == 255).all()

@@ -1,0 +1,153 @@
+import numpy as np
+import pytest
+
+from taxons.core.coverage import uniformity
+from taxons.tools.report import _smallest_p, _write_csv, holm
+
+
+def test_holm_step_down():
+    # sorted: 0.005*4 = 0.02, 0.01*3 = 0.03, 0.03*2 = 0.06, 0.04*1 = 0.04 -> made monotone
+    assert holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    assert holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])  # capped at 1
+    out = holm([0.02, float("nan"), 0.01])
+    assert np.isnan(out[1]) and out[0] == pytest.approx(0.02) and out[2] == pytest.approx(0.02)
+
+
+def test_holm_is_not_sidak():
+    p = np.array([0.01, 0.02, 0.03])
+    sidak = 1 - (1 - p) ** 3
+    assert not np.allclose(holm(p.tolist()), sidak)
+    assert holm(p.tolist()) == pytest.approx([0.03, 0.04, 0.04])
+
+
+def test_uniformity_extremes():
+    bounds = np.array([[0.0, 1.0], [0.0, 1.0]])
+    centres = (np.stack(np.meshgrid(np.arange(10), np.arange(10)), -1).reshape(-1, 2) + 0.5) / 10
+    assert uniformity(centres, bounds, grid=10) == pytest.approx(1.0)
+    piled = np.full((100, 2), 0.55)
+    assert uniformity(piled, bounds, grid=10) < 0.1
+    half = centres[centres[:, 0] < 0.5]
+    assert 0.1 < uniformity(half, bounds, grid=10) < 0.9
+    assert np.isnan(uniformity(piled, None))
+
+
+def test_csv_floats_follow_one_rule(tmp_path):
+    # %.6g for every float: an integral float is written as an integer, float noise is cut, and
+    # ints and strings pass through as they are
+    rows = [{"a": 3.0, "b": 0.1 + 0.2, "c": 2, "d": "nt"}, {"a": 12.5, "b": 1e-7, "c": 0, "d": ""}]
+    _write_csv(tmp_path / "t.csv", rows, ["a", "b", "c", "d"])
+    lines = (tmp_path / "t.csv").read_text().splitlines()
+    assert lines == ["a,b,c,d", "3,0.3,2,nt", "12.5,1e-07,0,"]
+
+
+def test_smallest_mann_whitney_p():
+    from scipy.stats import mannwhitneyu
+
+    for n in (2, 3, 5):
+        separated = mannwhitneyu(range(n), range(10, 10 + n), alternative="two-sided").pvalue
+        assert _smallest_p(n) == pytest.approx(separated)
+
+
+def _run(tmp_path, method="taxons", seed=0, generations=6):
+    from taxons.tools.report import RunResult
+
+    rng = np.random.default_rng(seed)
+    positions = rng.uniform(0, 600, size=(5 * generations, 2))
+    return RunResult(
+        store=tmp_path / f"{method}-{seed}",
+        group="maze",
+        environment="maze",
+        method=method,
+        seed=seed,
+        archive_size=np.arange(1, generations + 1, dtype=np.int64) * 5,
+        coverage=np.sort(rng.uniform(0, 60, size=generations)),
+        positions=positions,
+        archive_generation=np.repeat(np.arange(generations), 5),
+        bounds=np.array([[0.0, 600.0], [0.0, 600.0]]),
+        grid=50,
+        job_toml='name = "maze"\n',
+    )
+
+
+def test_digest_keeps_every_field_exactly(tmp_path):
+    from taxons.tools.report import load_digest, save_digest
+
+    run = _run(tmp_path)
+    path = tmp_path / run.digest_name
+    save_digest(run, path)
+    back = load_digest(path)
+    assert back.store == path
+    for field in ("group", "environment", "method", "seed", "grid", "job_toml"):
+        assert getattr(back, field) == getattr(run, field)
+    for field in ("archive_size", "coverage", "positions", "archive_generation", "bounds"):
+        a, b = getattr(run, field), getattr(back, field)
+        assert a.dtype == b.dtype and np.array_equal(a, b), field
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [(b"not a zip", "not a readable run digest"), (None, "version 99")],
+)
+def test_unreadable_digest_is_named(tmp_path, content, message):
+    from taxons.tools.report import DigestError, load_digest, save_digest
+
+    path = tmp_path / "x.run.npz"
+    if content is None:  # a digest from a newer taxons
+        save_digest(_run(tmp_path), path)
+        with np.load(path) as d:
+            fields = dict(d)
+        fields["version"] = np.int64(99)
+        with open(path, "wb") as f:
+            np.savez(f, **fields)
+    else:
+        path.write_bytes(content)
+    with pytest.raises(DigestError, match=message) as info:
+        load_digest(path)
+    assert str(path) in str(info.value)
+
+
+def test_report_from_digests_alone_keeps_only_its_runs(tmp_path):
+    from taxons.tools.report import ReportError, find_stores, save_digest, write_report
+
+    first = tmp_path / "first"
+    first.mkdir()
+    runs = [_run(tmp_path, m, s) for m in ("taxons", "nt") for s in (0, 1, 2)]
+    for r in runs:
+        save_digest(r, first / r.digest_name)
+    out = tmp_path / "out"
+    write_report(find_stores([first]), out)
+    assert sorted(p.name for p in (out / "runs").iterdir()) == sorted(r.digest_name for r in runs)
+    table = (out / "maze-table.csv").read_text()
+    # made again from its own runs/ into the same directory: the same tables
+    write_report(find_stores([out / "runs"]), out)
+    assert (out / "maze-table.csv").read_text() == table
+    # a smaller report into the same directory drops the digests it did not read
+    write_report([first / runs[0].digest_name, first / runs[3].digest_name], out)
+    assert len(list((out / "runs").iterdir())) == 2
+    # the same run twice (two copies of one digest) is refused before anything is written
+    twice = tmp_path / "twice"
+    twice.mkdir()
+    save_digest(runs[0], twice / runs[0].digest_name)
+    with pytest.raises(ReportError, match="the same run twice"):
+        write_report([first / runs[0].digest_name, twice / runs[0].digest_name], tmp_path / "new")
+    assert not (tmp_path / "new").exists()
+
+
+def test_the_table_names_the_ceiling_a_small_archive_sets(tmp_path):
+    from dataclasses import replace
+
+    from taxons.tools.report import save_digest, write_report
+
+    runs = [_run(tmp_path, m, s) for m in ("taxons", "nt") for s in (0, 1)]
+    small, large = tmp_path / "small", tmp_path / "large"
+    for where, grid in ((small, 50), (large, 5)):
+        where.mkdir()
+        for r in runs:
+            save_digest(replace(r, grid=grid), where / r.digest_name)
+    # 30 archived policies in 50 x 50 cells: at most 1.2 % can be covered
+    write_report(sorted(small.iterdir()), tmp_path / "out-small")
+    table = (tmp_path / "out-small" / "maze-table.md").read_text()
+    assert "No run here can exceed 1.20 %" in table
+    # 30 policies in 5 x 5 cells: the archive is no bound
+    write_report(sorted(large.iterdir()), tmp_path / "out-large")
+    assert "can exceed" not in (tmp_path / "out-large" / "maze-table.md").read_text()

@@ -1,0 +1,67 @@
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from taxons.tools.report import load_digest
+from taxons.tools.reproduce import compare_runs
+from tests.conftest import ROOT, run_taxons
+
+NS_DIGEST = ROOT / "docs" / "results" / "maze-default-1000" / "runs" / "maze-ns-seed-0.run.npz"
+
+
+def _prefix(run, generations):
+    """The run as a shorter run of the same job would have left it."""
+    rows = run.archive_generation < generations
+    return replace(
+        run,
+        coverage=run.coverage[:generations],
+        archive_size=run.archive_size[:generations],
+        positions=run.positions[rows],
+        archive_generation=run.archive_generation[rows],
+    )
+
+
+def test_a_run_and_its_prefix_agree_and_a_change_is_found_where_it_is():
+    digest = load_digest(NS_DIGEST)
+    same = compare_runs(_prefix(digest, 50), digest)
+    assert same.identical and same.generations == 50
+    assert "bit-identical over 50 generations" in same.describe()
+    # one archived policy of generation 30 one ulp elsewhere
+    moved = _prefix(digest, 50)
+    row = int(np.flatnonzero(moved.archive_generation == 30)[2])
+    positions = moved.positions.copy()
+    positions[row, 1] = np.nextafter(positions[row, 1], np.inf)
+    found = compare_runs(replace(moved, positions=positions), digest)
+    assert (found.diverged_at, found.row) == (30, row)
+    assert "diverges at generation 30" in found.describe()
+    # a coverage that differs from generation 12 on
+    coverage = moved.coverage.copy()
+    coverage[12:] += 0.04
+    assert compare_runs(replace(moved, coverage=coverage), digest).diverged_at == 12
+    with pytest.raises(ValueError, match="digest holds 1000"):
+        compare_runs(replace(digest, coverage=np.zeros(1001)), digest)
+
+
+def test_reproduce_refuses_what_it_cannot_run(tmp_path):
+    more = run_taxons("reproduce", NS_DIGEST, "--generations", 1001, "--store", tmp_path / "s")
+    assert more.returncode == 2 and "the digest holds 1000" in more.stderr
+    broken = tmp_path / "x.run.npz"
+    broken.write_bytes(b"not a zip")
+    bad = run_taxons("reproduce", broken, "--store", tmp_path / "s")
+    assert bad.returncode == 2 and "not a readable run digest" in bad.stderr
+    assert not (tmp_path / "s").exists()
+
+
+@pytest.mark.slow
+def test_the_committed_ns_maze_run_reproduces_bit_for_bit(tmp_path):
+    # NS never touches the autoencoder: its archive is the simulator's and the novelty
+    # search's alone, which reproduce across CPUs (docs/reproducing.md)
+    store = tmp_path / "again"
+    result = run_taxons(
+        "reproduce", NS_DIGEST, "--generations", 150, "--store", store, "--quiet", timeout=600
+    )
+    assert result.returncode == 0, result.stderr
+    assert "maze-ns-seed-0.run.npz: bit-identical over 150 generations" in result.stdout
+    assert Path(store / "archive.h5").exists()
