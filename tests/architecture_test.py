@@ -25,6 +25,7 @@ LAYERS = {
     "base": {"util.fds", "util.faults", "util.provenance", "util.exports", "util.moved"},
     "world": {"envs.environment", "envs.maze", "envs.ant", "envs.kuka", "envs.gym"},
     "parts": {
+        "core.config",
         "core.coverage",
         "core.novelty",
         "core.autoencoder",
@@ -37,8 +38,14 @@ LAYERS = {
     "evaluators": {"run.pool", "run.ray_pool", "run.resources"},
     "session": {"run.session"},
     "campaigns": {"run.campaign", "run.ray_campaign"},
-    "tools": {"tools.report", "tools.verify", "tools.repertoire", "tools.reproduce"},
-    "interface": {"cli"},
+    "tools": {
+        "tools.report",
+        "tools.verify",
+        "tools.repertoire",
+        "tools.reproduce",
+        "tools.status",
+    },
+    "interface": {"cli.common", "cli.runs", "cli.stores", "cli.repertoire", "cli.__main__"},
 }
 LEVEL = {module: level for level, modules in enumerate(LAYERS.values()) for module in modules}
 
@@ -99,11 +106,15 @@ def test_no_module_imports_from_a_layer_above_its_own():
     assert upward == []
 
 
-def test_a_package_face_imports_nothing_above_util():
+def test_a_package_face_imports_nothing_of_another_package_but_util():
     """A subpackage's ``__init__`` hands names on lazily, so importing ``taxons.run.pool`` in
-    a spawned evaluator does not import the run session (and torch) along with it."""
+    a spawned evaluator does not import the run session (and torch) along with it; the
+    CLI's face is its command group, which gathers its own package's commands."""
     for init in PACKAGE.glob("*/__init__.py"):
-        assert {m.split(".")[0] for m in imports_of(init)} <= {"util"}, init
+        packages = {m.split(".")[0] for m in imports_of(init)}
+        assert packages <= {"util", init.parent.name}, init
+        if init.parent.name != "cli":
+            assert packages <= {"util"}, init
 
 
 def test_the_imports_make_no_circle():

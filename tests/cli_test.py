@@ -137,8 +137,8 @@ def test_status(smoke_stores):
 
 
 def test_status_says_whether_a_run_is_done_running_or_stopped(smoke_stores):
-    from taxons.cli import _run_state
     from taxons.io.store import StoreLock
+    from taxons.tools.status import run_state as _run_state
 
     store = smoke_stores[1]
     assert _run_state(store, 12, 12) == "done"
@@ -276,8 +276,10 @@ def test_a_second_signal_during_shutdown_still_stops_with_the_signals_code(tmp_p
         main, ["start", str(job), "--store", str(tmp_path / "s"), "--quiet", "--workers", "1"]
     )
     assert result.exit_code == 0, result.output
-    assert type(seen["pool"]).__name__ == "_StopRequest"
-    assert type(seen["store"]).__name__ == "_StopRequest"
+    from taxons.run.session import StopRequest
+
+    for closed in ("pool", "store"):
+        assert isinstance(getattr(seen[closed], "__self__", None), StopRequest), seen[closed]
     assert signal.getsignal(signal.SIGINT) is before  # and put back afterwards
 
 

@@ -17,21 +17,56 @@ and visits every frame exactly once per epoch in minibatches; the paper's code l
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import inspect
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
 from torch import nn
 
+from taxons.core.config import (
+    AutoencoderConfig,
+    CodeActivation,
+    InputNormalisation,
+    OutputBias,
+    choices,
+)
 from taxons.util.faults import fault_point
 
-__all__ = ["Autoencoder", "AutoencoderNet", "TrainingReport", "resolve_precision"]
+__all__ = [
+    "Autoencoder",
+    "AutoencoderNet",
+    "TrainingReport",
+    "config_keywords",
+    "resolve_precision",
+]
 
 #: Added to each pixel's standard deviation with ``input_normalisation = "per-pixel"``
 #: (the default of ``input_std_floor``): a pixel that never changed in the training frames
 #: (std 0) then scales by 10, not by infinity, when an outcome first changes it, and a pixel
 #: that changed in a few frames weighs at most 10 times an ordinary one.
 INPUT_STD_FLOOR = 0.1
+
+
+def _check_choice(name: str, value: str, kind) -> None:
+    allowed = choices(kind)
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, allowed))}, got {value!r}")
+
+
+def _output_activation(input_normalisation: str) -> str:
+    # standardised frames are negative where a pixel is darker than its mean
+    return "linear" if input_normalisation == "per-pixel" else "relu"
+
+
+def config_keywords() -> list[str]:
+    """The keywords :class:`Autoencoder` takes from an :class:`AutoencoderConfig`: all of its
+    own but ``seed``, each a field of the config (``tests/core/autoencoder_test.py``)."""
+    own = [name for name in inspect.signature(Autoencoder).parameters if name != "seed"]
+    missing = set(own) - {f.name for f in fields(AutoencoderConfig)}
+    if missing:
+        raise AssertionError(f"Autoencoder keywords without a config field: {sorted(missing)}")
+    return own
 
 
 class AutoencoderNet(nn.Module):
@@ -59,8 +94,7 @@ class AutoencoderNet(nn.Module):
         output_activation: str = "relu",
     ):
         super().__init__()
-        if code_activation not in ("selu", "linear"):
-            raise ValueError(f"code_activation must be 'selu' or 'linear', got {code_activation!r}")
+        _check_choice("code_activation", code_activation, CodeActivation)
         code_act = nn.SELU() if code_activation == "selu" else nn.Identity()
 
         def conv(cls: type, c_in: int, c_out: int) -> list[nn.Module]:
@@ -91,6 +125,16 @@ class AutoencoderNet(nn.Module):
             *conv(nn.ConvTranspose2d, 32, 32),
             nn.ConvTranspose2d(32, 3, 4, 2, 1),
             nn.ReLU() if output_activation == "relu" else nn.Identity(),
+        )
+
+    @classmethod
+    def from_config(cls, config: AutoencoderConfig) -> AutoencoderNet:
+        """The network a job's ``[autoencoder]`` table describes."""
+        return cls(
+            latent_dim=config.latent_dim,
+            code_activation=config.code_activation,
+            batch_norm=config.batch_norm,
+            output_activation=_output_activation(config.input_normalisation),
         )
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
@@ -190,16 +234,12 @@ class Autoencoder:
         if not (np.isfinite(input_std_floor) and input_std_floor > 0):
             raise ValueError(f"input_std_floor must be a finite number > 0, got {input_std_floor}")
         self.input_std_floor = float(input_std_floor)
-        if input_normalisation not in ("none", "per-pixel"):
-            raise ValueError(
-                f"input_normalisation must be 'none' or 'per-pixel', got {input_normalisation!r}"
-            )
+        _check_choice("input_normalisation", input_normalisation, InputNormalisation)
         self.input_normalisation = input_normalisation
         # identity until the first training sets them (per-pixel only)
         self.input_mean: torch.Tensor | None = None
         self.input_scale: torch.Tensor | None = None
-        if output_bias not in ("default", "frame-mean"):
-            raise ValueError(f"output_bias must be 'default' or 'frame-mean', got {output_bias!r}")
+        _check_choice("output_bias", output_bias, OutputBias)
         self.output_bias = output_bias
         # Without this, CPU training slows down tenfold once weights and Adam's moments drift
         # into denormal floats (seen in a full maze run: 28 s per training at first, 300 s
@@ -217,7 +257,7 @@ class Autoencoder:
                 latent_dim=latent_dim,
                 code_activation=code_activation,
                 batch_norm=batch_norm,
-                output_activation="linear" if input_normalisation == "per-pixel" else "relu",
+                output_activation=_output_activation(input_normalisation),
             )
         # channels_last: oneDNN's convolutions run 1.1-2.2x faster in it on CPU (NHWC frames
         # also arrive in it for free); benchmarks/autoencoder_speed.py measures the whole net
@@ -225,6 +265,13 @@ class Autoencoder:
         self.net.to(self.device, memory_format=self.memory_format)
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=learning_rate)
         self.trainings = 0
+
+    @classmethod
+    def from_config(cls, config: AutoencoderConfig, *, seed: int) -> Autoencoder:
+        """The autoencoder a job's ``[autoencoder]`` table describes, its weights drawn from
+        ``seed``: every keyword of this constructor but ``seed`` is a field of the config of
+        the same name (the rest of the table, the training's schedule, is the search's)."""
+        return cls(seed=seed, **{name: getattr(config, name) for name in config_keywords()})
 
     def _autocast(self):
         return torch.autocast(

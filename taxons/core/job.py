@@ -18,15 +18,27 @@ Errors are raised as :class:`JobError` with a message that names the offending k
 from __future__ import annotations
 
 import difflib
-import math
-import re
 import tomllib
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import MISSING, asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 import tomli_w
 
+from taxons.core.config import (
+    AutoencoderConfig,
+    Backend,
+    CoverageConfig,
+    EnvironmentConfig,
+    InputNormalisation,
+    SearchConfig,
+    TrainingSet,
+    check_options,
+    choices,
+    field_types,
+    option,
+    reference_markdown,
+)
 from taxons.core.methods import METHODS as _METHODS
 
 __all__ = [
@@ -41,12 +53,18 @@ __all__ = [
     "Job",
     "JobError",
     "SearchConfig",
+    "job_keys_markdown",
     "load_job",
     "parse_job",
 ]
 
 #: Search methods this version implements (see :mod:`taxons.core.methods`).
 METHODS = tuple(_METHODS)
+#: what a name that becomes a directory or file name may be (a job's, a report comparison's)
+NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9._-]*"
+TRAINING_SETS = choices(TrainingSet)
+INPUT_NORMALISATIONS = choices(InputNormalisation)
+BACKENDS = choices(Backend)
 
 
 class JobError(ValueError):
@@ -54,54 +72,36 @@ class JobError(ValueError):
 
 
 @dataclass(frozen=True)
-class SearchConfig:
-    """The novelty-search loop (Algorithm 1). Names follow the paper."""
-
-    population: int = 100  # M
-    archive_per_generation: int = 5  # Q
-    novelty_k: int = 15  # k
-    mutation_rate: float = 0.2  # p_d
-    mutation_sigma: float = 0.05
-
-
-@dataclass(frozen=True)
-class AutoencoderConfig:
-    latent_dim: int = 10
-    train_interval: int = 30  # I
-    epochs: int = 5  # J
-    learning_rate: float = 1e-3
-    batch_size: int = 128
-    precision: str = "fp32"
-    device: str = "auto"
-    code_activation: str = "linear"
-    batch_norm: bool = False
-    training_set: str = "archive"
-    training_frames: int = 0
-    output_bias: str = "default"
-    input_normalisation: str = "per-pixel"
-    input_std_floor: float = 0.1
-
-
-@dataclass(frozen=True)
-class EnvironmentConfig:
-    name: str = "maze"
-    options: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class CoverageConfig:
-    grid: int = 50
-
-
-@dataclass(frozen=True)
 class Job:
-    name: str
-    seed: int = 0
-    method: str = "taxons"
-    generations: int = 1000
-    checkpoint_interval: int = 1
-    backend: str = "local"
-    ray_address: str = ""
+    """A job file: the run's top-level keys and its tables."""
+
+    name: str = option(
+        MISSING,
+        "names the store (store/<name>) and the run",
+        pattern=NAME_PATTERN,
+        message="must be letters, digits, '.', '_' or '-' (it names the store)",
+    )
+    seed: int = option(
+        0,
+        "seeds every random draw of the run",
+        min=0,
+        max=2**63 - 1,
+        message="must be in [0, 2**63)",
+    )
+    method: str = option(
+        "taxons",
+        "one of the eight methods (README)",
+        choices=METHODS,
+        message=f"unknown method (known: {', '.join(METHODS)})",
+    )
+    generations: int = option(1000, "the budget in generations", min=1)
+    checkpoint_interval: int = option(
+        1, "generations between checkpoints (at most autoencoder.train_interval)", min=1
+    )
+    backend: Backend = option("local", "this machine's processes, or a Ray cluster (README)")
+    ray_address: str = option(
+        "", 'with backend "ray": the cluster (HOST:PORT, "auto"); empty starts Ray here'
+    )
     search: SearchConfig = SearchConfig()
     autoencoder: AutoencoderConfig = AutoencoderConfig()
     environment: EnvironmentConfig = EnvironmentConfig()
@@ -121,11 +121,35 @@ class Job:
         return tomli_w.dumps(data)
 
 
+#: the job file's tables and the config each becomes ("": the top-level keys)
+TABLES = {
+    "": Job,
+    "search": SearchConfig,
+    "autoencoder": AutoencoderConfig,
+    "environment": EnvironmentConfig,
+    "coverage": CoverageConfig,
+}
+
+
+def job_keys_markdown() -> str:
+    """The reference of every job key, from the configs' fields (``docs/job-keys.md``)."""
+    head = (
+        "# Job keys\n\n"
+        "Every key of a job file, from the fields that define it (`taxons/core/config.py`, "
+        "`taxons/core/job.py`); a key left out takes its default (`jobs/maze.toml`'s values). "
+        "Made by `taxons.core.job.job_keys_markdown()`; `tests/core/job_test.py` keeps this "
+        "file equal to it.\n\n"
+    )
+    return head + reference_markdown(TABLES)
+
+
 def _type_name(value: Any) -> str:
     return type(value).__name__
 
 
-def _coerce(value: Any, kind: type, where: str) -> Any:
+def _coerce(value: Any, kind: Any, where: str) -> Any:
+    if choices(kind) is not None:
+        kind = str
     if kind is bool:
         if not isinstance(value, bool):
             raise JobError(f"{where}: expected true or false, got {value!r}")
@@ -145,33 +169,16 @@ def _coerce(value: Any, kind: type, where: str) -> Any:
     raise AssertionError(kind)
 
 
-#: what a name that becomes a directory or file name may be (a job's, a report comparison's)
-NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9._-]*"
-
-#: what the autoencoder trains on every I generations: the buffer of the last I generations'
-#: final frames (the paper's text), the buffer and every archived frame (the paper's code), or
-#: the archive alone (see docs/notebook/README.md)
-TRAINING_SETS = ("buffer", "buffer+archive", "archive")
-#: "none": the frames as they are (the paper); "per-pixel": each pixel and colour standardised
-#: by the training frames' mean and standard deviation (taxons.core.autoencoder)
-INPUT_NORMALISATIONS = ("none", "per-pixel")
-
-#: where evaluations run: this machine's worker processes, or the actors of a Ray cluster
-BACKENDS = ("local", "ray")
-
-_KINDS = {"int": int, "float": float, "str": str, "bool": bool}
-
-
 def _build_table(cls: type, raw: Any, where: str) -> Any:
     if not isinstance(raw, dict):
         raise JobError(f"{where}: expected a table, got {raw!r}")
-    known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(raw) - set(known))
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(raw) - known)
     if unknown:
         raise JobError(f"{where}.{unknown[0]}: unknown key{unknown_key_hint(unknown[0], known)}")
+    types = field_types(cls)
     values = {
-        name: _coerce(value, _KINDS[known[name].type], f"{where}.{name}")
-        for name, value in raw.items()
+        name: _coerce(value, types[name], f"{where}.{name}") for name, value in raw.items()
     }
     return cls(**values)
 
@@ -183,114 +190,30 @@ def unknown_key_hint(key: str, known) -> str:
     return f" ({guess}known keys: {', '.join(sorted(known))})"
 
 
-def _require(condition: bool, where: str, message: str) -> None:
-    if not condition:
-        raise JobError(f"{where}: {message}")
-
-
 def _check_values(job: Job, source: str) -> None:
-    s, a, c = job.search, job.autoencoder, job.coverage
     at = f"{source}: "
-    _require(
-        bool(re.fullmatch(NAME_PATTERN, job.name)),
-        at + "name",
-        f"must be letters, digits, '.', '_' or '-' (it names the store), got {job.name!r}",
-    )
-    _require(0 <= job.seed < 2**63, at + "seed", f"must be in [0, 2**63), got {job.seed}")
-    _require(
-        job.method in METHODS,
-        at + "method",
-        f"unknown method {job.method!r} (known: {', '.join(METHODS)})",
-    )
-    _require(job.generations >= 1, at + "generations", f"must be at least 1, got {job.generations}")
-    _require(s.population >= 2, at + "search.population", f"must be at least 2, got {s.population}")
-    _require(
-        1 <= s.archive_per_generation <= s.population // 2,
-        at + "search.archive_per_generation",
-        f"must be in [1, population // 2 = {s.population // 2}] (the best replace as many "
-        f"worst), got {s.archive_per_generation}",
-    )
-    _require(s.novelty_k >= 1, at + "search.novelty_k", f"must be at least 1, got {s.novelty_k}")
-    _require(
-        0.0 <= s.mutation_rate <= 1.0,
-        at + "search.mutation_rate",
-        f"must be a probability in [0, 1], got {s.mutation_rate}",
-    )
-    _require(
-        math.isfinite(s.mutation_sigma) and s.mutation_sigma >= 0,
-        at + "search.mutation_sigma",
-        f"must be a finite number >= 0, got {s.mutation_sigma}",
-    )
-    _require(
-        a.latent_dim >= 1, at + "autoencoder.latent_dim", f"must be at least 1, got {a.latent_dim}"
-    )
-    _require(
-        a.train_interval >= 1,
-        at + "autoencoder.train_interval",
-        f"must be at least 1, got {a.train_interval}",
-    )
-    _require(a.epochs >= 1, at + "autoencoder.epochs", f"must be at least 1, got {a.epochs}")
-    _require(
-        math.isfinite(a.learning_rate) and a.learning_rate > 0,
-        at + "autoencoder.learning_rate",
-        f"must be a finite number > 0, got {a.learning_rate}",
-    )
-    _require(
-        a.batch_size >= 1, at + "autoencoder.batch_size", f"must be at least 1, got {a.batch_size}"
-    )
-    _require(
-        a.precision in ("auto", "fp32", "bf16"),
-        at + "autoencoder.precision",
-        f"must be 'auto', 'fp32' or 'bf16', got {a.precision!r}",
-    )
-    _require(
-        a.device == "auto" or bool(re.fullmatch(r"(cpu|cuda(:\d+)?)", a.device)),
-        at + "autoencoder.device",
-        f"must be 'auto', 'cpu' or 'cuda[:N]', got {a.device!r}",
-    )
-    _require(
-        a.code_activation in ("selu", "linear"),
-        at + "autoencoder.code_activation",
-        f"must be 'selu' (the paper's) or 'linear', got {a.code_activation!r}",
-    )
-    _require(
-        a.training_frames >= 0,
-        at + "autoencoder.training_frames",
-        f"must be 0 (the whole training set) or a positive count, got {a.training_frames}",
-    )
-    _require(
-        a.output_bias in ("default", "frame-mean"),
-        at + "autoencoder.output_bias",
-        f"must be 'default' or 'frame-mean', got {a.output_bias!r}",
-    )
-    _require(
-        a.input_normalisation in INPUT_NORMALISATIONS,
-        at + "autoencoder.input_normalisation",
-        f"must be one of {', '.join(map(repr, INPUT_NORMALISATIONS))}, "
-        f"got {a.input_normalisation!r}",
-    )
-    _require(
-        math.isfinite(a.input_std_floor) and a.input_std_floor > 0,
-        at + "autoencoder.input_std_floor",
-        f"must be a finite number > 0, got {a.input_std_floor}",
-    )
-    _require(
-        a.training_set in TRAINING_SETS,
-        at + "autoencoder.training_set",
-        f"must be one of {', '.join(map(repr, TRAINING_SETS))}, got {a.training_set!r}",
-    )
-    _require(
-        1 <= job.checkpoint_interval <= a.train_interval,
-        at + "checkpoint_interval",
-        f"must be in [1, autoencoder.train_interval = {a.train_interval}], "
-        f"got {job.checkpoint_interval}",
-    )
-    _require(c.grid >= 1, at + "coverage.grid", f"must be at least 1, got {c.grid}")
-    _require(
-        job.backend in BACKENDS,
-        at + "backend",
-        f"must be one of {', '.join(map(repr, BACKENDS))}, got {job.backend!r}",
-    )
+    for prefix, config in (
+        ("", job),
+        ("search.", job.search),
+        ("autoencoder.", job.autoencoder),
+        ("coverage.", job.coverage),
+    ):
+        problem = check_options(config, at + prefix)
+        if problem is not None:
+            raise JobError(problem)
+    # the checks that tie two keys together
+    s, a = job.search, job.autoencoder
+    if not s.archive_per_generation <= s.population // 2:
+        raise JobError(
+            f"{at}search.archive_per_generation: must be in [1, population // 2 = "
+            f"{s.population // 2}] (the best replace as many worst), got "
+            f"{s.archive_per_generation}"
+        )
+    if not job.checkpoint_interval <= a.train_interval:
+        raise JobError(
+            f"{at}checkpoint_interval: must be in [1, autoencoder.train_interval = "
+            f"{a.train_interval}], got {job.checkpoint_interval}"
+        )
 
 
 def parse_job(text: str, source: str = "job") -> Job:
@@ -310,21 +233,10 @@ def parse_job(text: str, source: str = "job") -> Job:
     if "name" not in raw:
         raise JobError(f"{source}: name: missing (every job needs a name; it names the store)")
     top = {}
-    for key in (
-        "name",
-        "seed",
-        "method",
-        "generations",
-        "checkpoint_interval",
-        "backend",
-        "ray_address",
-    ):
-        if key in raw:
-            top[key] = _coerce(
-                raw[key],
-                _KINDS[next(f.type for f in fields(Job) if f.name == key)],
-                f"{source}: {key}",
-            )
+    types = field_types(Job)
+    for f in fields(Job):
+        if f.name in raw and "help" in f.metadata:
+            top[f.name] = _coerce(raw[f.name], types[f.name], f"{source}: {f.name}")
     tables = {
         "search": SearchConfig,
         "autoencoder": AutoencoderConfig,

@@ -96,20 +96,7 @@ def select(scores: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
 def make_autoencoder(job: Job, *, seed: int = 0) -> Autoencoder:
     """The job's autoencoder, its weights drawn from ``seed`` (load a state over them to
     restore one)."""
-    a = job.autoencoder
-    return Autoencoder(
-        seed=seed,
-        latent_dim=a.latent_dim,
-        learning_rate=a.learning_rate,
-        batch_size=a.batch_size,
-        precision=a.precision,
-        device=a.device,
-        code_activation=a.code_activation,
-        batch_norm=a.batch_norm,
-        output_bias=a.output_bias,
-        input_normalisation=a.input_normalisation,
-        input_std_floor=a.input_std_floor,
-    )
+    return Autoencoder.from_config(job.autoencoder, seed=seed)
 
 
 @dataclass

@@ -70,6 +70,7 @@ __all__ = [
     "recordings_of",
     "relative_spread",
     "show",
+    "show_store",
     "write_replay",
 ]
 
@@ -707,6 +708,53 @@ def _viewer_executable() -> str:
     if found is None:
         raise ViewerError("no rerun viewer found (it ships with rerun-sdk: pip install rerun-sdk)")
     return found
+
+
+def show_store(
+    store_dir: Path,
+    *,
+    at: int | None = None,
+    screenshot: Path | None = None,
+    window: tuple[int, int] = (2400, 1300),
+) -> tuple[str, int]:
+    """:func:`show` for the run in ``store_dir``, after ``at`` generations (default: all it
+    has), with the environment, bounds and run id its store records.
+
+    Returns:
+        The viewer's address and the generations shown.
+
+    Raises:
+        StoreError: not a readable store.
+        ValueError: nothing to show (no recording, no generation, ``at`` beyond the store),
+            or no directory for the screenshot; nothing has started.
+        ViewerError: the viewer did not start or show the recording.
+    """
+    from taxons.io.store import Store
+
+    if screenshot is not None and not screenshot.parent.is_dir():
+        raise ValueError(f"{screenshot}: no such directory {screenshot.parent}")
+    with Store.open(store_dir) as store:
+        environment = store.identity["environment"]
+        bounds = store.bounds
+        run_id = store.run_id
+        done = len(store.history()["generation"])
+    if not recordings_of(store_dir):
+        raise ValueError(f"{store_dir}: no recording (run*.rrd) to show")
+    if done == 0:
+        raise ValueError(f"{store_dir}: no generation recorded yet")
+    if at is not None and at > done:
+        raise ValueError(f"{store_dir}: --at {at}: the store has {done} generations")
+    generations = at or done
+    address = show(
+        store_dir,
+        environment=environment,
+        bounds=bounds,
+        run_id=run_id,
+        generation=generations - 1,
+        screenshot=screenshot,
+        window=window,
+    )
+    return address, generations
 
 
 def show(

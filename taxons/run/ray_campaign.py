@@ -35,25 +35,23 @@ with the same thread settings.
 from __future__ import annotations
 
 import os
-import signal
 import socket
 import threading
-import time
 import traceback
 import uuid
-from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
-from taxons.run.campaign import Campaign, CampaignRun, generations_done, resumes
+from taxons.run.campaign import Campaign, CampaignResult, CampaignRun, execute_run, schedule
 from taxons.run.ray_pool import require_ray
 
-__all__ = ["SharedStoreError", "check_shared_store", "run_campaign_on_ray"]
-
-#: seconds between two progress lines while runs go on
-PROGRESS_EVERY = 30.0
-#: lines of a failed run's log shown when it is given up
-LOG_TAIL = 8
+__all__ = [
+    "RayBackend",
+    "RunActor",
+    "SharedStoreError",
+    "check_shared_store",
+    "run_campaign_on_ray",
+]
 
 
 class SharedStoreError(RuntimeError):
@@ -74,74 +72,14 @@ class RunActor:
         self._stop.set()
 
     def run(self, spec: dict) -> dict:
-        """Runs (or resumes) the run ``spec`` describes; returns how it ended."""
-        import torch
-
-        torch.set_num_threads(spec["threads"])
-        log = Path(spec["log"])
-        with open(log, "a", buffering=1) as out:
+        """Runs (or resumes) the run ``spec`` describes (:func:`execute_run`, as a local
+        campaign's child does); returns how it ended."""
+        with open(spec["log"], "a", buffering=1) as out:
             try:
-                return self._run(spec, out)
+                return execute_run(spec, out, self._stop.is_set)
             except Exception as exc:  # reported to the driver, which decides on a retry
                 out.write(traceback.format_exc())
                 return {"status": "failed", "message": f"{type(exc).__name__}: {exc}"}
-
-    def _run(self, spec: dict, out) -> dict:
-        from taxons.core.job import JobError, load_job
-        from taxons.io.recording import Recorder
-        from taxons.run.pool import EvaluatorPool
-        from taxons.run.session import RunComplete, RunError, resume_run, start_run, validate
-
-        store = Path(spec["store"])
-        host = f"{socket.gethostname()} (pid {os.getpid()})"
-        try:
-            if resumes(store):
-                run = resume_run(store, generations=spec["generations"], workers=spec["workers"])
-            else:
-                job = load_job(spec["job_file"]).with_overrides(
-                    method=spec["method"], seed=spec["seed"], generations=spec["generations"]
-                )
-                environment = validate(job, spec["job_file"], workers=spec["workers"])
-                run = start_run(job, environment, store)
-        except RunComplete:
-            return {"status": "done", "generation": generations_done(store)}
-        except (RunError, JobError) as exc:
-            message = getattr(exc, "message", str(exc))
-            out.write(f"taxons: error: {message}\n")
-            return {"status": "failed", "message": message}
-        out.write(
-            f"{time.strftime('%Y-%m-%d %H:%M:%S')}: {spec['label']} on {host}, from generation "
-            f"{run.started_at} to {run.job.generations}\n"
-        )
-
-        def progress(report) -> None:
-            recorder.log_run(run, report)
-            if (report.generation + 1) % 10 == 0:
-                out.write(
-                    f"generation {report.generation + 1}: archive {report.archive_size}, "
-                    f"coverage {report.coverage:.2f}%\n"
-                )
-
-        job = run.job
-        try:
-            with (
-                run,
-                EvaluatorPool(
-                    environment=job.environment.name,
-                    options=job.environment.options,
-                    workers=spec["workers"],
-                ) as pool,
-            ):
-                # the run's recording, as a local campaign's run writes it
-                recorder = Recorder.for_run(run)
-                finished = run.execute(pool, on_generation=progress, should_stop=self._stop.is_set)
-                recorder.close()
-        except RunError as exc:
-            out.write(f"taxons: error: {exc.message}\n")
-            return {"status": "failed", "message": exc.message}
-        generation = run.state.generation
-        out.write(f"{'done' if finished else 'stopped'} at generation {generation} on {host}\n")
-        return {"status": "done" if finished else "stopped", "generation": generation}
 
 
 def _probe_node(directory: str, token: str) -> dict:
@@ -198,38 +136,11 @@ def check_shared_store(ray, directory: Path) -> int:
     return len(nodes)
 
 
-def _spec(campaign: Campaign, run: CampaignRun) -> dict:
-    logs = (campaign.store / "logs").resolve()
-    return {
-        "job_file": str(run.job_file),
-        "method": run.method,
-        "seed": run.seed,
-        "generations": run.generations,
-        "store": str(run.store.resolve()),
-        "workers": campaign.workers_per_run,
-        "threads": campaign.threads(),
-        "label": run.label,
-        "log": str(logs / f"{run.job_name}-{run.method}-seed-{run.seed}.log"),
-    }
-
-
-def _tail(path: str, lines: int = LOG_TAIL) -> str:
-    try:
-        text = Path(path).read_text(errors="replace").splitlines()
-    except OSError:
-        return "(no log)"
-    return "\n".join(f"    {line}" for line in text[-lines:]) or "    (empty log)"
-
-
 def run_campaign_on_ray(
     campaign: Campaign, *, echo: Callable[[str], None] = print
-) -> tuple[list[CampaignRun], list[tuple[CampaignRun, str]], int | None]:
-    """Runs every unfinished run of ``campaign`` as Ray actors.
-
-    Returns:
-        (finished, failed, signal): the runs done (now or before); the runs given up, each
-        with its last failure and log lines; the signal that stopped the campaign (None
-        when it was not stopped).
+) -> CampaignResult:
+    """Runs every unfinished run of ``campaign`` as Ray actors (:class:`RayBackend` under
+    :func:`taxons.run.campaign.schedule`).
 
     Raises:
         SharedStoreError: a node cannot see the store directory (nothing has run).
@@ -250,99 +161,73 @@ def run_campaign_on_ray(
             ray.shutdown()
 
 
-def _run(ray, campaign: Campaign, echo):
-    (campaign.store / "logs").mkdir(parents=True, exist_ok=True)
-    nodes = check_shared_store(ray, campaign.store)
-    todo, finished = [], []
-    for run in campaign.runs:
-        done = generations_done(run.store)
-        (finished if done is not None and done >= run.generations else todo).append(run)
-    threads = str(campaign.threads())
-    actor_class = ray.remote(max_concurrency=2, max_restarts=0)(RunActor)
-    echo(
-        f"campaign {campaign.name!r} on Ray ({nodes} nodes, "
-        f"{int(ray.cluster_resources().get('CPU', 0))} CPUs): {len(campaign.runs)} runs, "
-        f"{len(finished)} finished, {len(todo)} to run, {campaign.workers_per_run} CPUs and "
-        f"{threads} torch threads each, into {campaign.store}"
-    )
-    queue = deque(todo)
-    active: dict = {}  # result ref -> (run, actor, start)
-    failures: dict[CampaignRun, int] = {}
-    failed: list[tuple[CampaignRun, str]] = []
-    stopped: list[int] = []
+class RayBackend:
+    """Each run a Ray actor asking for ``workers_per_run`` CPUs (and a GPU when its job's
+    device is CUDA), as many at once as the live nodes' CPUs hold."""
 
-    def handle(signum, _frame):
-        if stopped:  # a second signal: at once
-            for _, actor, _ in active.values():
-                ray.kill(actor)
-            os._exit(128 + signum)
-        stopped.append(signum)
-        echo(f"{signal.Signals(signum).name}: stopping every run after its generation")
-        for _, actor, _ in active.values():
+    def __init__(self, ray, campaign: Campaign, nodes: int):
+        self.ray = ray
+        self.campaign = campaign
+        self.nodes = nodes
+        self.actor_class = ray.remote(max_concurrency=2, max_restarts=0)(RunActor)
+        self.active: dict = {}  # result ref -> (run, actor)
+
+    def where(self) -> tuple[str, str]:
+        cpus = int(self.ray.cluster_resources().get("CPU", 0))
+        c = self.campaign
+        return (
+            f" on Ray ({self.nodes} nodes, {cpus} CPUs)",
+            f"{c.workers_per_run} CPUs and {c.threads()} torch threads each",
+        )
+
+    def capacity(self) -> int:
+        # the runs the live nodes hold at once, counted here rather than from Ray's
+        # available resources, which lag behind the actors just asked for
+        slots = int(self.ray.cluster_resources().get("CPU", 0)) // self.campaign.workers_per_run
+        return slots - len(self.active)
+
+    def launch(self, run: CampaignRun, spec: dict) -> None:
+        threads = str(spec["threads"])
+        options = {
+            "num_cpus": self.campaign.workers_per_run,
+            "runtime_env": {
+                "env_vars": {
+                    "OMP_NUM_THREADS": threads,
+                    "MKL_NUM_THREADS": threads,
+                    "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+                }
+            },
+        }
+        if run.wants_gpu:
+            options["num_gpus"] = 1
+        actor = self.actor_class.options(**options).remote()
+        self.active[actor.run.remote(spec)] = (run, actor)
+
+    def collect(self, timeout: float) -> list[tuple[CampaignRun, dict]]:
+        if not self.active:
+            return []
+        ready, _ = self.ray.wait(list(self.active), num_returns=1, timeout=timeout)
+        ended = []
+        for ref in ready:
+            run, actor = self.active.pop(ref)
+            try:
+                result = self.ray.get(ref)
+            except self.ray.exceptions.RayError as exc:  # the actor or its node died
+                result = {"status": "failed", "message": f"{type(exc).__name__}: lost"}
+            self.ray.kill(actor)
+            ended.append((run, result))
+        return ended
+
+    def stop(self, signum: int) -> None:
+        for _, actor in self.active.values():
             actor.stop.remote()
 
-    previous = {s: signal.signal(s, handle) for s in (signal.SIGINT, signal.SIGTERM)}
-    last_line = time.monotonic()
-    try:
-        while (queue and not stopped) or active:
-            # the runs the live nodes hold at once, counted here rather than from Ray's
-            # available resources, which lag behind the actors just asked for
-            slots = int(ray.cluster_resources().get("CPU", 0)) // campaign.workers_per_run
-            free = slots - len(active)
-            while queue and not stopped and free > 0:
-                run = queue.popleft()
-                options = {
-                    "num_cpus": campaign.workers_per_run,
-                    "runtime_env": {
-                        "env_vars": {
-                            "OMP_NUM_THREADS": threads,
-                            "MKL_NUM_THREADS": threads,
-                            "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
-                        }
-                    },
-                }
-                if run.wants_gpu:
-                    options["num_gpus"] = 1
-                actor = actor_class.options(**options).remote()
-                active[actor.run.remote(_spec(campaign, run))] = (run, actor, time.monotonic())
-                free -= 1
-            if not active:
-                time.sleep(0.5)  # every run queued waits for a CPU to free up
-                continue
-            ready, _ = ray.wait(list(active), num_returns=1, timeout=1.0)
-            for ref in ready:
-                run, actor, start = active.pop(ref)
-                try:
-                    result = ray.get(ref)
-                except ray.exceptions.RayError as exc:  # the actor or its node died
-                    result = {"status": "failed", "message": f"{type(exc).__name__}: lost"}
-                ray.kill(actor)
-                seconds = time.monotonic() - start
-                if result["status"] == "done":
-                    finished.append(run)
-                    count = f"[{len(finished)}/{len(campaign.runs)}]"
-                    echo(f"{count} {run.label}: done in {seconds:.0f} s")
-                elif result["status"] == "stopped":
-                    echo(f"{run.label}: stopped; it resumes when the campaign is run again")
-                else:
-                    failures[run] = failures.get(run, 0) + 1
-                    log = _spec(campaign, run)["log"]
-                    if failures[run] >= campaign.max_failures:
-                        failed.append((run, f"{result['message']}\n{_tail(log)}"))
-                        echo(f"{run.label}: failed {failures[run]} times; given up")
-                    else:
-                        echo(
-                            f"{run.label}: failed ({result['message']}); resuming it from its "
-                            f"checkpoint (attempt {failures[run] + 1} of {campaign.max_failures})"
-                        )
-                        queue.appendleft(run)
-            if time.monotonic() - last_line > PROGRESS_EVERY:
-                last_line = time.monotonic()
-                echo(
-                    f"runs: {len(finished)} done, {len(active)} running, {len(queue)} queued, "
-                    f"{len(failed)} failed"
-                )
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
-    return finished, failed, (stopped[0] if stopped else None)
+    def abort(self, signum: int) -> None:
+        for _, actor in self.active.values():
+            self.ray.kill(actor)
+
+
+def _run(ray, campaign: Campaign, echo) -> CampaignResult:
+    (campaign.store / "logs").mkdir(parents=True, exist_ok=True)
+    nodes = check_shared_store(ray, campaign.store)
+    return schedule(campaign, RayBackend(ray, campaign, nodes), echo=echo)

@@ -54,11 +54,8 @@ def _autoencoder_parameters(job: Job) -> int:
 
     from taxons.core.autoencoder import AutoencoderNet
 
-    a = job.autoencoder
     with torch.device("meta"):
-        net = AutoencoderNet(
-            latent_dim=a.latent_dim, code_activation=a.code_activation, batch_norm=a.batch_norm
-        )
+        net = AutoencoderNet.from_config(job.autoencoder)
     return sum(p.numel() for p in net.parameters())
 
 

@@ -15,11 +15,19 @@ Every problem a user can cause or meet (a bad job, a store in use or damaged, a 
 a full disk) is a :class:`RunError` with the one-line message and the exit code that the CLI
 gives; benchmarks and tests drive runs through the same entry points: :func:`validate`,
 :func:`start_run`, :func:`resume_run` and :meth:`Run.execute`.
+
+:func:`run_session` is the one driver of a session around them: the job's evaluator pool, the
+run's recording, the loop until the budget or a stop request, and the errors on the way out
+as :class:`RunError`. ``taxons start`` / ``resume``, a campaign's run (a local child process
+or a Ray actor) and scripts all run a session through it.
 """
 
 from __future__ import annotations
 
 import inspect
+import os
+import signal
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -46,8 +54,8 @@ from taxons.io.checkpoint import (
     save_checkpoint,
 )
 from taxons.io.store import ARCHIVE_FILE, Store, StoreError, StoreLock, StoreSchema
-from taxons.run.pool import PoolError
-from taxons.run.ray_pool import RayMissingError, require_ray
+from taxons.run.pool import EvaluatorPool, PoolError
+from taxons.run.ray_pool import RayEvaluatorPool, RayMissingError, require_ray
 from taxons.run.resources import check_resources
 from taxons.util.faults import fault_point
 from taxons.util.provenance import session_provenance
@@ -58,15 +66,24 @@ if TYPE_CHECKING:
     from taxons.core.search import GenerationReport, Search, SearchState
 
 __all__ = [
+    "WORKER_TIMEOUT",
     "Run",
     "RunComplete",
     "RunError",
+    "SessionEnd",
+    "StopRequest",
     "check_environment",
+    "make_pool",
     "resume_run",
+    "run_session",
     "start_run",
     "store_schema",
     "validate",
 ]
+
+#: seconds a population's evaluation may take, once the workers are up, before hung workers
+#: are replaced
+WORKER_TIMEOUT = 600.0
 
 
 class RunError(Exception):
@@ -466,3 +483,133 @@ def resume_run(
     )
     run._checkpointed = checkpoint.generation
     return run
+
+
+def make_pool(job: Job, *, workers: int | None = None, timeout: float = WORKER_TIMEOUT):
+    """The evaluator pool of the job's backend: spawned local processes (``workers``, default
+    one a core), or actors on the job's Ray cluster (``workers``, default one a CPU)."""
+    options = {"environment": job.environment.name, "options": job.environment.options}
+    if job.backend == "ray":
+        return RayEvaluatorPool(
+            **options, address=job.ray_address or None, workers=workers, timeout=timeout
+        )
+    return EvaluatorPool(**options, workers=workers, timeout=timeout)
+
+
+@dataclass(frozen=True)
+class SessionEnd:
+    """How a session of a run ended.
+
+    Attributes:
+        finished: the job's budget is done (else a stop request ended the session).
+        summary: the store's summary at the end (``generation``, ``evaluations``,
+            ``archive_size``, ``coverage``).
+    """
+
+    finished: bool
+    summary: dict
+
+
+def run_session(
+    run: Run,
+    *,
+    pool=None,
+    workers: int | None = None,
+    worker_timeout: float = WORKER_TIMEOUT,
+    viewer: str | None = None,
+    on_start: Callable[[object], None] | None = None,
+    on_generation: Callable[[GenerationReport], None] | None = None,
+    should_stop: Callable[[], bool] = lambda: False,
+) -> SessionEnd:
+    """Runs the open ``run`` until its budget is done or ``should_stop()`` says so between two
+    generations, recording it into its store (``run.rrd``), then closes the run.
+
+    Args:
+        pool: evaluates the populations (an :class:`~taxons.run.pool.InProcessPool` in a
+            script); it stays open. None builds the job's backend's pool (:func:`make_pool`,
+            with ``workers`` and ``worker_timeout``), closed at the end.
+        viewer: also stream the recording to a rerun viewer (``"spawn"`` or its URL).
+        on_start: called with the pool once it is up, before the first generation (where
+            the CLI installs its signal handlers: ``ray.init`` installs its own).
+        on_generation: called after each generation is stored, checkpointed and recorded.
+
+    Raises:
+        RunError: the pool did not start or failed (code 1), a write failed (code 1,
+            ``abrupt``: the process should exit without the interpreter's teardown), or the
+            store refused a write (code 2). The store keeps every checkpointed generation.
+    """
+    from contextlib import nullcontext
+
+    from taxons.io.recording import Recorder
+
+    try:
+        with (
+            run,
+            (
+                nullcontext(pool)
+                if pool is not None
+                else make_pool(run.job, workers=workers, timeout=worker_timeout)
+            ) as live,
+        ):
+            if on_start is not None:
+                on_start(live)
+            recorder = Recorder.for_run(run, viewer=viewer)
+
+            def each(report: GenerationReport) -> None:
+                recorder.log_run(run, report)
+                if on_generation is not None:
+                    on_generation(report)
+
+            finished = run.execute(live, on_generation=each, should_stop=should_stop)
+            recorder.close()
+            return SessionEnd(finished=finished, summary=run.store.summary())
+    except PoolError as exc:  # raised while the pool starts, before the run steps
+        raise RunError(
+            f"{exc}; the store keeps every checkpointed generation: "
+            f"'taxons resume {run.path}' continues",
+            code=1,
+        ) from None
+    except OSError as exc:  # the recording's writer
+        raise RunError(
+            f"writing {run.path} failed: {exc}; the store keeps every checkpointed "
+            f"generation: free space or fix the cause, then 'taxons resume {run.path}'",
+            code=1,
+            abrupt=True,
+        ) from None
+    except StoreError as exc:
+        raise RunError(str(exc)) from None
+
+
+class StopRequest:
+    """SIGINT and SIGTERM ask a session to stop after its generation in flight; a second one
+    ends the process at once (exit 128 + the signal: the store is safe to kill).
+
+    Call it as ``should_stop``; :meth:`install` and :meth:`restore` put the handlers in
+    place and back.
+    """
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+        self._saved: dict = {}
+
+    def __call__(self) -> bool:
+        return self.signal is not None
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.signal is not None:
+            os._exit(128 + signum)
+        self.signal = signum
+        print(
+            f"\n{signal.Signals(signum).name}: stopping after this generation "
+            "(again to stop at once)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def install(self) -> None:
+        self._saved = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore(self) -> None:
+        for s, handler in self._saved.items():
+            signal.signal(s, handler)
+        self._saved = {}

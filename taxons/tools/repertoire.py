@@ -28,16 +28,42 @@ from taxons.io.checkpoint import CHECKPOINT_DIR, load_autoencoder, load_checkpoi
 from taxons.io.figures import contact_sheet, save_png
 from taxons.io.store import Store
 
-__all__ = ["EXPORT_OUTPUTS", "ReachResult", "Repertoire", "clear_export", "load_goal_image"]
+__all__ = [
+    "EXPORT_OUTPUTS",
+    "ReachResult",
+    "ReplayResult",
+    "Repertoire",
+    "clear_export",
+    "load_goal_image",
+]
 
 
 @dataclass(frozen=True)
 class ReachResult:
+    """A goal reached: the policy picked, the goal's position (where one was given), where
+    the policy ended, its final frame and how far its code lies from the goal's."""
+
     index: int
     goal: np.ndarray | None
     reached: np.ndarray
     frame: np.ndarray
     distance_in_code: float
+
+    def miss(self) -> float | None:
+        """The distance from the goal to where the policy ended, when the goal had one."""
+        if self.goal is None:
+            return None
+        return float(np.linalg.norm(self.reached - self.goal))
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """An archived policy run again: its final position and whether the frame and position
+    are the stored ones to the bit."""
+
+    index: int
+    position: np.ndarray
+    same: bool
 
 
 def load_goal_image(path: Path, notes: list[str] | None = None) -> np.ndarray:
@@ -123,6 +149,32 @@ class Repertoire:
             trajectory = np.asarray(track[0], dtype=np.float64)
         return outcome.positions[0], outcome.frames[0], trajectory
 
+    def replay_to(self, index: int, path: Path) -> ReplayResult:
+        """Re-runs archived policy ``index`` and writes its trajectory and final frame, beside
+        the stored one, to the rerun recording ``path``.
+
+        Raises:
+            IndexError: no such policy. OSError: the recording cannot be written.
+        """
+        from taxons.io.recording import write_replay
+
+        position, frame, trajectory = self.replay(index)
+        stored = self.archive["frames"][index]
+        same = np.array_equal(frame, stored) and np.array_equal(
+            position, self.archive["positions"][index], equal_nan=True
+        )
+        path.parent.mkdir(exist_ok=True)
+        write_replay(
+            path,
+            environment=self.job.environment.name,
+            bounds=self.bounds,
+            frame=frame,
+            stored_frame=stored,
+            trajectory=trajectory,
+            options=self.job.environment.options,
+        )
+        return ReplayResult(index=index, position=position, same=same)
+
     def goal_frame(self, position: np.ndarray) -> np.ndarray:
         """The environment's own picture of an outcome ending at ``position`` (x, y).
 
@@ -188,12 +240,64 @@ class Repertoire:
         errors = np.linalg.norm(reached - goals, axis=1)
         return {"goals": goals, "indices": indices, "reached": reached, "errors": errors}
 
-    def export(
-        self, out: Path, *, generations: tuple[int, int] | None = None, indices=None
-    ) -> dict[str, int]:
-        """Writes the archive (or the chosen part of it) into ``out``; see its README."""
+    def save_reached(self, result: ReachResult, goal: np.ndarray, out: Path) -> tuple[Path, Path]:
+        """Writes the reached final frame and the goal frame into ``out``, named by the policy
+        picked, so that goals reached one after another keep each pair side by side."""
         out.mkdir(parents=True, exist_ok=True)
+        reached, goal_file = out / f"reached-{result.index}.png", out / f"goal-{result.index}.png"
+        save_png(reached, result.frame)
+        save_png(goal_file, goal)
+        return reached, goal_file
+
+    def reaching_figure(self, cells: int, out: Path) -> tuple[dict, Path]:
+        """:meth:`evaluate_reaching`, and its errors drawn over the goals' grid in ``out``."""
+        from taxons.envs.environment import ground_truth_axes
+        from taxons.io.figures import heatmap_figure
+
+        result = self.evaluate_reaching(cells)
+        errors = result["errors"]
+        units, _ = ground_truth_axes(self.job.environment.name)
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / "reach-error.png"
+        heatmap_figure(
+            positions=result["goals"],
+            bounds=self.bounds,
+            grid=cells,
+            environment=self.job.environment.name,
+            values=errors,
+            title=f"{self.job.name}: goal-reaching error, {len(errors)} goals",
+            label=f"distance goal - reached ({units})",
+            path=path,
+        )
+        return result, path
+
+    def export(
+        self,
+        out: Path,
+        *,
+        generations: tuple[int, int] | None = None,
+        indices=None,
+        replace: bool = False,
+    ) -> dict[str, int]:
+        """Writes the archive (or the policies archived in ``generations`` A <= g < B, or the
+        ``indices`` chosen) into ``out``; see its README. An earlier export there is
+        replaced only with ``replace`` (:func:`clear_export`).
+
+        Raises:
+            ValueError: an empty range, or one beyond the generations the store holds.
+            IndexError: an index the archive does not hold.
+            FileExistsError: ``out`` holds an export (without ``replace``) or other files.
+        """
         arc = self.archive
+        if generations is not None:
+            done = int(arc["generation"].max()) + 1 if len(self) else 0
+            lo, hi = generations
+            if lo >= hi:
+                raise ValueError(f"an empty range {lo}:{hi} (A:B takes A <= g < B)")
+            if lo >= done:
+                raise ValueError(f"the store has generations 0-{done - 1} only")
+        clear_export(out, replace=replace)
+        out.mkdir(parents=True, exist_ok=True)
         chosen = np.arange(len(self))
         if generations is not None:
             lo, hi = generations

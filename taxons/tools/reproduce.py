@@ -12,12 +12,45 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from taxons.tools.report import RunResult
+from taxons.core.job import Job, parse_job
+from taxons.tools.report import RunResult, load_digest
 
-__all__ = ["Comparison", "compare_runs", "recorded_threads"]
+__all__ = ["Comparison", "Reproduction", "compare_runs", "recorded_threads", "reproduction"]
+
+
+@dataclass(frozen=True)
+class Reproduction:
+    """What running a digest again takes: its job (its budget cut to the generations
+    compared), the torch threads to pin, and the digest itself."""
+
+    job: Job
+    threads: int
+    digest: RunResult
+
+
+def reproduction(
+    path: Path, *, generations: int | None = None, threads: int | None = None
+) -> Reproduction:
+    """Reads the run digest at ``path`` for running it again: over ``generations`` (default:
+    all it holds) with ``threads`` torch threads (default: the count it records, else 1, as
+    campaigns run).
+
+    Raises:
+        ReportError: not a readable digest. JobError: its job does not parse.
+        ValueError: ``generations`` beyond what it holds.
+    """
+    recorded = load_digest(path)
+    job = parse_job(recorded.job_toml, f"{path} (job field)")
+    if generations is not None and generations > recorded.generations:
+        raise ValueError(f"--generations {generations}: the digest holds {recorded.generations}")
+    job = job.with_overrides(generations=generations or recorded.generations)
+    return Reproduction(
+        job=job, threads=threads or recorded_threads(recorded) or 1, digest=recorded
+    )
 
 
 @dataclass(frozen=True)

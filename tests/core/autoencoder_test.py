@@ -223,3 +223,32 @@ def test_std_floor_bounds_the_weight_of_a_pixel_never_seen_changing(floor):
     assert np.abs(x[0, :, 20:30, 20:30]).max() < 1e-5
     with pytest.raises(ValueError, match="input_std_floor"):
         Autoencoder(seed=0, input_std_floor=0.0)
+
+
+def test_from_config_passes_every_option_of_the_table_it_shares_with_the_constructor():
+    from dataclasses import replace
+
+    import torch
+
+    from taxons.core.autoencoder import Autoencoder, config_keywords
+    from taxons.core.config import AutoencoderConfig
+
+    config = replace(
+        AutoencoderConfig(),
+        latent_dim=7,
+        learning_rate=3e-4,
+        batch_size=16,
+        code_activation="selu",
+        batch_norm=True,
+        output_bias="frame-mean",
+        input_normalisation="none",
+        input_std_floor=0.3,
+    )
+    made = Autoencoder.from_config(config, seed=4)
+    by_hand = Autoencoder(seed=4, **{k: getattr(config, k) for k in config_keywords()})
+    assert set(config_keywords()) >= {"latent_dim", "code_activation", "input_std_floor"}
+    assert made.latent_dim == 7 and made.batch_size == 16 and made.output_bias == "frame-mean"
+    assert made.optimizer.param_groups[0]["lr"] == 3e-4 and made.input_std_floor == 0.3
+    for a, b in zip(made.net.state_dict().values(), by_hand.net.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in made.net.modules())

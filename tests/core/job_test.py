@@ -125,7 +125,7 @@ def test_round_trip_through_toml():
             "autoencoder.input_std_floor: must be a finite number > 0",
         ),
         ('name = "x"\n[autoencoder]\ntraining_frames = -1', "autoencoder.training_frames"),
-        ('name = "x"\nmethod = "taxonz"', "method: unknown method 'taxonz'"),
+        ('name = "x"\nmethod = "taxonz"', "method: unknown method (known: taxons"),
         ('name = "x"\nsearch = 3', "search: expected a table"),
         ('name = "a b"', "name: must be letters"),
         ("seed = 1", "name: missing"),
@@ -178,3 +178,57 @@ def test_the_paper_job_keeps_the_papers_autoencoder():
     )
     assert a.training_frames == 0
     assert paper.environment == load_job(ROOT / "jobs" / "maze.toml").environment
+
+
+def test_the_job_key_reference_is_made_from_the_fields():
+    from taxons.core.job import job_keys_markdown
+
+    assert (ROOT / "docs" / "job-keys.md").read_text() == job_keys_markdown(), (
+        "regenerate: python -c 'from taxons.core.job import job_keys_markdown; "
+        "open(\"docs/job-keys.md\", \"w\").write(job_keys_markdown())'"
+    )
+
+
+def test_every_key_of_the_default_job_has_its_help_and_a_value_at_its_default():
+    import tomllib
+    from dataclasses import MISSING, fields
+
+    from taxons.core.job import TABLES
+
+    raw = tomllib.loads((ROOT / "jobs" / "maze.toml").read_text())
+    for table, cls in TABLES.items():
+        written = raw if not table else raw[table]
+        documented = {f.name: f for f in fields(cls) if "help" in f.metadata}
+        for key, value in written.items():
+            if isinstance(value, dict) or (table == "environment" and key != "name"):
+                continue  # a table, or an environment's own option
+            assert key in documented, f"{table}.{key} has no help on its field"
+            f = documented[key]
+            if f.default is not MISSING and key not in ("name", "seed"):
+                assert value == f.default, f"{table}.{key}: {value!r} against {f.default!r}"
+
+
+def _bounded_fields():
+    from dataclasses import fields
+
+    from taxons.core.job import TABLES
+
+    for table, cls in TABLES.items():
+        for f in fields(cls):
+            for check in ("min", "above"):
+                if check in f.metadata:
+                    yield table, f, check
+
+
+@pytest.mark.parametrize(
+    "table, f, check", list(_bounded_fields()), ids=lambda x: getattr(x, "name", str(x))
+)
+def test_a_value_beyond_a_fields_bound_is_refused_naming_the_key(table, f, check):
+    bound = f.metadata[check]
+    bad = bound - 1 if check == "min" else bound
+    if f.type in ("float", float):
+        bad = float(bad) if check == "above" else bound - 0.5
+    key = f"{table}.{f.name}" if table else f.name
+    text = 'name = "x"\n' + (f"[{table}]\n" if table else "") + f"{f.name} = {bad!r}\n"
+    with pytest.raises(JobError, match=f"job: {key}: must be"):
+        parse_job(text)

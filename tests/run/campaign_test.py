@@ -368,14 +368,14 @@ def test_report_writes_figures_tables_and_tests(tiny, tmp_path):
 
 
 def test_a_module_beside_the_job_is_not_imported_unless_put_on_the_path(tiny, tmp_path):
-    from taxons.run.campaign import _command
+    from taxons.run.campaign import child_command, run_spec
 
     marker = tmp_path / "imported"
     (tmp_path / "beside.py").write_text(f"open({str(marker)!r}, 'w').close()\n")
     (tmp_path / "tiny.toml").write_text(TINY_JOB.replace('name = "maze"', 'name = "beside:Env"'))
-    # the campaign's runs start as its _command says, from the working directory
-    (run,) = load_campaign(tiny, only_methods=["taxons"], seeds=1).runs
-    start = _command(run, 1)
+    # the campaign's runs start as child_command says, from the working directory
+    plan = load_campaign(tiny, only_methods=["taxons"], seeds=1)
+    start = child_command(run_spec(plan, plan.runs[0]))
     result = subprocess.run(start, cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and "'beside:Env' cannot be loaded" in result.stderr
     assert not marker.exists()

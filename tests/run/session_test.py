@@ -136,3 +136,20 @@ def test_the_cli_the_store_and_a_campaign_import_no_torch():
     )
     result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
+
+
+@pytest.mark.slow
+def test_the_readmes_run_session_example_runs_a_recorded_store(tmp_path, monkeypatch, capsys):
+    from taxons.io.store import Store
+    from tests.conftest import ROOT
+
+    blocks = (ROOT / "README.md").read_text().split("```python\n")
+    example = next(b.split("```")[0] for b in blocks if "run_session(" in b)
+    (tmp_path / "jobs").symlink_to(ROOT / "jobs")
+    monkeypatch.chdir(tmp_path)
+    exec(compile(example, "README.md", "exec"), {})
+    lines = capsys.readouterr().out.split("\n")
+    assert lines[0] == "0" and lines[-2].startswith("True ")
+    with Store.open(tmp_path / "store" / "from-script") as store:
+        assert store.summary()["generation"] == store.job.generations
+    assert (tmp_path / "store" / "from-script" / "run.rrd").exists()

@@ -1,0 +1,33 @@
+"""The ``taxons`` command line (click): one group, its commands in the modules beside this
+one, each holding click and printing only: :mod:`~taxons.cli.runs` (``start``, ``resume``,
+``campaign``, ``reproduce``), :mod:`~taxons.cli.stores` (``status``, ``verify``, ``report``,
+``view``) and :mod:`~taxons.cli.repertoire` (``export``, ``replay``, ``reach``)."""
+
+import click
+
+from taxons import __version__
+from taxons.cli import repertoire, runs, stores
+
+__all__ = ["main"]
+
+
+@click.group()
+@click.version_option(__version__, prog_name="taxons")
+def main() -> None:
+    """TAXONS: a repertoire of diverse controllers learnt from final camera frames."""
+
+
+for command in (
+    runs.start,
+    runs.resume,
+    stores.status,
+    stores.view,
+    stores.verify,
+    repertoire.export,
+    repertoire.replay,
+    repertoire.reach,
+    runs.campaign,
+    stores.report,
+    runs.reproduce,
+):
+    main.add_command(command)

@@ -1,0 +1,117 @@
+"""What every ``taxons`` command shares: the one-line errors and their exit codes, and the
+options several commands take.
+
+Every error a user can cause (a bad job file, an existing or broken store) is one line on
+stderr starting with ``taxons: error:`` and exit code 2; nothing is written before the job,
+environment options included, has been validated.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import click
+
+from taxons.core.job import BACKENDS, Job
+from taxons.run.session import (
+    WORKER_TIMEOUT,
+)
+
+if TYPE_CHECKING:  # torch comes with them: imported by the commands that run a search
+    pass
+
+
+DEFAULT_STORE_ROOT = Path("store")
+
+
+def fail(message: str, code: int = 2) -> None:
+    click.echo(f"taxons: error: {message}", err=True)
+    sys.exit(code)
+
+
+def fail_now(message: str, code: int = 1) -> None:
+    """:func:`fail` without the interpreter's teardown, after a failed write: HDF5 (a broken
+    store) and rerun (a stopped file writer) would try their writes again there, HDF5 crashing
+    the process (exit 139) and rerun waiting for ever."""
+    click.echo(f"taxons: error: {message}", err=True)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+def workers_text(job: Job, workers: int | None) -> str:
+    if job.backend == "ray":
+        where = job.ray_address or "a Ray instance on this machine"
+        return f"Ray actors ({workers or 'one per CPU'}) on {where}"
+    return f"{workers or os.cpu_count() or 1} workers"
+
+
+workers_option = click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Evaluator processes [default: all cores].",
+)
+backend_option = click.option(
+    "--backend",
+    type=click.Choice(BACKENDS),
+    default=None,
+    help="Where evaluations run: this machine's processes, or the actors of a Ray cluster "
+    "(pip install 'taxons[ray]') [default: the job's backend, local].",
+)
+address_option = click.option(
+    "--address",
+    default=None,
+    metavar="ADDR",
+    help="With --backend ray, the Ray cluster to join: auto, HOST:PORT or ray://HOST:10001 "
+    "[default: the job's ray_address; none starts Ray on this machine].",
+)
+quiet_option = click.option("--quiet", is_flag=True, help="No progress bar.")
+viewer_option = click.option(
+    "--viewer",
+    is_flag=True,
+    help="Also stream the recording to a rerun viewer spawned for it.",
+)
+viewer_address_option = click.option(
+    "--viewer-address",
+    default=None,
+    metavar="URL",
+    help="Also stream the recording to the rerun viewer at URL (rerun+http://HOST:PORT/proxy).",
+)
+#: a week: beyond it a timeout means none, and threading's waits overflow past ~292 years
+MAX_WORKER_TIMEOUT = 7 * 24 * 3600.0
+
+
+def _finite_timeout(ctx, param, value: float) -> float:
+    # FloatRange lets nan through (every comparison with it is false) and inf overflows the
+    # pool's waits
+    if not math.isfinite(value) or not 0 < value <= MAX_WORKER_TIMEOUT:
+        raise click.BadParameter(
+            f"must be a number of seconds in (0, {MAX_WORKER_TIMEOUT:.0f}], got {value}"
+        )
+    return value
+
+
+worker_timeout_option = click.option(
+    "--worker-timeout",
+    type=float,
+    callback=_finite_timeout,
+    default=WORKER_TIMEOUT,
+    show_default=True,
+    help=(
+        "Seconds a population's evaluation may take, once the workers are up, before hung "
+        "workers are replaced."
+    ),
+)
+
+
+def viewer_target(spawn: bool, address: str | None) -> str | None:
+    return "spawn" if spawn else address
+
+
+def percent(value: float) -> str:
+    return "n/a" if math.isnan(value) else f"{value:.2f}%"

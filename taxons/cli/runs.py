@@ -1,0 +1,485 @@
+"""The commands that run searches: ``start``, ``resume``, ``campaign``, ``reproduce``."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import click
+from tqdm import tqdm
+
+from taxons import __version__
+from taxons.core.job import METHODS, JobError, load_job
+from taxons.core.methods import METRIC_NAMES
+from taxons.run.ray_pool import RayMissingError
+from taxons.run.session import (
+    WORKER_TIMEOUT,
+    Run,
+    RunComplete,
+    RunError,
+    StopRequest,
+    resume_run,
+    run_session,
+    start_run,
+    validate,
+)
+
+if TYPE_CHECKING:  # torch comes with them: imported by the commands that run a search
+    from taxons.core.search import GenerationReport
+
+from taxons.cli.common import (
+    DEFAULT_STORE_ROOT,
+    address_option,
+    backend_option,
+    fail,
+    fail_now,
+    percent,
+    quiet_option,
+    viewer_address_option,
+    viewer_option,
+    viewer_target,
+    worker_timeout_option,
+    workers_option,
+    workers_text,
+)
+
+
+@click.command(
+    epilog=(
+        "Examples: taxons start jobs/maze.toml ; "
+        "taxons start jobs/maze-smoke.toml --store /tmp/s --seed 3 --workers 2"
+    )
+)
+@click.argument("job_file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--store",
+    "store_dir",
+    type=click.Path(path_type=Path),
+    help="Run directory [default: store/<job name>].",
+)
+@workers_option
+@click.option(
+    "--seed",
+    type=click.IntRange(min=0, max=2**63 - 1),
+    default=None,
+    help="Override the job's seed.",
+)
+@click.option(
+    "--generations",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Override the job's number of generations.",
+)
+@click.option(
+    "--method",
+    type=click.Choice(METHODS),
+    default=None,
+    help="Override the job's search method.",
+)
+@click.option("--force", is_flag=True, help="Replace an existing store.")
+@backend_option
+@address_option
+@quiet_option
+@worker_timeout_option
+@viewer_option
+@viewer_address_option
+def start(
+    job_file: Path,
+    store_dir: Path | None,
+    workers: int | None,
+    seed: int | None,
+    generations: int | None,
+    method: str | None,
+    force: bool,
+    backend: str | None,
+    address: str | None,
+    quiet: bool,
+    worker_timeout: float,
+    viewer: bool,
+    viewer_address: str | None,
+) -> None:
+    """Start the search described by JOB_FILE."""
+    try:
+        job = load_job(job_file).with_overrides(
+            seed=seed, generations=generations, method=method, backend=backend, ray_address=address
+        )
+    except JobError as exc:
+        fail(str(exc))
+    store_dir = store_dir or DEFAULT_STORE_ROOT / job.name
+    try:
+        environment = validate(job, str(job_file), workers=workers, address=address)
+        run = start_run(job, environment, store_dir, force=force)
+    except RunError as exc:
+        fail(exc.message, exc.code)
+    _announce(run, workers)
+    _execute(run, workers, quiet, worker_timeout, viewer=viewer_target(viewer, viewer_address))
+
+
+def _announce(run: Run, workers: int | None) -> None:
+    job = run.job
+    if run.started_at:
+        click.echo(
+            f"taxons {__version__}: resuming {run.path} at generation {run.started_at} "
+            f"of {job.generations}, {workers_text(job, workers)}",
+            err=True,
+        )
+        return
+    click.echo(
+        f"taxons {__version__}: job {job.name!r} ({job.method} on {job.environment.name}, "
+        f"seed {job.seed}, {job.generations} generations) into {run.path}, "
+        f"{workers_text(job, workers)}",
+        err=True,
+    )
+    s = job.search
+    # novelty looks among the population's others and the archive: fewer than k at first
+    seen = s.population - 1
+    if s.novelty_k > seen:
+        short = -(-(s.novelty_k - seen) // s.archive_per_generation)
+        click.echo(
+            f"taxons: note: search.novelty_k = {s.novelty_k} is more than the {seen} other "
+            f"policies the first generation has: novelty averages over all there are until "
+            f"the archive holds enough (generation {short})",
+            err=True,
+        )
+    if run.environment.spec.bounds is None:
+        click.echo(
+            f"taxons: note: {job.environment.name} gives no ground-truth position "
+            "(no environment.position), so this run reports no coverage",
+            err=True,
+        )
+
+
+@click.command(
+    epilog="Examples: taxons resume store/maze ; taxons resume store/maze --generations 2000"
+)
+@click.argument("store_dir", type=click.Path(path_type=Path))
+@workers_option
+@backend_option
+@address_option
+@click.option(
+    "--generations",
+    type=click.IntRange(min=1),
+    default=None,
+    help="New total budget in generations (extends a finished run).",
+)
+@quiet_option
+@worker_timeout_option
+@viewer_option
+@viewer_address_option
+def resume(
+    store_dir: Path,
+    workers: int | None,
+    backend: str | None,
+    address: str | None,
+    generations: int | None,
+    quiet: bool,
+    worker_timeout: float,
+    viewer: bool,
+    viewer_address: str | None,
+) -> None:
+    """Continue the run in STORE_DIR from its last checkpoint, exactly."""
+    try:
+        run = resume_run(
+            store_dir,
+            generations=generations,
+            backend=backend,
+            address=address,
+            workers=workers,
+        )
+    except RunComplete as exc:
+        click.echo(str(exc))
+        return
+    except RunError as exc:
+        fail(exc.message, exc.code)
+    _announce(run, workers)
+    _execute(run, workers, quiet, worker_timeout, viewer=viewer_target(viewer, viewer_address))
+
+
+#: without a terminal, a progress line every generations/PROGRESS_LINES generations and at
+#: least every PROGRESS_SECONDS
+PROGRESS_LINES = 20
+PROGRESS_SECONDS = 60.0
+
+
+def _execute(
+    run: Run, workers: int | None, quiet: bool, worker_timeout: float, viewer: str | None
+) -> None:
+    """Runs ``run`` with a progress bar and a recording, until its budget or a signal."""
+    job, stop = run.job, StopRequest()
+    if not quiet:
+        # spawning the workers and importing their simulators takes seconds to tens of seconds
+        click.echo(
+            f"taxons: starting the evaluators ({job.environment.name}, "
+            f"{'one per core' if workers is None else workers} process(es)) and the recording",
+            err=True,
+        )
+    # a bar redrawn with \r where someone watches; where stderr is a file or a pipe (a log,
+    # `| tail`), one plain line now and then instead
+    lines = not quiet and not sys.stderr.isatty()
+    every = max(1, job.generations // PROGRESS_LINES)
+    bar = tqdm(disable=True)
+    started = last_line = 0.0
+    first = run.state.evaluations
+
+    def on_start(pool) -> None:
+        nonlocal bar, started, last_line
+        if job.backend == "ray":
+            click.echo(f"taxons: Ray: {pool.workers} actors", err=True)
+        # after the pool: ray.init installs signal handlers of its own, which ours replace;
+        # restored only once the pool and the store are closed, so that a second Ctrl-C
+        # during their shutdown still stops at once with 130, not "Aborted!"
+        stop.install()
+        bar = tqdm(
+            total=job.generations,
+            initial=run.started_at,
+            disable=quiet or lines,
+            unit="gen",
+            dynamic_ncols=True,
+        )
+        started = last_line = time.perf_counter()
+
+    def show(report: GenerationReport) -> None:
+        nonlocal last_line
+        bar.update(1)
+        now = time.perf_counter()
+        rate = (report.evaluations - first) / (now - started)
+        progress = (
+            f"{rate:.0f} eval/s, archive {report.archive_size}, "
+            f"coverage {percent(report.coverage)}, metric {METRIC_NAMES[report.metric]}"
+        )
+        bar.set_postfix_str(progress)
+        done = report.generation + 1
+        due = done % every == 0 or done == job.generations
+        if lines and (due or now - last_line >= PROGRESS_SECONDS):
+            last_line = now
+            click.echo(
+                f"generation {done} of {job.generations}: {progress}, "
+                f"{(now - started) / 60:.1f} min this session",
+                err=True,
+            )
+
+    try:
+        end = run_session(
+            run,
+            workers=workers,
+            worker_timeout=worker_timeout,
+            viewer=viewer,
+            on_start=on_start,
+            on_generation=show,
+            should_stop=stop,
+        )
+    except RunError as exc:
+        # the pool is shut down and the store's lock released by now
+        (fail_now if exc.abrupt else fail)(exc.message, exc.code)
+    finally:
+        bar.close()
+        stop.restore()
+    summary = end.summary
+    if not end.finished:
+        click.echo(
+            f"stopped after generation {summary['generation']}; continue with: "
+            f"taxons resume {run.path}",
+            err=True,
+        )
+        sys.exit(128 + stop.signal)
+    click.echo(
+        f"done: {summary['generation']} generations, {summary['evaluations']} evaluations, "
+        f"archive {summary['archive_size']}, coverage {percent(summary['coverage'])} "
+        f"in {run.path}"
+    )
+
+
+@click.command(
+    epilog=(
+        "Examples: taxons campaign jobs/campaigns/paper-maze.toml --seeds 5 ; "
+        "taxons campaign jobs/campaigns/paper-maze.toml --backend ray --address auto"
+    )
+)
+@click.argument("campaign_file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--generations",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Override the campaign's budget (run again without it to extend the same stores).",
+)
+@click.option(
+    "--seeds",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Override the number of seeds (0 to N-1).",
+)
+@click.option(
+    "--backend",
+    type=click.Choice(("local", "ray")),
+    default=None,
+    help="Where runs go: this machine's processes, or one Ray actor per run on a cluster "
+    "(pip install 'taxons[ray]') [default: the campaign's backend, local].",
+)
+@click.option(
+    "--address",
+    default=None,
+    metavar="ADDR",
+    help="With --backend ray, the cluster: auto, HOST:PORT or ray://HOST:10001 [default: the "
+    "campaign's ray_address; none starts Ray on this machine].",
+)
+@click.option(
+    "--job",
+    "only_jobs",
+    multiple=True,
+    metavar="NAME",
+    help="Run only this job's runs (its name, as in the stores' paths); repeat for several.",
+)
+@click.option(
+    "--method",
+    "only_methods",
+    multiple=True,
+    metavar="NAME",
+    help="Run only this method's runs; repeat for several.",
+)
+@click.option(
+    "--seed",
+    "only_seeds",
+    multiple=True,
+    type=click.IntRange(min=0),
+    metavar="N",
+    help="Run only this seed's runs (one of the campaign's seeds); repeat for several.",
+)
+def campaign(
+    campaign_file: Path,
+    generations: int | None,
+    seeds: int | None,
+    backend: str | None,
+    address: str | None,
+    only_jobs: tuple[str, ...],
+    only_methods: tuple[str, ...],
+    only_seeds: tuple[int, ...],
+) -> None:
+    """Run every method x seed x job of CAMPAIGN_FILE, one store each; run it again to resume.
+
+    Finished runs are skipped and unfinished ones resumed from their checkpoints. Ctrl-C or
+    SIGTERM stop every run after its generation in flight (exit 130 or 143). On Ray, a run
+    whose node is lost resumes from its checkpoint on another node. --job, --method and --seed
+    run a part of the campaign, into the same stores: running it again without them does the
+    rest.
+    """
+    from taxons.run.campaign import check_campaign, load_campaign, run_campaign
+
+    try:
+        plan = load_campaign(
+            campaign_file,
+            generations=generations,
+            seeds=seeds,
+            backend=backend,
+            address=address,
+            only_jobs=only_jobs,
+            only_methods=only_methods,
+            only_seeds=only_seeds,
+        )
+        check_campaign(plan)
+    except (JobError, RayMissingError) as exc:
+        fail(str(exc))
+    echo = lambda line: click.echo(line, err=True)  # noqa: E731
+    # the same command, so that the hint neither starts the rest of a part run unasked nor
+    # extends a run made at a smaller --generations to the file's budget
+    options = [
+        ("--generations", (generations,)),
+        ("--seeds", (seeds,)),
+        ("--backend", (backend,)),
+        ("--address", (address,)),
+        ("--job", only_jobs),
+        ("--method", only_methods),
+        ("--seed", only_seeds),
+    ]
+    given = [f"{flag} {v}" for flag, values in options for v in values if v is not None]
+    again = " ".join([f"taxons campaign {campaign_file}", *given])
+    if plan.backend == "ray":
+        from taxons.run.ray_campaign import SharedStoreError, run_campaign_on_ray
+
+        try:
+            result = run_campaign_on_ray(plan, echo=echo)
+        except SharedStoreError as exc:
+            fail(str(exc))
+    else:
+        result = run_campaign(plan, echo=echo)
+    for run, why in result.failed:
+        click.echo(f"{run.label}: {why}", err=True)
+    finished, failed, stopped = result.finished, [run for run, _ in result.failed], result.stopped
+    if stopped is not None:
+        click.echo(f"stopped; continue with: {again}", err=True)
+        sys.exit(128 + stopped)
+    if failed:
+        fail(
+            f"{len(failed)} of {len(plan.runs)} runs failed ({', '.join(r.label for r in failed)});"
+            f" their logs are in {plan.store / 'logs'}; '{again}' retries",
+            code=1,
+        )
+    click.echo(f"done: {len(finished)} runs in {plan.store}")
+
+
+@click.command(
+    epilog="Example: taxons reproduce docs/results/maze-default-1000/runs/maze-ns-seed-0.run.npz"
+)
+@click.argument("digest", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--store",
+    "store_dir",
+    type=click.Path(path_type=Path),
+    help="Run directory [default: store/reproduce/<the digest's name>].",
+)
+@click.option(
+    "--generations",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Run and compare only this many first generations [default: all the digest holds].",
+)
+@click.option(
+    "--threads",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Torch threads [default: the digest's recorded count, else 1, as campaigns run].",
+)
+@workers_option
+@click.option("--force", is_flag=True, help="Replace an existing store.")
+@quiet_option
+def reproduce(
+    digest: Path,
+    store_dir: Path | None,
+    generations: int | None,
+    threads: int | None,
+    workers: int | None,
+    force: bool,
+    quiet: bool,
+) -> None:
+    """Run the job of a run DIGEST (a report's runs/*.run.npz) again, with its seed, and
+    compare the new run with it bit for bit: exit 0 if identical, 1 if not (naming the first
+    generation that differs)."""
+    import torch
+
+    from taxons.tools.report import ReportError, load_run
+    from taxons.tools.reproduce import compare_runs, reproduction
+
+    try:
+        plan = reproduction(digest, generations=generations, threads=threads)
+    except (ReportError, JobError, ValueError) as exc:
+        fail(str(exc))
+    job, threads, recorded = plan.job, plan.threads, plan.digest
+    torch.set_num_threads(threads)
+    stem = digest.name.removesuffix(".run.npz")
+    store_dir = store_dir or DEFAULT_STORE_ROOT / "reproduce" / stem
+    try:
+        environment = validate(job, str(digest), workers=workers, address=None)
+        run = start_run(job, environment, store_dir, force=force)
+    except RunError as exc:
+        fail(exc.message, exc.code)
+    click.echo(
+        f"taxons: reproducing {digest.name} ({job.method} on {job.environment.name}, seed "
+        f"{job.seed}, {job.generations} generations, {threads} torch thread(s)) into {store_dir}",
+        err=True,
+    )
+    _execute(run, workers, quiet, WORKER_TIMEOUT, viewer=None)
+    result = compare_runs(load_run(store_dir), recorded)
+    click.echo(f"{digest.name}: {result.describe()}")
+    if not result.identical:
+        sys.exit(1)
