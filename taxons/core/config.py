@@ -21,7 +21,7 @@ from functools import cache
 from typing import Any, Literal
 
 __all__ = [
-    "Backend",
+    "BackendName",
     "CodeActivation",
     "InputNormalisation",
     "OutputBias",
@@ -51,7 +51,7 @@ TrainingSet = Literal["buffer", "buffer+archive", "archive"]
 #: frames' mean and spread
 InputNormalisation = Literal["none", "per-pixel"]
 #: where evaluations run: this machine's worker processes, or the actors of a Ray cluster
-Backend = Literal["local", "ray"]
+BackendName = Literal["local", "ray"]
 
 
 def option(default: Any, help: str, **checks: Any) -> Any:

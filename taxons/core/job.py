@@ -27,7 +27,7 @@ import tomli_w
 
 from taxons.core.config import (
     AutoencoderConfig,
-    Backend,
+    BackendName,
     CoverageConfig,
     EnvironmentConfig,
     InputNormalisation,
@@ -64,7 +64,7 @@ METHODS = tuple(_METHODS)
 NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9._-]*"
 TRAINING_SETS = choices(TrainingSet)
 INPUT_NORMALISATIONS = choices(InputNormalisation)
-BACKENDS = choices(Backend)
+BACKENDS = choices(BackendName)
 
 
 class JobError(ValueError):
@@ -98,7 +98,7 @@ class Job:
     checkpoint_interval: int = option(
         1, "generations between checkpoints (at most autoencoder.train_interval)", min=1
     )
-    backend: Backend = option("local", "this machine's processes, or a Ray cluster (README)")
+    backend: BackendName = option("local", "this machine's processes, or a Ray cluster (README)")
     ray_address: str = option(
         "", 'with backend "ray": the cluster (HOST:PORT, "auto"); empty starts Ray here'
     )
@@ -147,7 +147,9 @@ def _type_name(value: Any) -> str:
     return type(value).__name__
 
 
-def _coerce(value: Any, kind: Any, where: str) -> Any:
+def coerce_value(value: Any, kind: Any, where: str) -> Any:
+    """``value`` read from TOML as a field of type ``kind`` (a choice is a string, an integer
+    is a number); a value of another type is a :class:`JobError` naming ``where``."""
     if choices(kind) is not None:
         kind = str
     if kind is bool:
@@ -178,7 +180,7 @@ def _build_table(cls: type, raw: Any, where: str) -> Any:
         raise JobError(f"{where}.{unknown[0]}: unknown key{unknown_key_hint(unknown[0], known)}")
     types = field_types(cls)
     values = {
-        name: _coerce(value, types[name], f"{where}.{name}") for name, value in raw.items()
+        name: coerce_value(value, types[name], f"{where}.{name}") for name, value in raw.items()
     }
     return cls(**values)
 
@@ -236,7 +238,7 @@ def parse_job(text: str, source: str = "job") -> Job:
     types = field_types(Job)
     for f in fields(Job):
         if f.name in raw and "help" in f.metadata:
-            top[f.name] = _coerce(raw[f.name], types[f.name], f"{source}: {f.name}")
+            top[f.name] = coerce_value(raw[f.name], types[f.name], f"{source}: {f.name}")
     tables = {
         "search": SearchConfig,
         "autoencoder": AutoencoderConfig,
@@ -250,7 +252,7 @@ def parse_job(text: str, source: str = "job") -> Job:
         if not isinstance(env, dict):
             raise JobError(f"{source}: environment: expected a table, got {env!r}")
         env = dict(env)
-        name = _coerce(env.pop("name", "maze"), str, f"{source}: environment.name")
+        name = coerce_value(env.pop("name", "maze"), str, f"{source}: environment.name")
         top["environment"] = EnvironmentConfig(name=name, options=env)
     job = Job(**top)
     _check_values(job, source)

@@ -50,17 +50,19 @@ import time
 import tomllib
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from queue import Empty, Queue
 from typing import Protocol, TextIO
 
-from taxons.core.job import JobError, load_job, unknown_key_hint
+from taxons.core.config import BackendName, check_options, field_types, option
+from taxons.core.job import JobError, coerce_value, load_job, unknown_key_hint
 from taxons.core.methods import METHODS
 
 __all__ = [
     "Backend",
     "Campaign",
+    "CampaignFile",
     "CampaignResult",
     "CampaignRun",
     "LocalBackend",
@@ -73,21 +75,29 @@ __all__ = [
     "schedule",
 ]
 
-_KEYS = {
-    "name",
-    "jobs",
-    "methods",
-    "seeds",
-    "generations",
-    "workers_per_run",
-    "parallel",
-    "threads_per_run",
-    "store",
-    "backend",
-    "ray_address",
-    "max_failures",
-}
-BACKENDS = ("local", "ray")
+
+@dataclass(frozen=True)
+class CampaignFile:
+    """A campaign file's keys beside ``jobs``, ``methods`` and ``seeds`` (lists, checked in
+    :func:`load_campaign`): their types, bounds and help, validated from the fields as a
+    job's are (:mod:`taxons.core.config`)."""
+
+    name: str = option(
+        "",
+        "names the campaign's store (store/<name>)",
+        pattern=r"[^/]+",
+        message="expected a non-empty string without '/'",
+    )
+    generations: int = option(0, "overrides the jobs' budget (0: each job's own)", min=0)
+    workers_per_run: int = option(1, "evaluator processes of each run", min=1)
+    parallel: int = option(0, "runs at once; 0: cores // workers_per_run (local)", min=0)
+    threads_per_run: int = option(
+        0, "torch threads of each run; 0: cores // parallel (local), workers_per_run (Ray)", min=0
+    )
+    store: str = option("", "where the stores go; empty: store/<name>, from the working directory")
+    backend: BackendName = option("local", "local child processes, or Ray actors")
+    ray_address: str = option("", "with backend ray: the cluster; empty starts Ray here")
+    max_failures: int = option(3, "attempts of a failing run before it is given up", min=1)
 
 
 @dataclass(frozen=True)
@@ -179,7 +189,9 @@ def load_campaign(
         raise JobError(f"{src}: cannot read the campaign file: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise JobError(f"{src}: not valid TOML: {exc}") from None
-    unknown = sorted(set(raw) - _KEYS)
+    scalar_keys = {f.name for f in fields(CampaignFile)}
+    keys = scalar_keys | {"jobs", "methods", "seeds"}
+    unknown = sorted(set(raw) - keys)
     if (
         unknown
         and "jobs" not in raw
@@ -190,10 +202,9 @@ def load_campaign(
             f"with 'taxons start {src}', or name it in a campaign's jobs = [...]"
         )
     if unknown:
-        raise JobError(f"{src}: {unknown[0]}: unknown key{unknown_key_hint(unknown[0], _KEYS)}")
-    name = raw.get("name")
-    if not isinstance(name, str) or not name or "/" in name:
-        raise JobError(f"{src}: name: expected a non-empty string without '/', got {name!r}")
+        raise JobError(f"{src}: {unknown[0]}: unknown key{unknown_key_hint(unknown[0], keys)}")
+    if "name" not in raw:
+        raise JobError(f"{src}: name: missing (it names the campaign's store)")
     jobs = raw.get("jobs")
     if not isinstance(jobs, list) or not jobs or not all(isinstance(j, str) for j in jobs):
         raise JobError(f"{src}: jobs: expected a non-empty list of job file paths")
@@ -213,32 +224,23 @@ def load_campaign(
         and len(set(seeds)) == len(seeds)
     ):
         raise JobError(f"{src}: seeds: expected a positive count or a list of distinct seeds")
-    generations = generations if generations is not None else raw.get("generations")
-    if generations is not None and (not isinstance(generations, int) or generations < 1):
-        raise JobError(f"{src}: generations: expected a positive integer, got {generations!r}")
-    workers = raw.get("workers_per_run", 1)
-    if not isinstance(workers, int) or workers < 1:
-        raise JobError(f"{src}: workers_per_run: expected a positive integer, got {workers!r}")
-    cores = os.cpu_count() or 1
-    parallel = raw.get("parallel", 0)
-    if not isinstance(parallel, int) or parallel < 0:
-        raise JobError(f"{src}: parallel: expected 0 or a positive integer, got {parallel!r}")
-    parallel = parallel or max(1, cores // workers)
-    threads = raw.get("threads_per_run", 0)
-    if not isinstance(threads, int) or isinstance(threads, bool) or threads < 0:
-        raise JobError(f"{src}: threads_per_run: expected 0 or a positive integer, got {threads!r}")
-    backend = backend if backend is not None else raw.get("backend", "local")
-    if backend not in BACKENDS:
-        raise JobError(f"{src}: backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
-    ray_address = address if address is not None else raw.get("ray_address", "")
-    if not isinstance(ray_address, str):
-        raise JobError(f"{src}: ray_address: expected a string, got {ray_address!r}")
-    if ray_address and backend != "ray":
+    types = field_types(CampaignFile)
+    scalars = {
+        name: coerce_value(raw[name], types[name], f"{src}: {name}")
+        for name in scalar_keys
+        if name in raw
+    }
+    overrides = {"generations": generations, "backend": backend, "ray_address": address}
+    scalars.update({k: v for k, v in overrides.items() if v is not None})
+    spec = CampaignFile(**scalars)
+    problem = check_options(spec, f"{src}: ")
+    if problem is not None:
+        raise JobError(problem)
+    if spec.ray_address and spec.backend != "ray":
         raise JobError(f"{src}: ray_address: a Ray cluster's address, only with backend 'ray'")
-    max_failures = raw.get("max_failures", 3)
-    if not isinstance(max_failures, int) or isinstance(max_failures, bool) or max_failures < 1:
-        raise JobError(f"{src}: max_failures: expected a positive integer, got {max_failures!r}")
-    store = Path(raw.get("store", Path("store") / name))
+    name, generations, workers = spec.name, spec.generations or None, spec.workers_per_run
+    parallel = spec.parallel or max(1, (os.cpu_count() or 1) // workers)
+    store = Path(spec.store or Path("store") / name)
     runs = []
     loaded = []
     for entry in jobs:
@@ -284,10 +286,10 @@ def load_campaign(
         store=store,
         workers_per_run=workers,
         parallel=parallel,
-        threads_per_run=threads,
-        backend=backend,
-        ray_address=ray_address,
-        max_failures=max_failures,
+        threads_per_run=spec.threads_per_run,
+        backend=spec.backend,
+        ray_address=spec.ray_address,
+        max_failures=spec.max_failures,
     )
 
 
