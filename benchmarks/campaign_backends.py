@@ -22,8 +22,9 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from taxons.io.store import ARCHIVE_FIELDS, ARCHIVE_FILE, Store  # noqa: E402
-from taxons.run.campaign import load_campaign, run_campaign  # noqa: E402
+from taxons.run.campaign import load_campaign  # noqa: E402
 from taxons.run.ray_campaign import run_campaign_on_ray  # noqa: E402
+from taxons.run.scheduler import run_campaign  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -69,12 +70,10 @@ def main() -> None:
                 for backend in ("local", "ray"):
                     plan = load_campaign(campaign(tmp, backend, generations))
                     start = time.perf_counter()
-                    if backend == "local":
-                        finished, failed, _ = run_campaign(plan, echo=quiet)
-                    else:
-                        finished, failed, _ = run_campaign_on_ray(plan, echo=quiet)
+                    run = run_campaign if backend == "local" else run_campaign_on_ray
+                    result = run(plan, echo=quiet)
                     walls[backend] = time.perf_counter() - start
-                    assert len(finished) == 4 and not failed, (backend, failed)
+                    assert len(result.finished) == 4 and not result.failed, (backend, result)
                 same = digest(tmp / "local") == digest(tmp / "ray")
                 local, on_ray = walls["local"], walls["ray"]
                 print(

@@ -37,7 +37,7 @@ LAYERS = {
     "storage": {"io.store", "io.checkpoint", "io.recording", "io.figures"},
     "evaluators": {"run.pool", "run.ray_pool", "run.resources"},
     "session": {"run.session"},
-    "campaigns": {"run.campaign", "run.ray_campaign"},
+    "campaigns": {"run.campaign", "run.scheduler", "run.ray_campaign"},
     "tools": {
         "tools.report",
         "tools.verify",

@@ -364,7 +364,8 @@ def campaign(
     run a part of the campaign, into the same stores: running it again without them does the
     rest.
     """
-    from taxons.run.campaign import check_campaign, load_campaign, run_campaign
+    from taxons.run.campaign import check_campaign, load_campaign
+    from taxons.run.scheduler import run_campaign
 
     try:
         plan = load_campaign(

@@ -25,7 +25,7 @@ _EXPORTS = {
     "InProcessPool": "taxons.run.pool",
     "PoolError": "taxons.run.pool",
     "load_campaign": "taxons.run.campaign",
-    "run_campaign": "taxons.run.campaign",
+    "run_campaign": "taxons.run.scheduler",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -2,7 +2,7 @@
 places it, resumed elsewhere from its last checkpoint when its node is lost.
 
 ``taxons campaign FILE --backend ray [--address ADDR]`` (or ``backend = "ray"`` in the file)
-runs here instead of :func:`taxons.run.campaign.run_campaign`. Each run gets one actor asking for
+runs here instead of :func:`taxons.run.scheduler.run_campaign`. Each run gets one actor asking for
 ``num_cpus = workers_per_run`` (and one GPU when its job's device is CUDA), so Ray packs runs
 onto nodes. The actor runs the run's session in its own process
 (:func:`taxons.run.session.start_run` or :func:`taxons.run.session.resume_run`, then
@@ -42,8 +42,9 @@ import uuid
 from collections.abc import Callable
 from pathlib import Path
 
-from taxons.run.campaign import Campaign, CampaignResult, CampaignRun, execute_run, schedule
+from taxons.run.campaign import Campaign, CampaignRun
 from taxons.run.ray_pool import require_ray
+from taxons.run.scheduler import CampaignResult, execute_run, schedule
 
 __all__ = [
     "RayBackend",
@@ -140,7 +141,7 @@ def run_campaign_on_ray(
     campaign: Campaign, *, echo: Callable[[str], None] = print
 ) -> CampaignResult:
     """Runs every unfinished run of ``campaign`` as Ray actors (:class:`RayBackend` under
-    :func:`taxons.run.campaign.schedule`).
+    :func:`taxons.run.scheduler.schedule`).
 
     Raises:
         SharedStoreError: a node cannot see the store directory (nothing has run).

@@ -258,7 +258,8 @@ def test_a_run_whose_store_is_held_waits_for_it(tmp_path):
     import threading
 
     from taxons.io.store import StoreLock
-    from taxons.run.campaign import CampaignRun, _wait_for_store
+    from taxons.run.campaign import CampaignRun
+    from taxons.run.scheduler import _wait_for_store
 
     store = tmp_path / "s"
     store.mkdir()
@@ -368,7 +369,7 @@ def test_report_writes_figures_tables_and_tests(tiny, tmp_path):
 
 
 def test_a_module_beside_the_job_is_not_imported_unless_put_on_the_path(tiny, tmp_path):
-    from taxons.run.campaign import child_command, run_spec
+    from taxons.run.scheduler import child_command, run_spec
 
     marker = tmp_path / "imported"
     (tmp_path / "beside.py").write_text(f"open({str(marker)!r}, 'w').close()\n")

@@ -130,7 +130,7 @@ def test_the_cli_the_store_and_a_campaign_import_no_torch():
     # torch takes seconds to import: commands that run no search (status, errors, a
     # campaign's parent) must not pay it, and every test that starts the CLI pays it twice
     probe = (
-        "import sys, taxons.cli, taxons.run.campaign, taxons.run.session, taxons.io.store, "
+        "import sys, taxons.cli, taxons.run.scheduler, taxons.run.session, taxons.io.store, "
         "taxons.io.checkpoint; "
         "sys.exit(sorted({'torch', 'rerun', 'mujoco', 'pybullet'} & set(sys.modules)) or 0)"
     )
