@@ -374,8 +374,9 @@ class Search:
 
     def tell(self, outcome: Outcome) -> tuple[GenerationRecord, GenerationReport]:
         """Completes the generation :meth:`ask` began, with its population's ``outcome`` (from
-        any evaluator: frames and positions in population order): describe, score, select
-        into the archive, and train when the generation is a training one.
+        any evaluator: frames and positions in population order): :meth:`describe`, score,
+        select into the archive, and :meth:`train` when the generation is a training one
+        (:meth:`training_due`).
 
         Returns:
             What the store keeps of the generation, and what is shown of it.
@@ -386,7 +387,7 @@ class Search:
         """
         if self._asked is None:
             raise RuntimeError("tell() without ask(): there is no population to tell about")
-        st, s, a, method = self.state, self.job.search, self.job.autoencoder, self.method
+        st = self.state
         if len(outcome.frames) != len(st.population) or len(outcome.positions) != len(
             st.population
         ):
@@ -398,44 +399,14 @@ class Search:
         # 2. the population was evaluated between ask and tell
         st.evaluations += len(st.population)
         t1 = time.perf_counter()
-
-        # 3. describe; the metric is drawn first (from its own stream) so that the surprise
-        # is computed only in the generations that select by it
-        metric = method.choose_metric(st.rngs["metric"], st.autoencoder.trainings)
-        latents, surprise = method.describe(
-            outcome,
-            st.population,
-            st.autoencoder,
-            st.rngs["random"],
-            metric == SURPRISE or self.always_surprise,
-        )
-        if method.trains:
-            st.buffer.append(outcome.frames)
+        metric, latents, surprise = self.describe(outcome)  # 3.
         t2 = time.perf_counter()
-
-        # 4. score
-        novelty_scores = None
-        if metric == RANDOM:
-            scores = st.rngs["random"].random(s.population)
-        else:
-            # novelty is computed in surprise generations too: the recordings show both
-            novelty_scores = self.novelty_index.novelty(latents, st.archive.latents)
-            scores = surprise if metric == SURPRISE else novelty_scores
-
-        # 5. select into the archive, and replace the worst
-        best, worst = select(scores, s.archive_per_generation)
-        st.archive.params.append(st.population[best].copy())
-        st.archive.frames.append(outcome.frames[best])
-        st.archive.positions.append(outcome.positions[best])
-        st.archive.latents = np.concatenate([st.archive.latents, latents[best]])
-        st.population[worst] = st.population[best]
+        scores, novelty_scores = self._score(metric, latents, surprise)  # 4.
+        best = self._select(outcome, latents, scores)  # 5.
         t3 = time.perf_counter()
-
         # 6. every I generations, train and re-encode the archive
-        loss = float("nan")
-        retrained = method.trains and (st.generation + 1) % a.train_interval == 0
-        if retrained:
-            loss = self._train()
+        retrained = self.training_due()
+        loss = self.train() if retrained else float("nan")
         t4 = time.perf_counter()
 
         q = len(best)
@@ -478,9 +449,57 @@ class Search:
         )
         return record, report
 
-    def _train(self) -> float:
-        """Trains the autoencoder on the job's training set, empties the buffer and re-encodes
-        the archive; returns the last epoch's loss."""
+    def describe(self, outcome: Outcome) -> tuple[int, np.ndarray, np.ndarray | None]:
+        """Step 3: the generation's metric, and the population's outcome descriptors and
+        surprise (None where no one reads it); the frames join the training buffer.
+
+        The metric is drawn first (from its own stream) so that the surprise is computed only
+        in the generations that select by it."""
+        st, method = self.state, self.method
+        metric = method.choose_metric(st.rngs["metric"], st.autoencoder.trainings)
+        latents, surprise = method.describe(
+            outcome,
+            st.population,
+            st.autoencoder,
+            st.rngs["random"],
+            metric == SURPRISE or self.always_surprise,
+        )
+        if method.trains:
+            st.buffer.append(outcome.frames)
+        return metric, latents, surprise
+
+    def _score(
+        self, metric: int, latents: np.ndarray, surprise: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Step 4: the scores that select, and the novelty (None in random generations)."""
+        if metric == RANDOM:
+            return self.state.rngs["random"].random(self.job.search.population), None
+        # novelty is computed in surprise generations too: the recordings show both
+        novelty_scores = self.novelty_index.novelty(latents, self.state.archive.latents)
+        return (surprise if metric == SURPRISE else novelty_scores), novelty_scores
+
+    def _select(self, outcome: Outcome, latents: np.ndarray, scores: np.ndarray) -> np.ndarray:
+        """Step 5: the Q best enter the archive and replace the Q worst; returns the best."""
+        st = self.state
+        best, worst = select(scores, self.job.search.archive_per_generation)
+        st.archive.params.append(st.population[best].copy())
+        st.archive.frames.append(outcome.frames[best])
+        st.archive.positions.append(outcome.positions[best])
+        st.archive.latents = np.concatenate([st.archive.latents, latents[best]])
+        st.population[worst] = st.population[best]
+        return best
+
+    def training_due(self) -> bool:
+        """Whether the generation being told ends a training interval (every I generations,
+        for the methods that train)."""
+        interval = self.job.autoencoder.train_interval
+        return self.method.trains and (self.state.generation + 1) % interval == 0
+
+    def train(self) -> float:
+        """Step 6, the training step: trains the autoencoder on the job's training set,
+        empties the buffer and re-encodes the archive (so archived descriptors always match
+        the network); returns the last epoch's loss. :meth:`tell` calls it when
+        :meth:`training_due`."""
         st, a = self.state, self.job.autoencoder
         # the buffer is the population's last I generations, bunched where it is now;
         # the archive is spread over every place the search has been (docs/notebook/README.md)
