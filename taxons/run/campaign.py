@@ -161,49 +161,9 @@ def load_campaign(
     """
     path = Path(path)
     src = str(path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise JobError(f"{src}: no such campaign file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise JobError(f"{src}: cannot read the campaign file: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise JobError(f"{src}: not valid TOML: {exc}") from None
+    raw = _read_campaign_file(path)
+    jobs, methods, seeds = _campaign_lists(raw, src, seeds)
     scalar_keys = {f.name for f in fields(CampaignFile)}
-    keys = scalar_keys | {"jobs", "methods", "seeds"}
-    unknown = sorted(set(raw) - keys)
-    if (
-        unknown
-        and "jobs" not in raw
-        and {"method", "search", "autoencoder", "environment"} & set(raw)
-    ):
-        raise JobError(
-            f"{src}: this is a job file, not a campaign file (it has no 'jobs' list); run it "
-            f"with 'taxons start {src}', or name it in a campaign's jobs = [...]"
-        )
-    if unknown:
-        raise JobError(f"{src}: {unknown[0]}: unknown key{unknown_key_hint(unknown[0], keys)}")
-    if "name" not in raw:
-        raise JobError(f"{src}: name: missing (it names the campaign's store)")
-    jobs = raw.get("jobs")
-    if not isinstance(jobs, list) or not jobs or not all(isinstance(j, str) for j in jobs):
-        raise JobError(f"{src}: jobs: expected a non-empty list of job file paths")
-    methods = raw.get("methods", list(METHODS))
-    if not isinstance(methods, list) or not methods:
-        raise JobError(f"{src}: methods: expected a non-empty list")
-    for m in methods:
-        if m not in METHODS:
-            raise JobError(f"{src}: methods: unknown method {m!r} (known: {', '.join(METHODS)})")
-    seeds = seeds if seeds is not None else raw.get("seeds", 20)
-    if isinstance(seeds, int) and not isinstance(seeds, bool) and seeds >= 1:
-        seeds = list(range(seeds))
-    elif not (
-        isinstance(seeds, list)
-        and seeds
-        and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)
-        and len(set(seeds)) == len(seeds)
-    ):
-        raise JobError(f"{src}: seeds: expected a positive count or a list of distinct seeds")
     types = field_types(CampaignFile)
     scalars = {
         name: coerce_value(raw[name], types[name], f"{src}: {name}")
@@ -271,6 +231,60 @@ def load_campaign(
         ray_address=spec.ray_address,
         max_failures=spec.max_failures,
     )
+
+
+def _read_campaign_file(path: Path) -> dict:
+    """The campaign file's TOML, its keys checked against the known ones."""
+    src = str(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise JobError(f"{src}: no such campaign file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise JobError(f"{src}: cannot read the campaign file: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise JobError(f"{src}: not valid TOML: {exc}") from None
+    keys = {f.name for f in fields(CampaignFile)} | {"jobs", "methods", "seeds"}
+    unknown = sorted(set(raw) - keys)
+    if (
+        unknown
+        and "jobs" not in raw
+        and {"method", "search", "autoencoder", "environment"} & set(raw)
+    ):
+        raise JobError(
+            f"{src}: this is a job file, not a campaign file (it has no 'jobs' list); run it "
+            f"with 'taxons start {src}', or name it in a campaign's jobs = [...]"
+        )
+    if unknown:
+        raise JobError(f"{src}: {unknown[0]}: unknown key{unknown_key_hint(unknown[0], keys)}")
+    if "name" not in raw:
+        raise JobError(f"{src}: name: missing (it names the campaign's store)")
+    return raw
+
+
+def _campaign_lists(raw: dict, src: str, seeds) -> tuple[list[str], list[str], list[int]]:
+    """The file's ``jobs``, ``methods`` and ``seeds`` (``seeds`` overrides the file's: a
+    count, seeds 0 to seeds - 1), checked."""
+    jobs = raw.get("jobs")
+    if not isinstance(jobs, list) or not jobs or not all(isinstance(j, str) for j in jobs):
+        raise JobError(f"{src}: jobs: expected a non-empty list of job file paths")
+    methods = raw.get("methods", list(METHODS))
+    if not isinstance(methods, list) or not methods:
+        raise JobError(f"{src}: methods: expected a non-empty list")
+    for m in methods:
+        if m not in METHODS:
+            raise JobError(f"{src}: methods: unknown method {m!r} (known: {', '.join(METHODS)})")
+    seeds = seeds if seeds is not None else raw.get("seeds", 20)
+    if isinstance(seeds, int) and not isinstance(seeds, bool) and seeds >= 1:
+        seeds = list(range(seeds))
+    elif not (
+        isinstance(seeds, list)
+        and seeds
+        and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)
+        and len(set(seeds)) == len(seeds)
+    ):
+        raise JobError(f"{src}: seeds: expected a positive count or a list of distinct seeds")
+    return jobs, methods, seeds
 
 
 def check_campaign(campaign: Campaign) -> None:
