@@ -11,6 +11,6 @@ reading a repertoire) and ``cli``.
 
 from taxons.util import moved as _moved
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 _moved.install()
