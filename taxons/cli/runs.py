@@ -311,6 +311,12 @@ def _execute(
     help="Override the number of seeds (0 to N-1).",
 )
 @click.option(
+    "--parallel",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Run at most this many at once [default: the file's parallel] (the same stores).",
+)
+@click.option(
     "--backend",
     type=click.Choice(("local", "ray")),
     default=None,
@@ -350,6 +356,7 @@ def campaign(
     campaign_file: Path,
     generations: int | None,
     seeds: int | None,
+    parallel: int | None,
     backend: str | None,
     address: str | None,
     only_jobs: tuple[str, ...],
@@ -374,6 +381,7 @@ def campaign(
             seeds=seeds,
             backend=backend,
             address=address,
+            parallel=parallel,
             only_jobs=only_jobs,
             only_methods=only_methods,
             only_seeds=only_seeds,
@@ -387,6 +395,7 @@ def campaign(
     options = [
         ("--generations", (generations,)),
         ("--seeds", (seeds,)),
+        ("--parallel", (parallel,)),
         ("--backend", (backend,)),
         ("--address", (address,)),
         ("--job", only_jobs),

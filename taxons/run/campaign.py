@@ -136,6 +136,7 @@ def load_campaign(
     seeds: int | None = None,
     backend: str | None = None,
     address: str | None = None,
+    parallel: int | None = None,
     only_jobs: Sequence[str] = (),
     only_methods: Sequence[str] = (),
     only_seeds: Sequence[int] = (),
@@ -146,6 +147,9 @@ def load_campaign(
     campaign run first at a smaller budget, then again at the file's, extends the same stores
     (``taxons resume --generations``), which gives the same runs as the full budget at once.
     ``backend`` and ``address`` override the file's ``backend`` and ``ray_address``.
+    ``parallel`` overrides how many runs go at once (two campaigns sharing a machine, one
+    run each); where ``threads_per_run`` is 0 the runs' torch threads follow it, which
+    changes their trainings' sums, so the shipped campaigns pin ``threads_per_run``.
 
     ``only_jobs`` (job names), ``only_methods`` and ``only_seeds`` keep the plan's runs of
     those jobs, methods and seeds, in the plan's order, for running a part of a campaign
@@ -170,7 +174,12 @@ def load_campaign(
         for name in scalar_keys
         if name in raw
     }
-    overrides = {"generations": generations, "backend": backend, "ray_address": address}
+    overrides = {
+        "generations": generations,
+        "backend": backend,
+        "ray_address": address,
+        "parallel": parallel,
+    }
     scalars.update({k: v for k, v in overrides.items() if v is not None})
     spec = CampaignFile(**scalars)
     problem = check_options(spec, f"{src}: ")

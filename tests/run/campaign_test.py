@@ -48,6 +48,15 @@ def test_plan_is_seed_major_with_one_store_per_run(tiny, tmp_path):
     assert len(load_campaign(tiny, seeds=5, generations=9).runs) == 10
 
 
+def test_parallel_overrides_how_many_run_at_once_not_the_runs(tiny):
+    plan, one = load_campaign(tiny), load_campaign(tiny, parallel=1)
+    assert one.parallel == 1 and one.runs == plan.runs
+    with pytest.raises(JobError, match="parallel: must be at least 0"):
+        load_campaign(tiny, parallel=-1)
+    refused = taxons("campaign", tiny, "--parallel", 0)
+    assert refused.returncode == 2 and "--parallel" in refused.stderr
+
+
 def test_part_of_a_campaign_keeps_the_whole_plans_runs_and_order(tiny, tmp_path):
     other = TINY_JOB.replace('name = "tiny"', 'name = "other"')
     (tmp_path / "other.toml").write_text(other)
