@@ -16,6 +16,7 @@ from taxons.core.methods import METRIC_NAMES
 from taxons.run.ray_pool import RayMissingError
 from taxons.run.session import (
     WORKER_TIMEOUT,
+    ProgressLines,
     Run,
     RunComplete,
     RunError,
@@ -197,12 +198,6 @@ def resume(
     _execute(run, workers, quiet, worker_timeout, viewer=viewer_target(viewer, viewer_address))
 
 
-#: without a terminal, a progress line every generations/PROGRESS_LINES generations and at
-#: least every PROGRESS_SECONDS
-PROGRESS_LINES = 20
-PROGRESS_SECONDS = 60.0
-
-
 def _execute(
     run: Run, workers: int | None, quiet: bool, worker_timeout: float, viewer: str | None
 ) -> None:
@@ -218,13 +213,13 @@ def _execute(
     # a bar redrawn with \r where someone watches; where stderr is a file or a pipe (a log,
     # `| tail`), one plain line now and then instead
     lines = not quiet and not sys.stderr.isatty()
-    every = max(1, job.generations // PROGRESS_LINES)
     bar = tqdm(disable=True)
-    started = last_line = 0.0
+    progress_lines = None  # from the first generation on, as the bar
+    started = 0.0
     first = run.state.evaluations
 
     def on_start(pool) -> None:
-        nonlocal bar, started, last_line
+        nonlocal bar, started, progress_lines
         if job.backend == "ray":
             click.echo(f"taxons: Ray: {pool.workers} actors", err=True)
         # after the pool: ray.init installs signal handlers of its own, which ours replace;
@@ -238,10 +233,9 @@ def _execute(
             unit="gen",
             dynamic_ncols=True,
         )
-        started = last_line = time.perf_counter()
+        started, progress_lines = time.perf_counter(), ProgressLines(job.generations)
 
     def show(report: GenerationReport) -> None:
-        nonlocal last_line
         bar.update(1)
         now = time.perf_counter()
         rate = (report.evaluations - first) / (now - started)
@@ -251,9 +245,7 @@ def _execute(
         )
         bar.set_postfix_str(progress)
         done = report.generation + 1
-        due = done % every == 0 or done == job.generations
-        if lines and (due or now - last_line >= PROGRESS_SECONDS):
-            last_line = now
+        if lines and progress_lines.due(done):
             click.echo(
                 f"generation {done} of {job.generations}: {progress}, "
                 f"{(now - started) / 60:.1f} min this session",

@@ -229,6 +229,5 @@ class RayBackend:
 
 
 def _run(ray, campaign: Campaign, echo) -> CampaignResult:
-    (campaign.store / "logs").mkdir(parents=True, exist_ok=True)
     nodes = check_shared_store(ray, campaign.store)
     return schedule(campaign, RayBackend(ray, campaign, nodes), echo=echo)

@@ -90,12 +90,6 @@ def _wait_for_store(run: CampaignRun, stopped: list[int], echo: Callable[[str], 
 
 # --- one run of a campaign, wherever it executes -------------------------------------------
 
-#: without a terminal, a run's log gets a progress line every generations/PROGRESS_LINES
-#: generations and at least every PROGRESS_SECONDS, as ``taxons start`` writes them
-PROGRESS_LINES = 20
-PROGRESS_SECONDS = 60.0
-
-
 def run_spec(campaign: Campaign, run: CampaignRun) -> dict:
     """What a backend hands the process that executes ``run`` (JSON-able: a child's argument,
     a Ray actor's call)."""
@@ -126,6 +120,7 @@ def execute_run(spec: dict, out: TextIO, should_stop: Callable[[], bool]) -> dic
     import torch
 
     from taxons.run.session import (
+        ProgressLines,
         RunComplete,
         RunError,
         resume_run,
@@ -163,14 +158,11 @@ def execute_run(spec: dict, out: TextIO, should_stop: Callable[[], bool]) -> dic
         f"{run.started_at} to {total}\n"
     )
     out.flush()
-    every = max(1, total // PROGRESS_LINES)
-    last = time.monotonic()
+    lines = ProgressLines(total)
 
     def progress(report) -> None:
-        nonlocal last
-        done, now = report.generation + 1, time.monotonic()
-        if done % every == 0 or done == total or now - last >= PROGRESS_SECONDS:
-            last = now
+        done = report.generation + 1
+        if lines.due(done):
             out.write(
                 f"generation {done} of {total}: archive {report.archive_size}, "
                 f"coverage {report.coverage:.2f}%\n"

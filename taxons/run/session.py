@@ -70,6 +70,7 @@ __all__ = [
     "Run",
     "RunComplete",
     "RunError",
+    "ProgressLines",
     "SessionEnd",
     "StopRequest",
     "check_environment",
@@ -613,3 +614,26 @@ class StopRequest:
         for s, handler in self._saved.items():
             signal.signal(s, handler)
         self._saved = {}
+
+
+class ProgressLines:
+    """When a session without a terminal (a log file, a pipe) writes a progress line: every
+    ``generations / LINES`` generations, at the last, and at least every ``SECONDS``; the
+    rule of ``taxons start`` and of a campaign's run logs alike."""
+
+    LINES = 20
+    SECONDS = 60.0
+
+    def __init__(self, generations: int):
+        self.generations = generations
+        self.every = max(1, generations // self.LINES)
+        self.last = time.monotonic()
+
+    def due(self, done: int) -> bool:
+        """Whether a line is due after ``done`` generations in all (and, if so, it is
+        counted as written)."""
+        now = time.monotonic()
+        if done % self.every and done != self.generations and now - self.last < self.SECONDS:
+            return False
+        self.last = now
+        return True
