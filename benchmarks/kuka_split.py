@@ -2,13 +2,23 @@
 frame, the rebuilt start that makes episodes independent (against a whole ``resetSimulation``
 and reload), and the bare scene stepping with the arm still and with the arm moving.
 
-    .venv/bin/python -m benchmarks.kuka_split [--policies 20]
+    .venv/bin/python -m benchmarks.kuka_split [--policies 20] [--profile]
+
+With ``--profile`` it also splits the episodes' physics by pybullet's own profile timings
+(``STATE_LOGGING_PROFILE_TIMINGS``: the solver's iterations and set-up, collision detection,
+the multibody integration), as shares of the time inside ``stepSimulation``; shares, unlike
+times, hold on a loaded machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
+import json
+import re
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import pybullet
@@ -54,9 +64,51 @@ def steps_per_second(env: Kuka, targets, steps: int = 2000) -> float:
     return steps / (time.perf_counter() - start)
 
 
+#: pybullet's profile sections, by what they do (each is inclusive of the ones it calls)
+SECTIONS = {
+    "solver iterations": "solveGroupCacheFriendlyIterations",
+    "solver set-up (contacts, friction, motors)": "solveGroupCacheFriendlySetup",
+    "collision detection": "performDiscreteCollisionDetection",
+    "multibody integration (velocities, positions)": (
+        "btMultiBody stepVelocities",
+        "btMultiBody stepPositions",
+    ),
+}
+
+
+def profile_shares(env: Kuka, params: np.ndarray) -> dict[str, float]:
+    """Each section's share of the time inside ``stepSimulation`` over these episodes."""
+    c = env._client
+    totals: collections.Counter[str] = collections.Counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        log = pybullet.startStateLogging(
+            pybullet.STATE_LOGGING_PROFILE_TIMINGS, str(Path(tmp) / "timings"), physicsClientId=c
+        )
+        with quiet_output():
+            env.rollout(params)
+            pybullet.stopStateLogging(log, physicsClientId=c)
+        for path in Path(tmp).iterdir():
+            opened: dict[str, float] = {}
+            for event in json.loads(path.read_text())["traceEvents"]:
+                # each event's name carries a running number: pair its begin with its end
+                name = event["name"]
+                if event["ph"] == "B":
+                    opened[name] = event["ts"]
+                elif name in opened:
+                    totals[re.sub(r"\d+$", "", name)] += event["ts"] - opened.pop(name)
+    whole = totals["internalSingleStepSimulation"]
+    shares = {}
+    for label, names in SECTIONS.items():
+        names = (names,) if isinstance(names, str) else names
+        shares[label] = sum(totals[n] for n in names) / whole
+    shares["other"] = 1.0 - sum(shares.values())
+    return shares
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policies", type=int, default=20)
+    parser.add_argument("--profile", action="store_true", help="split the physics by section")
     args = parser.parse_args()
     env = Kuka()
     params = env.initial_params(np.random.default_rng(0), args.policies)
@@ -88,6 +140,11 @@ def main() -> None:
         f"arm moving to the ready pose: {moving:,.0f} steps/s "
         f"({physics / moving * 1e3:.1f} ms/episode)"
     )
+    if args.profile:
+        # pybullet's logger keeps a bounded number of timings: a few episodes fill it
+        print("the physics of 4 episodes, by pybullet's profile timings:")
+        for label, share in profile_shares(env, params[:4]).items():
+            print(f"  {label:48s} {share:6.1%}")
 
 
 if __name__ == "__main__":
