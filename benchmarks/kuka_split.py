@@ -76,10 +76,12 @@ SECTIONS = {
 }
 
 
-def profile_shares(env: Kuka, params: np.ndarray) -> dict[str, float]:
-    """Each section's share of the time inside ``stepSimulation`` over these episodes."""
+def profile_shares(env: Kuka, params: np.ndarray) -> tuple[dict[str, float], float]:
+    """Each section's share of the time inside ``stepSimulation`` over these episodes, and the
+    solver's mean iterations a call (it leaves its 150 early once the residual is small)."""
     c = env._client
     totals: collections.Counter[str] = collections.Counter()
+    calls: collections.Counter[str] = collections.Counter()
     with tempfile.TemporaryDirectory() as tmp:
         log = pybullet.startStateLogging(
             pybullet.STATE_LOGGING_PROFILE_TIMINGS, str(Path(tmp) / "timings"), physicsClientId=c
@@ -95,14 +97,16 @@ def profile_shares(env: Kuka, params: np.ndarray) -> dict[str, float]:
                 if event["ph"] == "B":
                     opened[name] = event["ts"]
                 elif name in opened:
-                    totals[re.sub(r"\d+$", "", name)] += event["ts"] - opened.pop(name)
+                    base = re.sub(r"\d+$", "", name)
+                    totals[base] += event["ts"] - opened.pop(name)
+                    calls[base] += 1
     whole = totals["internalSingleStepSimulation"]
     shares = {}
     for label, names in SECTIONS.items():
         names = (names,) if isinstance(names, str) else names
         shares[label] = sum(totals[n] for n in names) / whole
     shares["other"] = 1.0 - sum(shares.values())
-    return shares
+    return shares, calls["solveSingleIteration"] / max(calls["solveGroup"], 1)
 
 
 def main() -> None:
@@ -143,8 +147,10 @@ def main() -> None:
     if args.profile:
         # pybullet's logger keeps a bounded number of timings: a few episodes fill it
         print("the physics of 4 episodes, by pybullet's profile timings:")
-        for label, share in profile_shares(env, params[:4]).items():
+        shares, iterations = profile_shares(env, params[:4])
+        for label, share in shares.items():
             print(f"  {label:48s} {share:6.1%}")
+        print(f"  solver iterations a call (of 150): {iterations:.1f}")
 
 
 if __name__ == "__main__":
