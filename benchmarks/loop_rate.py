@@ -3,17 +3,32 @@ the simulator alone, with the surprise computed every generation (before issue 2
 in the generations that select by it (now), in the same process on the same pool.
 
     .venv/bin/python -m benchmarks.loop_rate [--job jobs/maze.toml] [--workers 2]
-        [--generations 30]
+        [--generations 30] [--kheperax-python PATH]
 
 Both searches run the job's first training interval (so the autoencoder has trained once and
 the coin picks novelty or surprise), then ``--generations`` more, of which those without a
 training are timed; the evaluations/s are of those generations. The two searches' archives are
 compared to the bit.
+
+With ``--kheperax-python``, the same run then times Kheperax (the JAX re-implementation of
+fastsim that QDax uses) in a child process of that interpreter: its default task's scoring
+function, jitted, on batches of the population's size and of 1000, with episodes as long as the
+job's, and prints both of ours against it. Kheperax needs JAX, which taxons does not, so it
+lives in a virtual environment of its own; with kheperax 0.2.0 (whose QDax 0.5 predates JAX
+0.5) this one works::
+
+    python -m venv /tmp/kheperax && /tmp/kheperax/bin/pip install kheperax==0.2.0 \
+        jax==0.4.38 jaxlib==0.4.38 flax==0.10.2 chex==0.1.88 optax==0.2.4 \
+        orbax-checkpoint==0.10.2
+
+Kheperax's standard maze is not the hard maze (10 walls against the bitmap's), and its robot
+has the same three lasers and two bumpers; both run the episode to its end.
 """
 
 from __future__ import annotations
 
 import argparse
+import subprocess
 import time
 
 import numpy as np
@@ -24,12 +39,45 @@ from taxons.core.search import Search, SearchState
 from taxons.envs.environment import make_environment
 from taxons.run.pool import EvaluatorPool
 
+#: run by the Kheperax interpreter: argv is episode steps, batch size, timed repeats
+KHEPERAX_CHILD = """
+import sys, time, jax, jax.numpy as jnp
+from kheperax.tasks.config import KheperaxConfig
+from kheperax.tasks.main import KheperaxTask
+steps, batch, repeats = map(int, sys.argv[1:4])
+config = KheperaxConfig.get_default()
+config.episode_length = steps
+key = jax.random.key(0)
+env, policy, scoring = KheperaxTask.create_default_task(config, key)
+key, init_key, eval_key = jax.random.split(key, 3)
+observations = jnp.zeros((batch, env.observation_size))
+params = jax.vmap(policy.init)(jax.random.split(init_key, batch), observations)
+scoring = jax.jit(scoring)
+jax.block_until_ready(scoring(params, eval_key))  # compiles
+start = time.perf_counter()
+for _ in range(repeats):
+    jax.block_until_ready(scoring(params, eval_key))
+print(batch * repeats / (time.perf_counter() - start), jax.__version__)
+"""
+
+
+def kheperax_rate(python: str, steps: int, batch: int, repeats: int = 3) -> tuple[float, str]:
+    """Kheperax's evaluations/s and JAX's version, from a child of ``python``."""
+    out = subprocess.run(
+        [python, "-c", KHEPERAX_CHILD, str(steps), str(batch), str(repeats)],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
+    return float(out[-2]), out[-1]
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--job", default="jobs/maze.toml")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--generations", type=int, default=30)
+    parser.add_argument("--kheperax-python", default=None, help="time Kheperax with this Python")
     args = parser.parse_args()
     job = load_job(args.job)
     env = make_environment(job.environment.name, job.environment.options)
@@ -90,6 +138,15 @@ def main() -> None:
         f"generations): {rate[False]:.0f} evaluations/s ({rate[False] / sim:.2f}); "
         f"{rate[False] / rate[True]:.2f}x; archives equal: {same}"
     )
+    if args.kheperax_python:
+        steps = env.steps  # the maze's episode, in simulator steps
+        for batch in (population, 1000):
+            khep, jax_version = kheperax_rate(args.kheperax_python, steps, batch)
+            print(
+                f"kheperax (JAX {jax_version}, CPU), batch {batch}, {steps}-step episodes: "
+                f"{khep:.0f} evaluations/s; simulator {sim / khep:.1f}x, "
+                f"whole loop {rate[False] / khep:.1f}x of it"
+            )
 
 
 if __name__ == "__main__":
