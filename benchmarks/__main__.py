@@ -26,6 +26,9 @@ ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "performance.md"
 
 
+KHEPERAX = ".kheperax/bin/python"
+
+
 @dataclass(frozen=True)
 class Benchmark:
     name: str
@@ -43,6 +46,12 @@ BENCHMARKS = [
     Benchmark("autoencoder", ("benchmarks.autoencoder_speed",)),
     Benchmark("overlap", ("benchmarks.overlap",)),
     Benchmark("loop-rate", ("benchmarks.loop_rate", "--generations", "30")),
+    # the same, then Kheperax in its own virtual environment (benchmarks/loop_rate.py says how)
+    Benchmark(
+        "loop-kheperax",
+        ("benchmarks.loop_rate", "--generations", "30", "--kheperax-python", KHEPERAX),
+        KHEPERAX,
+    ),
     Benchmark("novelty", ("benchmarks.novelty_scale",)),
     Benchmark("ray", ("benchmarks.ray_backend",)),
     Benchmark("campaign-backends", ("benchmarks.campaign_backends",)),

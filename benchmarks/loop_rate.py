@@ -14,15 +14,15 @@ With ``--kheperax-python``, the same run then times Kheperax (the JAX re-impleme
 fastsim that QDax uses) in a child process of that interpreter: its default task's scoring
 function, jitted, on batches of the population's size and of 1000, with episodes as long as the
 job's, and prints both of ours against it. Kheperax needs JAX, which taxons does not, so it
-lives in a virtual environment of its own; with kheperax 0.2.0 (whose QDax 0.5 predates JAX
-0.5) this one works::
+lives in a virtual environment of its own (``.kheperax``, where ``python -m benchmarks
+loop-kheperax`` looks); with kheperax 0.2.0, whose QDax 0.5 predates JAX 0.5, this works::
 
-    python -m venv /tmp/kheperax && /tmp/kheperax/bin/pip install kheperax==0.2.0 \
+    python -m venv .kheperax && .kheperax/bin/pip install kheperax==0.2.0 \
         jax==0.4.38 jaxlib==0.4.38 flax==0.10.2 chex==0.1.88 optax==0.2.4 \
         orbax-checkpoint==0.10.2
 
-Kheperax's standard maze is not the hard maze (10 walls against the bitmap's), and its robot
-has the same three lasers and two bumpers; both run the episode to its end.
+Kheperax's "standard" maze (9 segments inside its border) is not the hard maze's bitmap; its
+robot has the same three lasers and two bumpers, and both run the episode to its end.
 """
 
 from __future__ import annotations
