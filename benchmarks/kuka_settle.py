@@ -37,17 +37,7 @@ def stopped_episode(env: Kuka, targets: np.ndarray, eps: float) -> tuple[np.ndar
     hold = int(MOVE_FRACTION * env.steps)
     xy = np.array(CUBE_START[:2])
     for t in range(env.steps):
-        p.setJointMotorControlArray(
-            env._arm,
-            env._joints,
-            p.POSITION_CONTROL,
-            targetPositions=targets[t],
-            forces=env._forces,
-            physicsClientId=c,
-        )
-        for _ in range(env.frame_skip):
-            p.stepSimulation(physicsClientId=c)
-        xy = np.array(p.getBasePositionAndOrientation(env._cube, physicsClientId=c)[0][:2])
+        xy = env._control_step(targets[t])
         if not (lo_x <= xy[0] <= hi_x and lo_y <= xy[1] <= hi_y):
             return xy, t + 1
         if t >= hold:

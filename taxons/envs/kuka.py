@@ -205,6 +205,22 @@ class Kuka:
         draws = rng.uniform(-GENE_LIMIT, GENE_LIMIT, size=(n, self.spec.param_count))
         return draws.astype(np.float32)
 
+    def _control_step(self, target: np.ndarray) -> np.ndarray:
+        """Aims the motors at ``target`` (7,), runs one control step of physics and returns
+        the cube's (x, y)."""
+        p, c = pybullet, self._client
+        p.setJointMotorControlArray(
+            self._arm,
+            self._joints,
+            p.POSITION_CONTROL,
+            targetPositions=target,
+            forces=self._forces,
+            physicsClientId=c,
+        )
+        for _ in range(self.frame_skip):
+            p.stepSimulation(physicsClientId=c)
+        return np.array(p.getBasePositionAndOrientation(self._cube, physicsClientId=c)[0][:2])
+
     def _episode(self, targets: np.ndarray, track: np.ndarray | None) -> np.ndarray:
         """Runs one episode from the saved start; returns the cube's final (x, y)."""
         p, c = pybullet, self._client
@@ -213,17 +229,7 @@ class Kuka:
         xy = np.array(CUBE_START[:2])
         end = self.steps - 1
         for t in range(self.steps):
-            p.setJointMotorControlArray(
-                self._arm,
-                self._joints,
-                p.POSITION_CONTROL,
-                targetPositions=targets[t],
-                forces=self._forces,
-                physicsClientId=c,
-            )
-            for _ in range(self.frame_skip):
-                p.stepSimulation(physicsClientId=c)
-            xy = np.array(p.getBasePositionAndOrientation(self._cube, physicsClientId=c)[0][:2])
+            xy = self._control_step(targets[t])
             if track is not None:
                 track[t] = xy
             if not (lo_x <= xy[0] <= hi_x and lo_y <= xy[1] <= hi_y):
