@@ -18,7 +18,10 @@ Episode: ``steps`` (500) control steps, or until the torso reaches |x| = 3 m or 
 paper's code's arena; the paper's text calls it 3 m x 3 m). The ground truth is the torso's
 final (x, y), and coverage is measured over [-3.5, 3.5]^2, as in the code. The final observation
 is a 64x64 RGB view from the camera straight above the origin (60 degree field of view, which
-sees the whole floor).
+sees the whole floor). From its standard 6.4 m that view is +-3.7 m at the floor and about +-3.35 m
+at the torso's height, so an ant stopped at the 3 m border has its legs cut off by the frame's
+edge; ``camera_height`` raises the camera (and widens the floor to fill the view) for a view in
+which the whole ant shows wherever it stops.
 
 The controls depend only on time, so each episode is rolled out with ``mujoco.rollout`` in C
 (one thread per worker process), ``SEGMENT`` control steps at a time, and stops after the
@@ -63,6 +66,9 @@ INTEGRATORS = {
 #: torso reaches the border (10 to 100 measured alike, within the noise of
 #: ``python -m benchmarks.ant_episode``)
 SEGMENT = 25
+#: the "top" camera's height in the model (m) and its field of view (degrees)
+CAMERA_HEIGHT = 6.4
+CAMERA_FOVY = 60.0
 
 
 def dmp_controls(params: np.ndarray, steps: int) -> np.ndarray:
@@ -90,6 +96,10 @@ class Ant:
             standard 0.05 s with 2.5x fewer RK4 steps (2.4x cheaper); random gaits end as
             with the standard ant's, but NS covers 0.4 points more at 100 generations (p =
             0.027 over 5 seeds, docs/notebook/README.md), so it is an option, not the default.
+        camera_height: metres above the floor of the top camera that takes the final frame
+            (the standard 6.4). Higher, the frame sees farther than the floor's 3.5 m, and the
+            floor is drawn out to the edge of the view; cameras do not touch the physics, so
+            the episodes are the same to the bit, only the frames change.
     """
 
     #: positions in metres, y up (as the top camera shows them)
@@ -109,6 +119,7 @@ class Ant:
         rollout: bool = True,
         integrator: str = "rk4",
         timestep: float = 0.01,
+        camera_height: float = CAMERA_HEIGHT,
     ):
         for key, value in (("steps", steps), ("frame_skip", frame_skip)):
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
@@ -121,6 +132,14 @@ class Ant:
             or not (0 < timestep <= 0.05)
         ):
             raise ValueError(f"environment.timestep must be in (0, 0.05] s, got {timestep!r}")
+        if (
+            isinstance(camera_height, bool)
+            or not isinstance(camera_height, (int, float))
+            or not (1.0 <= camera_height <= 50.0)
+        ):
+            raise ValueError(
+                f"environment.camera_height must be in [1, 50] m, got {camera_height!r}"
+            )
         if integrator not in INTEGRATORS:
             raise ValueError(
                 f"environment.integrator must be one of {sorted(INTEGRATORS)}, got {integrator!r}"
@@ -135,11 +154,23 @@ class Ant:
         self.model = mujoco.MjModel.from_xml_string(xml)
         self.model.opt.integrator = INTEGRATORS[integrator]
         self.model.opt.timestep = float(timestep)
+        if camera_height != CAMERA_HEIGHT:
+            self._raise_camera(float(camera_height))
         self.data = mujoco.MjData(self.model)
         mujoco.mj_resetData(self.model, self.data)
         self.initial_state = np.empty(mujoco.mj_stateSize(self.model, _STATE))
         mujoco.mj_getState(self.model, self.data, self.initial_state, _STATE)
         self._renderer: mujoco.Renderer | None = None
+
+    def _raise_camera(self, height: float) -> None:
+        """Puts the top camera ``height`` m up and draws the floor out to what it sees; a
+        plane collides as an infinite one whatever its size, so no contact changes."""
+        m = self.model
+        top = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "top")
+        floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+        m.cam_pos[top, 2] = height
+        seen = height * np.tan(np.radians(CAMERA_FOVY / 2))
+        m.geom_size[floor, :2] = np.maximum(m.geom_size[floor, :2], seen + 0.5)
 
     def initial_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
         amplitude = np.clip(rng.normal(0.0, 1.0, size=(n, N_JOINTS)), -GENE_LIMIT, GENE_LIMIT)

@@ -126,6 +126,30 @@ def test_top_view_shows_the_torso_where_it_is():
         assert abs(rows.mean() + 0.5 - (half_view - scale * y) / (2 * half_view) * 64) < 1.0
 
 
+def _ant_pixels(frame: np.ndarray) -> np.ndarray:
+    """The blue torso's and the orange legs' pixels of a top view."""
+    f = frame.astype(int)
+    return ((f[..., 2] > 120) & (f[..., 0] < 80)) | ((f[..., 0] > 150) & (f[..., 2] < 100))
+
+
+def test_a_raised_camera_shows_the_whole_ant_at_the_border_and_changes_no_episode():
+    standard, raised = Ant(steps=200), Ant(steps=200, camera_height=8.0)
+    params = standard.initial_params(np.random.default_rng(5), 4)
+    states = standard.rollout(params)[0]
+    assert np.array_equal(raised.rollout(params)[0], states)  # cameras touch no physics
+    assert np.array_equal(Ant(steps=200, camera_height=6.4).render(states), standard.render(states))
+    assert not np.array_equal(raised.render(states), standard.render(states))
+    at_border = np.array([3.1, 0.0])
+    _, cols = np.nonzero(_ant_pixels(standard.render_goal(at_border)))
+    assert cols.max() == 63  # the standard view cuts the legs off at the frame's edge
+    raised_view = raised.render_goal(at_border)
+    _, cols = np.nonzero(_ant_pixels(raised_view))
+    assert len(cols) >= 10 and cols.max() < 62  # the whole ant, clear of the edge
+    # the floor is drawn out to the edge of the raised view: no background in the corners
+    floor = np.array([230, 230, 230])
+    assert np.abs(raised_view[[0, 0, -1, -1], [0, -1, 0, -1]].astype(int) - floor).max() < 30
+
+
 @pytest.mark.parametrize(
     "options, message",
     [
@@ -136,6 +160,8 @@ def test_top_view_shows_the_torso_where_it_is():
         ({"timestep": 0}, "timestep"),
         ({"timestep": 0.1}, "timestep"),
         ({"timestep": True}, "timestep"),
+        ({"camera_height": 0.5}, "camera_height"),
+        ({"camera_height": "high"}, "camera_height"),
     ],
 )
 def test_bad_options_are_named(options, message):
