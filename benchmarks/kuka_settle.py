@@ -35,7 +35,6 @@ def stopped_episode(env: Kuka, targets: np.ndarray, eps: float) -> tuple[np.ndar
     env._reset()
     (lo_x, hi_x), (lo_y, hi_y) = TABLE_REGION
     hold = int(MOVE_FRACTION * env.steps)
-    xy = np.array(CUBE_START[:2])
     for t in range(env.steps):
         xy = env._control_step(targets[t])
         if not (lo_x <= xy[0] <= hi_x and lo_y <= xy[1] <= hi_y):
