@@ -399,7 +399,9 @@ def _markdown_tables(
         f"Pairwise two-sided Mann-Whitney U tests on the final coverage of `{group}` {note}, "
         "p-values adjusted with Holm's method over all pairs (n/a: fewer than 2 seeds)\n\n"
     )
-    seeds = sorted({row["seeds"] for row in table})
+    # a method with one seed is tested against nothing (n/a), so the bound is that of the
+    # thinnest pair that is tested
+    seeds = sorted({row["seeds"] for row in table if row["seeds"] >= 2})
     if seeds and seeds[0] < 5:
         n = seeds[0]
         smallest = _smallest_p(n)
