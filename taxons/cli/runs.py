@@ -286,7 +286,8 @@ def _execute(
 @click.command(
     epilog=(
         "Examples: taxons campaign jobs/campaigns/paper-maze.toml --seeds 5 ; "
-        "taxons campaign jobs/campaigns/paper-maze.toml --backend ray --address auto"
+        "taxons campaign jobs/campaigns/paper-maze.toml --backend ray --address auto ; "
+        "taxons campaign jobs/campaigns/ant-500.toml --kept docs/results/ant-500/runs"
     )
 )
 @click.argument("campaign_file", type=click.Path(dir_okay=False, path_type=Path))
@@ -344,6 +345,16 @@ def _execute(
     metavar="N",
     help="Run only this seed's runs (one of the campaign's seeds); repeat for several.",
 )
+@click.option(
+    "--kept",
+    multiple=True,
+    type=click.Path(path_type=Path),
+    metavar="DIGESTS",
+    help="Count the runs kept as run digests here (a digest, or a directory of them such as "
+    "a report's runs/) as finished, where a digest ran the campaign's job for the whole "
+    "budget: on a machine without the stores, only what the results lack runs. Repeat for "
+    "several.",
+)
 def campaign(
     campaign_file: Path,
     generations: int | None,
@@ -354,6 +365,7 @@ def campaign(
     only_jobs: tuple[str, ...],
     only_methods: tuple[str, ...],
     only_seeds: tuple[int, ...],
+    kept: tuple[Path, ...],
 ) -> None:
     """Run every method x seed x job of CAMPAIGN_FILE, one store each; run it again to resume.
 
@@ -361,12 +373,14 @@ def campaign(
     SIGTERM stop every run after its generation in flight (exit 130 or 143). On Ray, a run
     whose node is lost resumes from its checkpoint on another node. --job, --method and --seed
     run a part of the campaign, into the same stores: running it again without them does the
-    rest.
+    rest. --kept counts the runs whose digests a results directory keeps as done.
     """
     from taxons.run.campaign import check_campaign, load_campaign
     from taxons.run.scheduler import run_campaign
+    from taxons.tools.report import ReportError, load_digests
 
     try:
+        digests = load_digests(list(kept)) if kept else []
         plan = load_campaign(
             campaign_file,
             generations=generations,
@@ -377,9 +391,10 @@ def campaign(
             only_jobs=only_jobs,
             only_methods=only_methods,
             only_seeds=only_seeds,
+            kept=digests,
         )
         check_campaign(plan)
-    except (JobError, RayMissingError) as exc:
+    except (JobError, RayMissingError, ReportError) as exc:
         fail(str(exc))
     echo = lambda line: click.echo(line, err=True)  # noqa: E731
     # the same command, so that the hint neither starts the rest of a part run unasked nor
@@ -393,6 +408,7 @@ def campaign(
         ("--job", only_jobs),
         ("--method", only_methods),
         ("--seed", only_seeds),
+        ("--kept", kept),
     ]
     given = [f"{flag} {v}" for flag, values in options for v in values if v is not None]
     again = " ".join([f"taxons campaign {campaign_file}", *given])

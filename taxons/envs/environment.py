@@ -33,6 +33,7 @@ need not build a simulator to draw a plot.
 from __future__ import annotations
 
 import importlib
+import inspect
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -47,6 +48,7 @@ __all__ = [
     "environment_class",
     "ground_truth_axes",
     "make_environment",
+    "options_with_defaults",
     "arena_style",
     "obstacle_map",
     "start_position",
@@ -175,6 +177,24 @@ def environment_class(name: str) -> type | None:
         return resolve_environment(name)
     except UnknownEnvironmentError:
         return None
+
+
+def options_with_defaults(name: str, options: dict[str, Any]) -> dict[str, Any]:
+    """The job's ``options`` with every keyword-only option that the constructor of
+    environment ``name`` gives a default and ``options`` leaves out, at that default: two
+    jobs that differ only in spelling a default out build the same environment. ``options``
+    as they are where the class cannot be loaded here or has no signature."""
+    cls = environment_class(name)
+    try:
+        params = inspect.signature(cls).parameters.values() if cls is not None else ()
+    except (TypeError, ValueError):
+        params = ()
+    defaults = {
+        p.name: p.default
+        for p in params
+        if p.kind is inspect.Parameter.KEYWORD_ONLY and p.default is not inspect.Parameter.empty
+    }
+    return {**defaults, **options}
 
 
 def ground_truth_axes(name: str) -> tuple[str, bool]:

@@ -23,7 +23,10 @@ Runs live in ``STORE/<job name>/<method>/seed-<seed>`` with their output in
 ``STORE/logs/``. Runs are started seed by seed (every method of seed 0, then of seed 1, ...),
 so a campaign stopped half way holds the same seeds for every method. Started again, a
 campaign skips finished runs and resumes unfinished ones from their checkpoints
-(``taxons resume``), so its results do not depend on how often it was interrupted.
+(``taxons resume``), so its results do not depend on how often it was interrupted. On a
+machine that lacks the stores (a fresh clone, another node), runs kept as run digests
+(``kept``: a report's ``runs/``) count as finished where they hold the same job at the whole
+budget, so the campaign runs only what the results lack.
 
 Locally, with several runs at once, each gets ``cores // parallel`` threads for torch
 (``threads_per_run`` sets it), so they do not fight over cores. The autoencoder's floating-
@@ -38,11 +41,11 @@ from __future__ import annotations
 import os
 import tomllib
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 from taxons.core.config import BackendName, check_options, field_types, option
-from taxons.core.job import JobError, coerce_value, load_job, unknown_key_hint
+from taxons.core.job import Job, JobError, coerce_value, load_job, parse_job, unknown_key_hint
 from taxons.core.methods import METHODS
 
 __all__ = [
@@ -118,6 +121,8 @@ class Campaign:
     backend: str = "local"
     ray_address: str = ""
     max_failures: int = 3
+    #: runs done elsewhere, kept as run digests: finished, whether or not their store is here
+    kept: frozenset[CampaignRun] = frozenset()
 
     def threads(self, cores: int | None = None) -> int:
         """Torch threads of each run: ``threads_per_run``, else ``cores // parallel`` on
@@ -140,6 +145,7 @@ def load_campaign(
     only_jobs: Sequence[str] = (),
     only_methods: Sequence[str] = (),
     only_seeds: Sequence[int] = (),
+    kept: Sequence = (),
 ) -> Campaign:
     """Reads and checks a campaign file, and every job file it names.
 
@@ -159,9 +165,20 @@ def load_campaign(
     filter skips what is done. A name the campaign does not hold is an error, not an empty
     plan.
 
+    ``kept`` (run digests as :func:`taxons.tools.report.load_digests` reads them: anything
+    with a ``RunResult``'s ``group``, ``method``, ``seed``, ``job_toml``, ``generations`` and
+    ``store``) marks the plan's runs they hold as finished (:attr:`Campaign.kept`): a digest
+    stands for a run of the same job name, method and seed when it ran the job the campaign
+    would run (its job file with the run's method, seed and budget; environment options left
+    at their defaults count as written out) for at least the run's generations. A shorter
+    digest stands for nothing, so its run goes on (from its store, or from the start).
+    Digests of runs the plan does not hold are left out: a results directory may keep other
+    runs.
+
     Raises:
         JobError: the file is missing or malformed, or one of its jobs is (the message names
-            the key or the job file).
+            the key or the job file); or a kept digest ran another job than the campaign's
+            run of its name (the message names the digest and the first key that differs).
     """
     path = Path(path)
     src = str(path)
@@ -228,10 +245,12 @@ def load_campaign(
                         device=job.autoencoder.device,
                     )
                 )
+    jobs_by_file = dict(loaded)
     return Campaign(
         name=name,
         source=path,
         runs=tuple(runs),
+        kept=_kept_runs(runs, jobs_by_file, kept),
         store=store,
         workers_per_run=workers,
         parallel=parallel,
@@ -240,6 +259,72 @@ def load_campaign(
         ray_address=spec.ray_address,
         max_failures=spec.max_failures,
     )
+
+
+def _kept_runs(
+    runs: list[CampaignRun], jobs: dict[Path, Job], kept: Sequence
+) -> frozenset[CampaignRun]:
+    """The runs of ``runs`` that the run digests ``kept`` stand for (:func:`load_campaign`)."""
+    by_key = {(r.job_name, r.method, r.seed): r for r in runs}
+    found: set[CampaignRun] = set()
+    for result in kept:
+        run = by_key.get((result.group, result.method, result.seed))
+        if run is None:
+            continue
+        digest = result.store
+        if not result.job_toml:
+            raise JobError(f"{digest}: records no job, so it cannot stand for {run.label}")
+        expected = _spelled_out(
+            jobs[run.job_file].with_overrides(
+                method=run.method, seed=run.seed, generations=run.generations
+            )
+        )
+        ran = _spelled_out(parse_job(result.job_toml, str(digest)))
+        if replace(ran, generations=expected.generations) != expected:
+            key, theirs, ours = _first_difference(ran, expected)
+            raise JobError(
+                f"{digest}: ran another job than the campaign's {run.label} ({key}: "
+                f"{theirs!r} there, {ours!r} in {run.job_file})"
+            )
+        if result.generations >= run.generations:
+            found.add(run)
+    return frozenset(found)
+
+
+def _spelled_out(job: Job) -> Job:
+    """``job`` with its environment's defaulted options written out, so that a job file that
+    later spelled a default out still matches the runs made before."""
+    from taxons.envs.environment import options_with_defaults
+
+    env = job.environment
+    return replace(
+        job, environment=replace(env, options=options_with_defaults(env.name, env.options))
+    )
+
+
+def _first_difference(a: Job, b: Job) -> tuple[str, object, object]:
+    """The first job key (dotted, in the job file's order) whose value differs between
+    ``a`` and ``b``, with both values (None where one lacks the key)."""
+
+    def flat(table: dict, prefix: str = "") -> dict:
+        out = {}
+        for key, value in table.items():
+            if isinstance(value, dict):
+                out.update(flat(value, f"{prefix}{key}."))
+            else:
+                out[f"{prefix}{key}"] = value
+        return out
+
+    def keys(job: Job) -> dict:
+        data = asdict(job)
+        env = data.pop("environment")
+        return flat({**data, "environment": {"name": env["name"], **env["options"]}})
+
+    fa, fb = keys(a), keys(b)
+    for key in dict.fromkeys([*fa, *fb]):
+        if key != "generations" and fa.get(key) != fb.get(key):
+            return key, fa.get(key), fb.get(key)
+    raise AssertionError("the jobs are equal")
 
 
 def _read_campaign_file(path: Path) -> dict:

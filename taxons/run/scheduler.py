@@ -276,11 +276,13 @@ def schedule(
     queue, finished = deque(), []
     for run in campaign.runs:
         done = generations_done(run.store)
-        (finished if done is not None and done >= run.generations else queue).append(run)
+        is_done = run in campaign.kept or (done is not None and done >= run.generations)
+        (finished if is_done else queue).append(run)
     where, how = backend.where()
+    kept = f" ({len(campaign.kept)} kept as run digests)" if campaign.kept else ""
     echo(
         f"campaign {campaign.name!r}{where}: {len(campaign.runs)} runs, {len(finished)} "
-        f"finished, {len(queue)} to run, {how}, into {campaign.store}"
+        f"finished{kept}, {len(queue)} to run, {how}, into {campaign.store}"
     )
     active: dict[CampaignRun, float] = {}  # run -> its start
     failures: dict[CampaignRun, int] = {}

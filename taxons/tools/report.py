@@ -61,6 +61,7 @@ __all__ = [
     "find_stores",
     "holm",
     "load_digest",
+    "load_digests",
     "load_run",
     "save_digest",
     "write_report",
@@ -151,6 +152,27 @@ def find_stores(paths: list[Path]) -> list[Path]:
             )
         stores += found
     return list(dict.fromkeys(stores))
+
+
+def load_digests(paths: list[Path]) -> list[RunResult]:
+    """Every run digest at or under ``paths`` (a digest, or a directory holding them, such as
+    a report's ``runs/``), read.
+
+    Raises:
+        DigestError: a path does not exist or holds no digest, or a digest cannot be read.
+    """
+    found: list[Path] = []
+    for path in map(Path, paths):
+        if path.is_dir():
+            digests = sorted(path.rglob(f"*{DIGEST_SUFFIX}"))
+            if not digests:
+                raise DigestError(f"{path}: no run digest (*{DIGEST_SUFFIX}) under it")
+        elif path.is_file():
+            digests = [path]
+        else:
+            raise DigestError(f"{path}: no such run digest or directory")
+        found += digests
+    return [load_digest(p) for p in dict.fromkeys(found)]
 
 
 def load_run(path: Path) -> RunResult:

@@ -1,5 +1,6 @@
 import csv
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -12,6 +13,7 @@ import pytest
 from taxons.core.job import JobError
 from taxons.io.store import LOCK_FILE, Store
 from taxons.run.campaign import load_campaign
+from taxons.tools.report import DigestError, load_digests
 from tests.conftest import ROOT, TINY_JOB, run_taxons, wait_for_generation
 from tests.run.resume_test import assert_same_run
 
@@ -118,6 +120,95 @@ def test_runs_carry_their_device_and_resume_once_their_store_exists(tiny, tmp_pa
     run.store.mkdir(parents=True)
     (run.store / "archive.h5").write_bytes(b"")
     assert run.resumes
+
+
+def _digest(directory: Path, job_text: str, *, method: str, seed: int, generations: int) -> Path:
+    """A run digest of ``job_text`` run as ``method`` and ``seed`` for ``generations``, as a
+    report writes it (its numbers are made up: only the run's identity and job matter here)."""
+    from taxons.core.job import parse_job
+    from taxons.tools.report import RunResult, save_digest
+
+    job = parse_job(job_text).with_overrides(method=method, seed=seed, generations=generations)
+    run = RunResult(
+        store=directory,
+        group=job.name,
+        environment=job.environment.name,
+        method=method,
+        seed=seed,
+        archive_size=np.arange(1, generations + 1) * 5,
+        coverage=np.linspace(0.01, 0.1, generations),
+        positions=np.zeros((5 * generations, 2), np.float32),
+        archive_generation=np.repeat(np.arange(generations, dtype=np.int32), 5),
+        bounds=np.array([[0.0, 600.0], [0.0, 600.0]]),
+        grid=50,
+        job_toml=job.to_toml(),
+    )
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / run.digest_name
+    save_digest(run, path)
+    return path
+
+
+def test_kept_digests_of_whole_runs_count_as_finished(tiny, tmp_path):
+    kept = tmp_path / "results" / "runs"
+    _digest(kept, TINY_JOB, method="taxons", seed=0, generations=4)
+    _digest(kept, TINY_JOB, method="taxons", seed=1, generations=9)  # a longer budget holds 4
+    _digest(kept, TINY_JOB, method="rs", seed=1, generations=3)  # short: it still runs
+    other = TINY_JOB.replace('name = "tiny"', 'name = "other"')
+    _digest(kept, other, method="rs", seed=0, generations=4)  # not this campaign's: left out
+    digests = load_digests([kept])
+    plan = load_campaign(tiny, kept=digests)
+    assert sorted(r.label for r in plan.kept) == ["tiny taxons seed 0", "tiny taxons seed 1"]
+    assert plan.runs == load_campaign(tiny).runs  # the plan is the whole campaign's
+    one = load_campaign(tiny, kept=load_digests([kept / "tiny-taxons-seed-0.run.npz"]))
+    assert [r.label for r in one.kept] == ["tiny taxons seed 0"]
+    assert not load_campaign(tiny, kept=digests, only_seeds=[1], only_methods=["rs"]).kept
+
+
+def test_a_kept_digest_that_spells_out_a_default_still_matches(tiny, tmp_path):
+    kept = tmp_path / "runs"
+    _digest(kept, TINY_JOB + "draw_radius = 40.0\n", method="rs", seed=0, generations=4)
+    kept_runs = load_campaign(tiny, kept=load_digests([kept])).kept
+    assert [r.label for r in kept_runs] == ["tiny rs seed 0"]
+
+
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda d: d.mkdir(), "no run digest (*.run.npz) under it"),
+        (lambda d: None, "no such run digest or directory"),
+        (
+            lambda d: _digest(
+                d, TINY_JOB.replace("epochs = 1", "epochs = 2"), method="rs", seed=1, generations=4
+            ),
+            "ran another job than the campaign's tiny rs seed 1 (autoencoder.epochs: 2 there, 1 in",
+        ),
+        (
+            lambda d: (d.mkdir(), (d / "x.run.npz").write_bytes(b"not a digest")),
+            "not a readable run digest",
+        ),
+    ],
+)
+def test_bad_kept_digests_are_named_and_run_nothing(tiny, tmp_path, make, message):
+    kept = tmp_path / "kept"
+    make(kept)
+    with pytest.raises((JobError, DigestError), match=re.escape(message)):
+        load_campaign(tiny, kept=load_digests([kept]))
+    result = taxons("campaign", tiny, "--kept", kept)
+    assert result.returncode == 2 and message in result.stderr
+    assert result.stderr.count("\n") == 1
+    assert not (tmp_path / "runs").exists()
+
+
+def test_a_campaign_whose_runs_are_all_kept_runs_nothing(tiny, tmp_path):
+    kept = tmp_path / "kept"
+    for seed in (0, 1):
+        for method in ("taxons", "rs"):
+            _digest(kept, TINY_JOB, method=method, seed=seed, generations=4)
+    result = taxons("campaign", tiny, "--kept", kept)
+    assert result.returncode == 0, result.stderr
+    assert "4 runs, 4 finished (4 kept as run digests), 0 to run" in result.stderr
+    assert not list((tmp_path / "runs").rglob("archive.h5"))
 
 
 @pytest.mark.parametrize(
