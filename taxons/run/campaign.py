@@ -245,12 +245,11 @@ def load_campaign(
                         device=job.autoencoder.device,
                     )
                 )
-    jobs_by_file = dict(loaded)
     return Campaign(
         name=name,
         source=path,
         runs=tuple(runs),
-        kept=_kept_runs(runs, jobs_by_file, kept),
+        kept=_kept_runs(runs, dict(loaded), kept),
         store=store,
         workers_per_run=workers,
         parallel=parallel,
