@@ -113,12 +113,17 @@ class Job:
         _check_values(job, "command line")
         return job
 
-    def to_toml(self) -> str:
-        """The job as TOML text; :func:`parse_job` reads it back to an equal job."""
+    def to_table(self) -> dict[str, Any]:
+        """The job as its file's keys: top-level values and one dict a table, the
+        environment's options beside its name."""
         data = asdict(self)
         env = data.pop("environment")
         data["environment"] = {"name": env["name"], **env["options"]}
-        return tomli_w.dumps(data)
+        return data
+
+    def to_toml(self) -> str:
+        """The job as TOML text; :func:`parse_job` reads it back to an equal job."""
+        return tomli_w.dumps(self.to_table())
 
 
 #: the job file's tables and the config each becomes ("": the top-level keys)

@@ -41,7 +41,7 @@ from __future__ import annotations
 import os
 import tomllib
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 from taxons.core.config import BackendName, check_options, field_types, option
@@ -305,19 +305,14 @@ def _first_difference(a: Job, b: Job) -> tuple[str, object, object]:
     """The first job key (dotted, in the job file's order) whose value differs between
     ``a`` and ``b``, with both values (None where one lacks the key)."""
 
-    def flat(table: dict, prefix: str = "") -> dict:
-        out = {}
-        for key, value in table.items():
-            if isinstance(value, dict):
-                out.update(flat(value, f"{prefix}{key}."))
-            else:
-                out[f"{prefix}{key}"] = value
-        return out
-
     def keys(job: Job) -> dict:
-        data = asdict(job)
-        env = data.pop("environment")
-        return flat({**data, "environment": {"name": env["name"], **env["options"]}})
+        flat = {}
+        for key, value in job.to_table().items():
+            if isinstance(value, dict):  # a table
+                flat.update({f"{key}.{k}": v for k, v in value.items()})
+            else:
+                flat[key] = value
+        return flat
 
     fa, fb = keys(a), keys(b)
     for key in dict.fromkeys([*fa, *fb]):
