@@ -310,6 +310,13 @@ def _execute(
     help="Run at most this many at once [default: the file's parallel] (the same stores).",
 )
 @click.option(
+    "--workers-per-run",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Evaluator processes of each run [default: the file's workers_per_run] (the same "
+    "stores: a run's results do not depend on it).",
+)
+@click.option(
     "--backend",
     type=click.Choice(("local", "ray")),
     default=None,
@@ -360,6 +367,7 @@ def campaign(
     generations: int | None,
     seeds: int | None,
     parallel: int | None,
+    workers_per_run: int | None,
     backend: str | None,
     address: str | None,
     only_jobs: tuple[str, ...],
@@ -388,6 +396,7 @@ def campaign(
             backend=backend,
             address=address,
             parallel=parallel,
+            workers_per_run=workers_per_run,
             only_jobs=only_jobs,
             only_methods=only_methods,
             only_seeds=only_seeds,
@@ -403,6 +412,7 @@ def campaign(
         ("--generations", (generations,)),
         ("--seeds", (seeds,)),
         ("--parallel", (parallel,)),
+        ("--workers-per-run", (workers_per_run,)),
         ("--backend", (backend,)),
         ("--address", (address,)),
         ("--job", only_jobs),

@@ -142,6 +142,7 @@ def load_campaign(
     backend: str | None = None,
     address: str | None = None,
     parallel: int | None = None,
+    workers_per_run: int | None = None,
     only_jobs: Sequence[str] = (),
     only_methods: Sequence[str] = (),
     only_seeds: Sequence[int] = (),
@@ -156,6 +157,9 @@ def load_campaign(
     ``parallel`` overrides how many runs go at once (two campaigns sharing a machine, one
     run each); where ``threads_per_run`` is 0 the runs' torch threads follow it, which
     changes their trainings' sums, so the shipped campaigns pin ``threads_per_run``.
+    ``workers_per_run`` overrides each run's evaluator processes (the campaign's last run
+    alone on a machine whose other cores are idle); a run's results do not depend on it, and
+    where ``parallel`` is 0 the runs at once follow it.
 
     ``only_jobs`` (job names), ``only_methods`` and ``only_seeds`` keep the plan's runs of
     those jobs, methods and seeds, in the plan's order, for running a part of a campaign
@@ -196,6 +200,7 @@ def load_campaign(
         "backend": backend,
         "ray_address": address,
         "parallel": parallel,
+        "workers_per_run": workers_per_run,
     }
     scalars.update({k: v for k, v in overrides.items() if v is not None})
     spec = CampaignFile(**scalars)

@@ -59,6 +59,33 @@ def test_parallel_overrides_how_many_run_at_once_not_the_runs(tiny):
     assert refused.returncode == 2 and "--parallel" in refused.stderr
 
 
+def test_workers_per_run_overrides_each_runs_evaluators_not_the_runs(tiny):
+    from taxons.run.scheduler import run_spec
+
+    plan, two = load_campaign(tiny), load_campaign(tiny, workers_per_run=2)
+    assert plan.workers_per_run == 1 and two.workers_per_run == 2 and two.runs == plan.runs
+    assert run_spec(two, two.runs[0])["workers"] == 2
+    # the file's parallel = 0 means cores // workers_per_run, so the runs at once follow it
+    tiny.write_text(tiny.read_text().replace("parallel = 2", "parallel = 0"))
+    cores = os.cpu_count() or 1
+    assert load_campaign(tiny, workers_per_run=cores).parallel == 1
+    with pytest.raises(JobError, match="workers_per_run: must be at least 1"):
+        load_campaign(tiny, workers_per_run=0)
+    refused = taxons("campaign", tiny, "--workers-per-run", 0)
+    assert refused.returncode == 2 and "--workers-per-run" in refused.stderr
+    assert not (tiny.parent / "runs").exists()
+
+
+@pytest.mark.slow
+def test_a_run_on_more_workers_than_the_file_says_is_the_same_run(tiny, tmp_path):
+    result = taxons("campaign", tiny, "--method", "taxons", "--seed", 0, "--workers-per-run", 2)
+    assert result.returncode == 0, result.stderr
+    straight = tmp_path / "straight"
+    args = ["start", tmp_path / "tiny.toml", "--store", straight, "--quiet", "--workers", 1]
+    assert taxons(*args, env=ONE_THREAD).returncode == 0
+    assert_same_run(tmp_path / "runs" / "tiny" / "taxons" / "seed-0", straight)
+
+
 def test_part_of_a_campaign_keeps_the_whole_plans_runs_and_order(tiny, tmp_path):
     other = TINY_JOB.replace('name = "tiny"', 'name = "other"')
     (tmp_path / "other.toml").write_text(other)
