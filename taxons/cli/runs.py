@@ -314,7 +314,7 @@ def _execute(
     type=click.IntRange(min=1),
     default=None,
     help="Evaluator processes of each run [default: the file's workers_per_run] (the same "
-    "stores: a run's results do not depend on it).",
+    "stores where the file pins threads_per_run, as the shipped campaigns do).",
 )
 @click.option(
     "--backend",

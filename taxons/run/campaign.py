@@ -158,8 +158,11 @@ def load_campaign(
     run each); where ``threads_per_run`` is 0 the runs' torch threads follow it, which
     changes their trainings' sums, so the shipped campaigns pin ``threads_per_run``.
     ``workers_per_run`` overrides each run's evaluator processes (the campaign's last run
-    alone on a machine whose other cores are idle); a run's results do not depend on it, and
-    where ``parallel`` is 0 the runs at once follow it.
+    alone on a machine whose other cores are idle); evaluation does not depend on it, and
+    where ``parallel`` is 0 the runs at once follow it. Where ``threads_per_run`` is 0 the
+    torch threads follow it too (through ``parallel`` here, directly on Ray), so, as with
+    ``parallel``, only a campaign that pins ``threads_per_run`` gives the same stores at any
+    ``workers_per_run``.
 
     ``only_jobs`` (job names), ``only_methods`` and ``only_seeds`` keep the plan's runs of
     those jobs, methods and seeds, in the plan's order, for running a part of a campaign
