@@ -168,7 +168,20 @@ def verify(store_dir: Path, replay: int, seed: int) -> None:
     help="One comparison named NAME of every run, each row its job and method "
     "(job:method): for job files that differ in an option.",
 )
-def report(paths: tuple[Path, ...], out: Path, heatmap: Path | None, compare: str | None) -> None:
+@click.option(
+    "--against",
+    metavar="METHOD",
+    default=None,
+    help="Test METHOD against each other method only, Holm over those pairs (the paper's tests "
+    "are TAXONS against each) [default: every pair].",
+)
+def report(
+    paths: tuple[Path, ...],
+    out: Path,
+    heatmap: Path | None,
+    compare: str | None,
+    against: str | None,
+) -> None:
     """Figures, tables and statistics of the stores, campaign directories or campaign files
     in PATHS, or of run digests (the runs/*.run.npz an earlier report wrote, one per run: a
     report made again, or extended by new seeds, without the stores)."""
@@ -182,7 +195,7 @@ def report(paths: tuple[Path, ...], out: Path, heatmap: Path | None, compare: st
         stores = find_stores(list(paths))
         if heatmap is not None and heatmap.resolve() not in {s.resolve() for s in stores}:
             raise JobError(f"--heatmap {heatmap}: not one of the stores in this report")
-        written = write_report(stores, out, heatmap=heatmap, compare=compare)
+        written = write_report(stores, out, heatmap=heatmap, compare=compare, against=against)
     except (JobError, ReportError) as exc:
         fail(str(exc))
     except (FileNotFoundError, StoreError) as exc:

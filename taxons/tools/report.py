@@ -298,7 +298,12 @@ def _final(run: RunResult, generations: int) -> tuple[float, float]:
     return cov, uniformity(positions, run.bounds, run.grid)
 
 
-def _tables(group: str, runs: list[RunResult], generations: int):
+def _tested(methods, against: str | None):
+    """The pairs a report tests: every pair, or with ``against`` those with that method only."""
+    return [(a, b) for a, b in combinations(methods, 2) if against is None or against in (a, b)]
+
+
+def _tables(group: str, runs: list[RunResult], generations: int, against: str | None = None):
     by_method: dict[str, list[RunResult]] = defaultdict(list)
     for r in runs:
         by_method[r.method].append(r)
@@ -323,7 +328,7 @@ def _tables(group: str, runs: list[RunResult], generations: int):
     from scipy.stats import mannwhitneyu
 
     pairs = []
-    for a, b in combinations(methods, 2):
+    for a, b in _tested(methods, against):
         x = [c for c, _ in finals[a]]
         y = [c for c, _ in finals[b]]
         if len(x) >= 2 and len(y) >= 2:
@@ -377,10 +382,15 @@ def _seeds_markdown(group: str, methods: list[str], rows: list[dict], note: str)
     return out.getvalue()
 
 
-def _smallest_p(n: int) -> float:
-    """The smallest two-sided exact Mann-Whitney p with n runs on each side (complete
-    separation): 2 / C(2n, n)."""
-    return min(1.0, 2.0 / math.comb(2 * n, n))
+def _smallest_p(n: int, m: int | None = None) -> float:
+    """The smallest two-sided exact Mann-Whitney p with n runs on one side and m (n unless
+    given) on the other (complete separation): 2 / C(n + m, n)."""
+    m = n if m is None else m
+    return min(1.0, 2.0 / math.comb(n + m, n))
+
+
+def _listed(items: list[str]) -> str:
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
 
 
 def _markdown_tables(
@@ -391,6 +401,7 @@ def _markdown_tables(
     generations: int = 0,
     budget: int | None = None,
     ceiling: float | None = None,
+    against: str | None = None,
 ) -> tuple[str, str]:
     out = io.StringIO()
     out.write(f"Final coverage (%) of `{group}` {note}\n\n")
@@ -417,25 +428,45 @@ def _markdown_tables(
         )
     coverage_table = out.getvalue()
     out = io.StringIO()
+    family = "all pairs" if against is None else f"the pairs with {against}"
     out.write(
         f"Pairwise two-sided Mann-Whitney U tests on the final coverage of `{group}` {note}, "
-        "p-values adjusted with Holm's method over all pairs (n/a: fewer than 2 seeds)\n\n"
+        f"p-values adjusted with Holm's method over {family} (n/a: fewer than 2 seeds)\n\n"
     )
-    # a method with one seed is tested against nothing (n/a), so the bound is that of the
-    # thinnest pair that is tested
-    seeds = sorted({row["seeds"] for row in table if row["seeds"] >= 2})
-    if seeds and seeds[0] < 5:
-        n = seeds[0]
-        smallest = _smallest_p(n)
-        limit = (
-            ": these tests cannot show a difference at 0.05, whatever the data"
-            if smallest >= 0.05
-            else ", before Holm's adjustment over the pairs"
-        )
-        out.write(
-            f"With {n} seed{'s' if n != 1 else ''} a side the smallest two-sided p the test "
-            f"can give is {smallest:.3g}{limit}.\n\n"
-        )
+    # a method with one seed is tested against nothing (n/a), and the bound falls with the
+    # seeds on both sides, so the weakest bound is that of the thinnest pair that is tested
+    seeds = {row["method"]: row["seeds"] for row in table}
+    tested = [(a, b) for a, b in _tested(seeds, against) if min(seeds[a], seeds[b]) >= 2]
+    bound = {pair: _smallest_p(seeds[pair[0]], seeds[pair[1]]) for pair in tested}
+    if tested:
+        n, m = sorted(seeds[side] for side in max(tested, key=bound.get))
+        smallest = max(bound.values())
+        if n < 5:
+            weak = [f"{a} vs {b}" for a, b in tested if bound[(a, b)] >= 0.05]
+            if not weak:
+                limit = ", before Holm's adjustment over the pairs"
+            else:
+                who = "these tests" if len(weak) == len(tested) else _listed(weak)
+                limit = f": {who} cannot show a difference at 0.05, whatever the data"
+            sides = f"{n} seeds a side" if n == m else f"{n} seeds against {m}"
+            out.write(
+                f"With {sides} the smallest two-sided p the test can give is "
+                f"{smallest:.3g}{limit}.\n\n"
+            )
+        # Holm multiplies the smallest p by the number of pairs, so a large family can put
+        # every pair out of reach even where each pair alone could reach 0.05
+        best = len(tested) * min(bound.values())
+        if len(tested) > 1 and best >= 0.05:
+            hint = (
+                ""
+                if against is not None
+                else "; `--against METHOD` tests one method against the others only"
+            )
+            out.write(
+                f"Holm's adjustment over {len(tested)} pairs multiplies the smallest p by "
+                f"{len(tested)}: after it no pair can fall below {min(best, 1.0):.3g}, whatever "
+                f"the data{hint}.\n\n"
+            )
     out.write("| methods | U | p | p (Holm) |\n| --- | ---: | ---: | ---: |\n")
     for p in pairs:
         out.write(
@@ -467,13 +498,21 @@ def _platforms_markdown(runs: list[RunResult]) -> str:
 
 
 def write_report(
-    stores: list[Path], out: Path, heatmap: Path | None = None, compare: str | None = None
+    stores: list[Path],
+    out: Path,
+    heatmap: Path | None = None,
+    compare: str | None = None,
+    against: str | None = None,
 ) -> Path:
     """Writes the report of ``stores`` into ``out``; returns the path of ``report.md``.
 
     With ``compare``, every run goes into one group of that name and its row is
     ``job:method``: variants of one experiment (job files that differ in an option) side by
     side, with the same tests as the methods of one job.
+
+    With ``against``, each group's tests are that method (a row name: ``job:method`` with
+    ``compare``) against each other method only, and Holm's adjustment runs over those pairs:
+    the paper's reported tests are TAXONS against each of the others. Every group must hold it.
     """
     runs = [load_run(s) for s in stores]
     seen: dict[str, Path] = {}
@@ -484,6 +523,20 @@ def write_report(
                 f"seed {r.seed}); give each run once, as a store or as its digest"
             )
         seen[r.digest_name] = r.store
+    if against is not None:
+        # checked before anything is written, so that a wrong name leaves the directory as it was
+        rows: dict[str, set[str]] = defaultdict(set)
+        for r in runs:
+            if compare is None:
+                rows[r.group].add(r.method)
+            else:
+                rows[compare].add(f"{r.group}:{r.method}")
+        for group, names in sorted(rows.items()):
+            if against not in names:
+                raise ReportError(
+                    f"--against {against}: not a method of {group} (its methods: "
+                    f"{', '.join(sorted(names))})"
+                )
     out.mkdir(parents=True, exist_ok=True)
     (out / "runs").mkdir(exist_ok=True)
     for r in runs:
@@ -511,7 +564,7 @@ def write_report(
         generations = min(r.generations for r in with_truth)
         if generations == 0:
             continue
-        methods, by_method, finals, table, pairs = _tables(group, with_truth, generations)
+        methods, by_method, finals, table, pairs = _tables(group, with_truth, generations, against)
         archive = int(with_truth[0].archive_size[generations - 1])
         note = f"after {generations} generations (archive of {archive} policies)"
         _write_csv(out / f"{group}-table.csv", table, list(table[0]))
@@ -520,7 +573,7 @@ def write_report(
         cells = min(r.grid for r in with_truth) ** 2
         ceiling = 100.0 * archive / cells if archive < cells else None
         table_md, tests_md = _markdown_tables(
-            group, table, pairs, note, generations, budget, ceiling
+            group, table, pairs, note, generations, budget, ceiling, against
         )
         (out / f"{group}-table.md").write_text(table_md)
         (out / f"{group}-tests.md").write_text(tests_md)

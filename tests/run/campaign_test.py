@@ -462,6 +462,13 @@ def test_report_writes_figures_tables_and_tests(tiny, tmp_path):
         assert {r["method"] for r in csv.DictReader(f)} == {"tiny:taxons", "tiny:rs"}
     bad = taxons("report", tiny, "--out", out / "bad", "--compare", "a/b")
     assert bad.returncode == 2 and "--compare" in bad.stderr and not (out / "bad").exists()
+    # one method against the others: with two methods, the one pair either way
+    against = taxons("report", tiny, "--out", out / "vs", "--against", "rs")
+    assert against.returncode == 0, against.stderr
+    assert "over the pairs with rs" in (out / "vs" / "tiny-tests.md").read_text()
+    unknown = taxons("report", tiny, "--out", out / "vs", "--against", "ns")
+    assert unknown.returncode == 2 and "--against ns: not a method of tiny" in unknown.stderr
+    assert "over the pairs with rs" in (out / "vs" / "tiny-tests.md").read_text()
     missing = taxons("report", tmp_path / "nothing", "--out", out / "x")
     assert missing.returncode == 2 and "no such store" in missing.stderr
     assert not (out / "x").exists()

@@ -46,6 +46,9 @@ def test_smallest_mann_whitney_p():
     for n in (2, 3, 5):
         separated = mannwhitneyu(range(n), range(10, 10 + n), alternative="two-sided").pvalue
         assert _smallest_p(n) == pytest.approx(separated)
+    for n, m in ((2, 5), (3, 5), (5, 2)):
+        separated = mannwhitneyu(range(n), range(10, 10 + m), alternative="two-sided").pvalue
+        assert _smallest_p(n, m) == pytest.approx(separated)
 
 
 def test_seed_bound_names_the_thinnest_tested_pair():
@@ -61,6 +64,85 @@ def test_seed_bound_names_the_thinnest_tested_pair():
     assert "With 2 seeds a side the smallest two-sided p the test can give is 0.333" in tests
     _, alone = _markdown_tables("ant", [row("ns", 1)], [], "after 4 generations")
     assert "a side" not in alone
+    # one tested method is no pair at all
+    _, single = _markdown_tables("ant", [row("ns", 3), row("nt", 1)], [], "after 4 generations")
+    assert "smallest" not in single
+
+
+def _row(method, seeds):
+    stats = dict(mean=1.0, std=0.0, median=1.0, uniformity_mean=0.5, paper=float("nan"))
+    return {"method": method, "seeds": seeds, **stats}
+
+
+def test_seed_bound_follows_both_sides_of_a_pair():
+    from taxons.tools.report import _markdown_tables
+
+    # 2 seeds against 5 allow p = 2 / C(7, 2) = 0.0952, not the 0.333 of 2 against 2; and the
+    # pairs of 5 against 5 (0.0079) are not among those that cannot reach 0.05
+    table = [_row("taxons", 5), _row("taxo-n", 2), _row("nt", 5), _row("taxo-s", 1)]
+    _, tests = _markdown_tables("ant", table, [], "after 4 generations")
+    assert (
+        "With 2 seeds against 5 the smallest two-sided p the test can give is 0.0952: "
+        "taxons vs taxo-n and taxo-n vs nt cannot show a difference at 0.05, whatever the data."
+    ) in tests
+    assert "these tests" not in tests and "a side" not in tests
+
+
+def test_holm_floor_over_a_large_family_is_stated():
+    from taxons.tools.report import _markdown_tables
+
+    # five methods at 5 seeds: each pair alone reaches 0.0079, but Holm over 10 pairs
+    # multiplies the smallest by 10, so nothing can fall below 0.05
+    table = [_row(m, 5) for m in ("taxons", "taxo-n", "taxo-s", "nt", "ns")]
+    _, tests = _markdown_tables("ant", table, [], "after 4 generations")
+    assert "over all pairs" in tests
+    assert "Holm's adjustment over 10 pairs multiplies the smallest p by 10" in tests
+    assert "no pair can fall below 0.0794" in tests and "--against METHOD" in tests
+    # TAXONS against the four others: 4 x 0.0079 = 0.032, within reach
+    _, against = _markdown_tables("ant", table, [], "after 4 generations", against="taxons")
+    assert "over the pairs with taxons" in against and "Holm's adjustment over" not in against
+    # three methods: 3 x 0.0079 = 0.024, no sentence either
+    _, three = _markdown_tables("ant", table[2:], [], "after 4 generations")
+    assert "Holm's adjustment over" not in three
+
+
+def test_against_tests_one_method_against_the_others(tmp_path):
+    from dataclasses import replace
+
+    from taxons.tools.report import ReportError, holm, save_digest, write_report
+
+    digests = tmp_path / "digests"
+    digests.mkdir()
+    for k, m in enumerate(("taxons", "nt", "ns")):
+        for s in (0, 1, 2):
+            r = replace(_run(tmp_path, m, 10 * k + s), seed=s)  # each method its own data
+            save_digest(r, digests / r.digest_name)
+    every = tmp_path / "every"
+    write_report(sorted(digests.iterdir()), every)
+    rows = (every / "maze-tests.csv").read_text().splitlines()
+    assert [line.split(",")[:2] for line in rows[1:]] == [
+        ["taxons", "nt"],
+        ["taxons", "ns"],
+        ["nt", "ns"],
+    ]
+    one = tmp_path / "one"
+    write_report(sorted(digests.iterdir()), one, against="nt")
+    kept = [line.split(",") for line in (one / "maze-tests.csv").read_text().splitlines()[1:]]
+    assert [r[:2] for r in kept] == [["taxons", "nt"], ["nt", "ns"]]
+    # the same raw p as in the full family, adjusted over the two pairs only
+    raw = {tuple(r[:2]): float(r[3]) for r in (line.split(",") for line in rows[1:])}
+    assert [float(r[3]) for r in kept] == pytest.approx([raw[("taxons", "nt")], raw[("nt", "ns")]])
+    assert [float(r[4]) for r in kept] == pytest.approx(holm([float(r[3]) for r in kept]), rel=1e-5)
+    # a name that is no method of the report is refused before anything is written
+    before = {p.name: p.read_bytes() for p in one.iterdir() if p.is_file()}
+    with pytest.raises(
+        ReportError, match=r"--against taxo-s: not a method of maze \(its methods: ns, nt, taxons\)"
+    ):
+        write_report(sorted(digests.iterdir()), one, against="taxo-s")
+    assert {p.name: p.read_bytes() for p in one.iterdir() if p.is_file()} == before
+    with pytest.raises(ReportError, match="--against"):
+        write_report(sorted(digests.iterdir()), tmp_path / "new", against="taxo-s")
+    assert not (tmp_path / "new").exists()
 
 
 def _run(tmp_path, method="taxons", seed=0, generations=6):
