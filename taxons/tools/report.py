@@ -523,15 +523,17 @@ def write_report(
                 f"seed {r.seed}); give each run once, as a store or as its digest"
             )
         seen[r.digest_name] = r.store
+    # the rows as the tables show them; the digests keep each run's own group and method
+    shown = runs
+    if compare is not None:
+        shown = [replace(r, group=compare, method=f"{r.group}:{r.method}") for r in runs]
+    groups: dict[str, list[RunResult]] = defaultdict(list)
+    for r in shown:
+        groups[r.group].append(r)
     if against is not None:
         # checked before anything is written, so that a wrong name leaves the directory as it was
-        rows: dict[str, set[str]] = defaultdict(set)
-        for r in runs:
-            if compare is None:
-                rows[r.group].add(r.method)
-            else:
-                rows[compare].add(f"{r.group}:{r.method}")
-        for group, names in sorted(rows.items()):
+        for group, members in sorted(groups.items()):
+            names = {r.method for r in members}
             if against not in names:
                 raise ReportError(
                     f"--against {against}: not a method of {group} (its methods: "
@@ -547,11 +549,6 @@ def write_report(
     for stale in (out / "runs").glob(f"*{DIGEST_SUFFIX}"):
         if stale.name not in seen:
             stale.unlink()
-    if compare is not None:
-        runs = [replace(r, group=compare, method=f"{r.group}:{r.method}") for r in runs]
-    groups: dict[str, list[RunResult]] = defaultdict(list)
-    for r in runs:
-        groups[r.group].append(r)
     chosen = Path(heatmap).resolve() if heatmap is not None else None
     if chosen is not None and chosen not in {r.store.resolve() for r in runs}:
         raise ValueError(f"--heatmap {heatmap}: not one of the stores in this report")
@@ -617,7 +614,7 @@ def write_report(
     report.write_text(
         "# taxons report\n\n"
         + "\n\n".join(sections)
-        + f"\n\n{_platforms_markdown(runs)}"
+        + f"\n\n{_platforms_markdown(shown)}"
         + f"\n\nRuns read (stores and run digests):\n\n{listing}\n\n"
         + f"Each run's digest is in `runs/`: `taxons report {out}/runs --out DIR` makes this "
         "report again without the stores.\n"

@@ -55,17 +55,13 @@ def test_seed_bound_names_the_thinnest_tested_pair():
     from taxons.tools.report import _markdown_tables
 
     # a one-seed method is n/a in every pair, so it must not set the bound the note states
-    def row(method, seeds):
-        stats = dict(mean=1.0, std=0.0, median=1.0, uniformity_mean=0.5, paper=float("nan"))
-        return {"method": method, "seeds": seeds, **stats}
-
-    table = [row("taxons", 2), row("nt", 2), row("taxo-n", 1)]
+    table = [_row("taxons", 2), _row("nt", 2), _row("taxo-n", 1)]
     _, tests = _markdown_tables("ant", table, [], "after 4 generations")
     assert "With 2 seeds a side the smallest two-sided p the test can give is 0.333" in tests
-    _, alone = _markdown_tables("ant", [row("ns", 1)], [], "after 4 generations")
+    _, alone = _markdown_tables("ant", [_row("ns", 1)], [], "after 4 generations")
     assert "a side" not in alone
     # one tested method is no pair at all
-    _, single = _markdown_tables("ant", [row("ns", 3), row("nt", 1)], [], "after 4 generations")
+    _, single = _markdown_tables("ant", [_row("ns", 3), _row("nt", 1)], [], "after 4 generations")
     assert "smallest" not in single
 
 
