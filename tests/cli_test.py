@@ -112,8 +112,9 @@ def test_status(smoke_stores):
     assert session["generation"] == 0 and session["torch_threads"] >= 1
     assert session["numpy"] == np.__version__ and session["torch_cpu_capability"]
     assert (status["generations"], status["state"]) == (12, "done")
+    assert status["seconds_to_go"] == 0
     text = CliRunner().invoke(main, ["status", str(smoke_stores[1])])
-    assert text.exit_code == 0 and "coverage" in text.output
+    assert text.exit_code == 0 and "coverage" in text.output and "to go" not in text.output
     assert "generation 12 of 12 (done)" in text.output
     assert "ran on (sessions from generation 0): " in text.output
     assert "search time" in text.output and "autoencoder" in text.output
@@ -321,6 +322,7 @@ def test_status_of_a_directory_of_stores(smoke_stores):
     lines = text.output.strip().splitlines()
     assert len(lines) == 3 and all("generation 12 of 12 (done)" in line for line in lines[:2])
     assert lines[2].endswith("2 stores, 2 finished; 24 of 24 generations (100 %)")
+    assert "to go" not in text.output
     listed = json.loads(CliRunner().invoke(main, ["status", str(root), "--json"]).output)
     assert [r["generation"] for r in listed["stores"]] == [12, 12]
     single = json.loads(CliRunner().invoke(main, ["status", str(smoke_stores[1]), "--json"]).output)

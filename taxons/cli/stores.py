@@ -75,6 +75,12 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
                 if s.time[part] > 0
             )
             click.echo(f"search time {seconds:.1f} s: {shares}")
+        if s.to_go:
+            left = s.generations - summary["generation"]
+            click.echo(
+                f"to go: {left} generations, about {s.to_go / 60:.1f} min of search at its "
+                f"recent pace ({s.to_go / left:.1f} s a generation)"
+            )
         for line in provenance_lines(s.provenance):
             click.echo(line)
         if s.checkpoint_problem:
@@ -104,6 +110,7 @@ def _status_of_many(root: Path, many: dict, as_json: bool) -> None:
         click.echo(
             f"{row['store']}: generation {row['generation']} of {row['generations']} "
             f"({row['state']}), coverage {cov}, {row['seconds'] / 60:.1f} min of search"
+            + (f", about {row['seconds_to_go'] / 60:.0f} min to go" if row["seconds_to_go"] else "")
         )
     finished = sum(1 for r in rows if r.get("generation", -1) >= r.get("generations", 0))
     done, todo = many["generations_done"], many["generations"]

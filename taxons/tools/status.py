@@ -24,6 +24,7 @@ __all__ = [
     "checkpoint_damage",
     "provenance_lines",
     "run_state",
+    "seconds_to_go",
     "status_of_many",
     "store_status",
 ]
@@ -42,6 +43,26 @@ def run_state(store_dir: Path, generation: int, target: int) -> str:
     except StoreError:
         return "running"
     return "stopped"
+
+
+def seconds_to_go(wall_time: np.ndarray, target: int, window: int) -> float | None:
+    """The search seconds a run still needs to reach ``target`` generations, at the pace of
+    its last ``window`` generations (all of them but the first when it has fewer): 0 once
+    done, None before it has two generations to time. ``wall_time`` is the history's (search
+    seconds since the run started, over every session, so a stop's idle hours count nothing).
+
+    A pace, not a promise: TAXONS's trainings grow with its archive, so its later generations
+    cost more, and a resume on another worker count changes the pace. A window of one
+    training interval counts one training.
+    """
+    done = len(wall_time)
+    if done >= target:
+        return 0.0
+    span = min(window, done - 1)
+    if span < 1:
+        return None
+    pace = (float(wall_time[-1]) - float(wall_time[-1 - span])) / span
+    return pace * (target - done)
 
 
 def checkpoint_damage(store_dir: Path) -> str | None:
@@ -80,6 +101,7 @@ class StoreStatus:
         generations: the run's budget.
         state: :func:`run_state`.
         time: the search's seconds in all (``seconds``) and per part (:data:`TIME_PARTS`).
+        to_go: :func:`seconds_to_go` over one training interval.
         at: the figures after each generation asked for that the store holds.
         beyond: the generations asked for that it does not hold yet.
         provenance: one record per session.
@@ -91,6 +113,7 @@ class StoreStatus:
     generations: int
     state: str
     time: dict
+    to_go: float | None = None
     at: list[dict] = field(default_factory=list)
     beyond: list[int] = field(default_factory=list)
     provenance: list[dict] = field(default_factory=list)
@@ -109,6 +132,7 @@ class StoreStatus:
             "state": self.state,
             **self.identity,
             "time": self.time,
+            "seconds_to_go": self.to_go,
             "provenance": self.provenance,
             **({"at": points} if points else {}),
             "checkpoint_problem": self.checkpoint_problem,
@@ -127,6 +151,7 @@ def store_status(store_dir: Path, at: tuple[int, ...] = ()) -> StoreStatus:
         history = store.history()
         sessions = store.provenance
         target = store.job.generations
+        window = store.job.autoencoder.train_interval
     done = len(history["generation"])
     timing = {
         "seconds": float(history["wall_time"][-1]) if done else 0.0,
@@ -148,6 +173,7 @@ def store_status(store_dir: Path, at: tuple[int, ...] = ()) -> StoreStatus:
         generations=target,
         state=run_state(store_dir, done, target),
         time=timing,
+        to_go=seconds_to_go(history["wall_time"], target, window),
         at=points,
         beyond=[g for g in at if g > done],
         provenance=sessions,
@@ -156,13 +182,15 @@ def store_status(store_dir: Path, at: tuple[int, ...] = ()) -> StoreStatus:
 
 
 def status_of_many(stores: list[Path]) -> dict:
-    """One row per store (or its error), and the generations done of all the budgets."""
+    """One row per store (or its error), with :func:`seconds_to_go` over one training
+    interval, and the generations done of all the budgets."""
     rows, done, todo = [], 0, 0
     for path in stores:
         try:
             with Store.open(path) as store:
                 summary = store.summary()
                 target = store.job.generations
+                window = store.job.autoencoder.train_interval
                 wall = store.history()["wall_time"]
         except (StoreError, JobError) as exc:
             rows.append({"store": str(path), "error": str(exc)})
@@ -177,6 +205,7 @@ def status_of_many(stores: list[Path]) -> dict:
                 "state": run_state(path, g, target),
                 "coverage": None if math.isnan(summary["coverage"]) else summary["coverage"],
                 "seconds": float(wall[-1]) if len(wall) else 0.0,
+                "seconds_to_go": seconds_to_go(wall, target, window),
             }
         )
     return {"stores": rows, "generations_done": done, "generations": todo}

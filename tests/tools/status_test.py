@@ -1,0 +1,46 @@
+import json
+
+import h5py
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from taxons.cli import main
+from taxons.core.job import parse_job
+from taxons.envs.maze import HardMaze
+from taxons.tools.status import seconds_to_go
+from tests.conftest import TINY_JOB, run_generations
+
+
+def test_seconds_to_go_is_the_recent_pace_times_the_generations_left():
+    steady = np.cumsum(np.full(10, 2.0))
+    assert seconds_to_go(steady, 20, window=30) == pytest.approx(10 * 2.0)
+    # a run that slowed (a resume on fewer workers, a larger archive): only the window counts
+    slowed = np.cumsum(np.r_[np.full(50, 1.0), np.full(30, 3.0)])
+    assert seconds_to_go(slowed, 100, window=30) == pytest.approx(20 * 3.0)
+    assert seconds_to_go(slowed, 100, window=60) == pytest.approx(20 * (30 + 90) / 60)
+
+
+def test_seconds_to_go_is_zero_once_done_and_unknown_before_two_generations():
+    assert seconds_to_go(np.cumsum(np.ones(12)), 12, window=30) == 0.0
+    assert seconds_to_go(np.cumsum(np.ones(15)), 12, window=30) == 0.0
+    assert seconds_to_go(np.array([4.0]), 12, window=30) is None
+    assert seconds_to_go(np.array([]), 12, window=30) is None
+
+
+def test_status_says_how_long_a_stopped_run_has_to_go(tmp_path):
+    job = parse_job(TINY_JOB).with_overrides(generations=6)
+    path = tmp_path / "run"
+    run_generations(job, HardMaze(steps=100), path, 3).store.close()
+    listed = json.loads(CliRunner().invoke(main, ["status", str(path), "--json"]).output)
+    assert listed["state"] == "stopped" and listed["generation"] == 3
+    with h5py.File(path / "archive.h5") as f:
+        wall = f["history/wall_time"][()]
+    expected = seconds_to_go(wall, 6, job.autoencoder.train_interval)
+    assert expected > 0 and listed["seconds_to_go"] == pytest.approx(expected)
+    text = CliRunner().invoke(main, ["status", str(path)]).output
+    assert f"to go: 3 generations, about {expected / 60:.1f} min of search" in text
+    many = json.loads(CliRunner().invoke(main, ["status", str(tmp_path), "--json"]).output)
+    (row,) = many["stores"]
+    assert row["seconds_to_go"] == pytest.approx(expected)
+    assert "min to go" in CliRunner().invoke(main, ["status", str(tmp_path)]).output
