@@ -6,7 +6,9 @@
 
 For each store: generations done, final coverage, the autoencoder's last training losses
 against the loss of predicting the training frames' mean frame (a network below that line
-reconstructs the robot; one at it has learned only the background), and
+reconstructs the robot; one at it has learned only the background), the final network's mean
+reconstruction error on the whole archive, in the space it trains in (its surprise: far above
+the last training loss, the last training diverged), and
 :func:`taxons.core.outcome_space.summarise` of the archive's codes against its ground-truth
 positions (code spread, distance rank correlation, neighbour agreement). With ``--figure``,
 one row per store: the archive's positions coloured by the code's first two principal
@@ -47,6 +49,7 @@ def describe(path: Path, repertoire: Repertoire) -> dict:
         "mean_frame_loss": mean_frame_loss(buffer.reshape(-1, *buffer.shape[-3:])),
     }
     if repertoire.method.uses_autoencoder:
+        row["archive_loss"] = float(repertoire.autoencoder.describe(archive["frames"])[1].mean())
         row.update(summarise(archive["latents"], archive["positions"]))
     return row
 
@@ -171,14 +174,15 @@ def main() -> None:
         return
     print(
         f"{'store':<44} {'gens':>5} {'cov %':>6} {'last losses':>24} {'mean-frame':>10} "
-        f"{'spread min/med':>15} {'rank corr':>9} {'nbr agree':>9}"
+        f"{'archive':>8} {'spread min/med':>15} {'rank corr':>9} {'nbr agree':>9}"
     )
     for path, rep in runs.items():
         r = describe(path, rep)
         spread = f"{r.get('spread_min', np.nan):.3f}/{r.get('spread_median', np.nan):.3f}"
         print(
             f"{r['store']:<44} {r['generations']:>5} {r['coverage']:>6.2f} "
-            f"{str(r['last_losses']):>24} {r['mean_frame_loss']:>10.4f} {spread:>15} "
+            f"{str(r['last_losses']):>24} {r['mean_frame_loss']:>10.4f} "
+            f"{r.get('archive_loss', np.nan):>8.4f} {spread:>15} "
             f"{r.get('rank_correlation', np.nan):>9.3f} "
             f"{r.get('neighbour_agreement', np.nan):>9.3f}"
         )
