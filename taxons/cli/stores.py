@@ -78,7 +78,7 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
         if s.to_go:
             left = s.generations - summary["generation"]
             click.echo(
-                f"to go: {left} generations, about {s.to_go / 60:.1f} min of search at its "
+                f"to go: {left} generations, about {_duration(s.to_go)} of search at its "
                 f"recent pace ({s.to_go / left:.1f} s a generation)"
             )
         for line in provenance_lines(s.provenance):
@@ -97,6 +97,15 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
         sys.exit(1)
 
 
+def _duration(seconds: float) -> str:
+    """A time to go, in the unit that reads best: seconds, minutes, then hours."""
+    if seconds < 60:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
 def _status_of_many(root: Path, many: dict, as_json: bool) -> None:
     if as_json:
         click.echo(json.dumps(many))
@@ -110,7 +119,7 @@ def _status_of_many(root: Path, many: dict, as_json: bool) -> None:
         click.echo(
             f"{row['store']}: generation {row['generation']} of {row['generations']} "
             f"({row['state']}), coverage {cov}, {row['seconds'] / 60:.1f} min of search"
-            + (f", about {row['seconds_to_go'] / 60:.0f} min to go" if row["seconds_to_go"] else "")
+            + (f", about {_duration(row['seconds_to_go'])} to go" if row["seconds_to_go"] else "")
         )
     finished = sum(1 for r in rows if r.get("generation", -1) >= r.get("generations", 0))
     done, todo = many["generations_done"], many["generations"]

@@ -39,8 +39,20 @@ def test_status_says_how_long_a_stopped_run_has_to_go(tmp_path):
     expected = seconds_to_go(wall, 6, job.autoencoder.train_interval)
     assert expected > 0 and listed["seconds_to_go"] == pytest.approx(expected)
     text = CliRunner().invoke(main, ["status", str(path)]).output
-    assert f"to go: 3 generations, about {expected / 60:.1f} min of search" in text
+    assert expected < 60  # three generations of the tiny job
+    assert f"to go: 3 generations, about {expected:.0f} s of search" in text
     many = json.loads(CliRunner().invoke(main, ["status", str(tmp_path), "--json"]).output)
     (row,) = many["stores"]
     assert row["seconds_to_go"] == pytest.approx(expected)
-    assert "min to go" in CliRunner().invoke(main, ["status", str(tmp_path)]).output
+    listing = CliRunner().invoke(main, ["status", str(tmp_path)]).output
+    assert "(stopped), coverage" in listing and f"about {expected:.0f} s to go" in listing
+
+
+@pytest.mark.parametrize(
+    ("seconds", "text"),
+    [(4.2, "4 s"), (59, "59 s"), (60, "1 min"), (4225, "70 min"), (5400, "1.5 h")],
+)
+def test_a_time_to_go_reads_in_seconds_minutes_or_hours(seconds, text):
+    from taxons.cli.stores import _duration
+
+    assert _duration(seconds) == text
