@@ -45,24 +45,34 @@ def run_state(store_dir: Path, generation: int, target: int) -> str:
     return "stopped"
 
 
-def seconds_to_go(wall_time: np.ndarray, target: int, window: int) -> float | None:
+def seconds_to_go(
+    wall_time: np.ndarray, target: int, window: int, session_start: int = 0
+) -> float | None:
     """The search seconds a run still needs to reach ``target`` generations, at the pace of
-    its last ``window`` generations (all of them but the first when it has fewer): 0 once
-    done, None before it has two generations to time. ``wall_time`` is the history's (search
-    seconds since the run started, over every session, so a stop's idle hours count nothing).
+    its last ``window`` generations: 0 once done, None before it has two generations to time.
+    ``wall_time`` is the history's (search seconds since the run started, over every session,
+    so a stop's idle hours count nothing). The pace is taken within the session that started
+    at generation ``session_start`` once it has timed a generation after its first (which
+    carries the workers' start), since a resume on another worker count or machine changes
+    it; before that, over the whole history.
 
     A pace, not a promise: TAXONS's trainings grow with its archive, so its later generations
-    cost more, and a resume on another worker count changes the pace. A window of one
-    training interval counts one training.
+    cost more. A window of one training interval counts one training.
     """
     done = len(wall_time)
     if done >= target:
         return 0.0
-    span = min(window, done - 1)
+    since = session_start if done - session_start >= 2 else 0
+    span = min(window, done - 1 - since)
     if span < 1:
         return None
     pace = (float(wall_time[-1]) - float(wall_time[-1 - span])) / span
     return pace * (target - done)
+
+
+def _last_start(sessions: list[dict]) -> int:
+    """The generation the latest session started from (0 for a store without records)."""
+    return int(sessions[-1]["generation"]) if sessions else 0
 
 
 def checkpoint_damage(store_dir: Path) -> str | None:
@@ -101,7 +111,7 @@ class StoreStatus:
         generations: the run's budget.
         state: :func:`run_state`.
         time: the search's seconds in all (``seconds``) and per part (:data:`TIME_PARTS`).
-        to_go: :func:`seconds_to_go` over one training interval.
+        to_go: :func:`seconds_to_go` over one training interval of the latest session.
         at: the figures after each generation asked for that the store holds.
         beyond: the generations asked for that it does not hold yet.
         provenance: one record per session.
@@ -173,7 +183,7 @@ def store_status(store_dir: Path, at: tuple[int, ...] = ()) -> StoreStatus:
         generations=target,
         state=run_state(store_dir, done, target),
         time=timing,
-        to_go=seconds_to_go(history["wall_time"], target, window),
+        to_go=seconds_to_go(history["wall_time"], target, window, _last_start(sessions)),
         at=points,
         beyond=[g for g in at if g > done],
         provenance=sessions,
@@ -192,6 +202,7 @@ def status_of_many(stores: list[Path]) -> dict:
                 target = store.job.generations
                 window = store.job.autoencoder.train_interval
                 wall = store.history()["wall_time"]
+                since = _last_start(store.provenance)
         except (StoreError, JobError) as exc:
             rows.append({"store": str(path), "error": str(exc)})
             continue
@@ -205,7 +216,7 @@ def status_of_many(stores: list[Path]) -> dict:
                 "state": run_state(path, g, target),
                 "coverage": None if math.isnan(summary["coverage"]) else summary["coverage"],
                 "seconds": float(wall[-1]) if len(wall) else 0.0,
-                "seconds_to_go": seconds_to_go(wall, target, window),
+                "seconds_to_go": seconds_to_go(wall, target, window, since),
             }
         )
     return {"stores": rows, "generations_done": done, "generations": todo}

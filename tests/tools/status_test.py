@@ -21,6 +21,19 @@ def test_seconds_to_go_is_the_recent_pace_times_the_generations_left():
     assert seconds_to_go(slowed, 100, window=60) == pytest.approx(20 * (30 + 90) / 60)
 
 
+def test_seconds_to_go_takes_the_pace_of_the_latest_session():
+    # 100 generations at 10 s on one worker, then a resume at generation 100 on two: 5 s
+    # after a first generation that pays the workers' start (30 s)
+    steps = np.r_[np.full(100, 10.0), 30.0, np.full(9, 5.0)]
+    wall = np.cumsum(steps)
+    assert seconds_to_go(wall, 200, window=30, session_start=100) == pytest.approx(90 * 5.0)
+    assert seconds_to_go(wall, 200, window=30) == pytest.approx(90 * (30 + 9 * 5 + 20 * 10) / 30)
+    # a session that has not timed a generation after its first: the whole history's pace
+    assert seconds_to_go(wall[:101], 200, window=30, session_start=100) == pytest.approx(
+        99 * (30 + 29 * 10) / 30
+    )
+
+
 def test_seconds_to_go_is_zero_once_done_and_unknown_before_two_generations():
     assert seconds_to_go(np.cumsum(np.ones(12)), 12, window=30) == 0.0
     assert seconds_to_go(np.cumsum(np.ones(15)), 12, window=30) == 0.0
