@@ -70,9 +70,11 @@ def seconds_to_go(
     return pace * (target - done)
 
 
-def _last_start(sessions: list[dict]) -> int:
-    """The generation the latest session started from (0 for a store without records)."""
-    return int(sessions[-1]["generation"]) if sessions else 0
+def _time_to_go(job, wall_time: np.ndarray, sessions: list[dict]) -> float | None:
+    """:func:`seconds_to_go` of a store's history: over one training interval, within the
+    latest session (from generation 0 for a store without session records)."""
+    start = int(sessions[-1]["generation"]) if sessions else 0
+    return seconds_to_go(wall_time, job.generations, job.autoencoder.train_interval, start)
 
 
 def checkpoint_damage(store_dir: Path) -> str | None:
@@ -160,8 +162,8 @@ def store_status(store_dir: Path, at: tuple[int, ...] = ()) -> StoreStatus:
         identity = store.identity
         history = store.history()
         sessions = store.provenance
-        target = store.job.generations
-        window = store.job.autoencoder.train_interval
+        job = store.job
+    target = job.generations
     done = len(history["generation"])
     timing = {
         "seconds": float(history["wall_time"][-1]) if done else 0.0,
@@ -183,7 +185,7 @@ def store_status(store_dir: Path, at: tuple[int, ...] = ()) -> StoreStatus:
         generations=target,
         state=run_state(store_dir, done, target),
         time=timing,
-        to_go=seconds_to_go(history["wall_time"], target, window, _last_start(sessions)),
+        to_go=_time_to_go(job, history["wall_time"], sessions),
         at=points,
         beyond=[g for g in at if g > done],
         provenance=sessions,
@@ -199,10 +201,10 @@ def status_of_many(stores: list[Path]) -> dict:
         try:
             with Store.open(path) as store:
                 summary = store.summary()
-                target = store.job.generations
-                window = store.job.autoencoder.train_interval
+                job = store.job
+                target = job.generations
                 wall = store.history()["wall_time"]
-                since = _last_start(store.provenance)
+                to_go = _time_to_go(job, wall, store.provenance)
         except (StoreError, JobError) as exc:
             rows.append({"store": str(path), "error": str(exc)})
             continue
@@ -216,7 +218,7 @@ def status_of_many(stores: list[Path]) -> dict:
                 "state": run_state(path, g, target),
                 "coverage": None if math.isnan(summary["coverage"]) else summary["coverage"],
                 "seconds": float(wall[-1]) if len(wall) else 0.0,
-                "seconds_to_go": seconds_to_go(wall, target, window, since),
+                "seconds_to_go": to_go,
             }
         )
     return {"stores": rows, "generations_done": done, "generations": todo}
