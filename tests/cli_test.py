@@ -377,3 +377,20 @@ def test_view_names_what_it_cannot_show(smoke_stores, tmp_path):
     unrecorded = run("view", str(bare))
     assert unrecorded.returncode == 2 and "no recording (run*.rrd)" in unrecorded.stderr
     assert not (tmp_path / "x.png").exists()
+
+
+def test_a_training_the_divergence_guard_undoes_is_said_and_the_run_goes_on(tmp_path):
+    # Adam steps of 1e3 throw every training off: each is undone, and said to be
+    job = tmp_path / "job.toml"
+    job.write_text(
+        TINY_JOB.replace(
+            "[autoencoder]\n", "[autoencoder]\nlearning_rate = 1000.0\ndivergence_guard = 1.5\n"
+        )
+    )
+    result = CliRunner().invoke(
+        main, ["start", str(job), "--store", str(tmp_path / "s"), "--quiet", "--workers", "1"]
+    )
+    assert result.exit_code == 0, result.output
+    said = [line for line in result.output.splitlines() if "undone" in line]
+    assert [line.split(":")[0] for line in said] == ["generation 2", "generation 4"], result.output
+    assert "autoencoder.divergence_guard" in said[0]

@@ -245,6 +245,13 @@ def _execute(
         )
         bar.set_postfix_str(progress)
         done = report.generation + 1
+        if report.ae_undone:
+            bar.write(
+                f"generation {done}: the training ended above "
+                f"{job.autoencoder.divergence_guard:g}x its frames' loss before it and was "
+                "undone (autoencoder.divergence_guard): the network is the one before it",
+                file=sys.stderr,
+            )
         if lines and progress_lines.due(done):
             click.echo(
                 f"generation {done} of {job.generations}: {progress}, "

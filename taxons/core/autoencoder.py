@@ -17,6 +17,7 @@ and visits every frame exactly once per epoch in minibatches; the paper's code l
 
 from __future__ import annotations
 
+import copy
 import inspect
 from dataclasses import dataclass, fields
 
@@ -153,6 +154,13 @@ class TrainingReport:
 
     epoch_losses: list[float]
     orders: list[np.ndarray]
+    undone: bool = False
+    """Whether the divergence guard undid the training: the network, its optimiser and its
+    input normalisation are then as they were before it (the epochs still ran, and drew
+    their orders)."""
+    guard_losses: tuple[float, float] | None = None
+    """With the guard: the mean loss on the training frames, in eval mode, of the network
+    before the training and after it."""
 
 
 def _cpu_has_bf16() -> bool:
@@ -214,6 +222,18 @@ class Autoencoder:
             :data:`INPUT_STD_FLOOR`). It bounds how much a rarely changed pixel weighs, at
             most ``(1 / floor)^2`` times in the loss: a larger floor trades the weight of
             what is new for steadier trainings when the search first reaches a new region.
+        divergence_guard: 0 (off, the paper) or a ratio of at least 1. The network's mean
+            loss on the training frames, as the search uses it (eval mode), is taken before
+            and after each training; a training that ends above ``divergence_guard`` times
+            where it started (or at a loss that is not finite) is undone: the network, Adam's
+            moments and the input normalisation go back to what they were before it, so the
+            descriptors stay those of the last network that trained well. The reference is the
+            same frames' loss, not an earlier training's: a training set grows harder as the
+            archive grows (TAXO-S's second training ends 1.5-2x above its first on the ant).
+            The two passes cost about two of a training's epochs' forward passes, and change
+            nothing else, so a run in which no training is undone is the same to the bit with
+            the guard on or off. The trainings undone are listed in :attr:`undone_trainings`
+            (and in the checkpoint).
     """
 
     def __init__(
@@ -230,7 +250,15 @@ class Autoencoder:
         output_bias: str = "default",
         input_normalisation: str = "none",
         input_std_floor: float = INPUT_STD_FLOOR,
+        divergence_guard: float = 0.0,
     ):
+        if not (np.isfinite(divergence_guard) and (divergence_guard == 0 or divergence_guard >= 1)):
+            raise ValueError(
+                f"divergence_guard must be 0 or a finite ratio >= 1, got {divergence_guard}"
+            )
+        self.divergence_guard = float(divergence_guard)
+        #: indices (0, 1, ...) of the trainings the divergence guard undid
+        self.undone_trainings: list[int] = []
         if not (np.isfinite(input_std_floor) and input_std_floor > 0):
             raise ValueError(f"input_std_floor must be a finite number > 0, got {input_std_floor}")
         self.input_std_floor = float(input_std_floor)
@@ -360,12 +388,18 @@ class Autoencoder:
             rng: draws each epoch's order (a permutation of range(N)).
 
         Returns:
-            The mean loss of each epoch and each epoch's order.
+            The mean loss of each epoch, each epoch's order, and with the divergence guard its
+            two losses and whether it undid the training.
         """
+        guarded = self.divergence_guard > 0
+        # a copy to go back to: the network and Adam are small next to a training's frames
+        saved = copy.deepcopy(self._weights_state()) if guarded else None
         if self.input_normalisation == "per-pixel":
             self._set_input_normalisation(frames)
-        if self.trainings == 0 and self.output_bias == "frame-mean":
+        # at the first training kept (the first, without the guard)
+        if self.trainings == len(self.undone_trainings) and self.output_bias == "frame-mean":
             self._set_output_bias(frames)
+        initial = self._mean_loss(frames) if guarded else None
         self.net.train()
         losses, orders = [], []
         for _ in range(epochs):
@@ -386,8 +420,26 @@ class Autoencoder:
                 count += len(batch)
             losses.append(total / max(count, 1))
             orders.append(order)
+        guard_losses, undone = None, False
+        if guarded:
+            guard_losses = (initial, self._mean_loss(frames))
+            undone = not guard_losses[1] <= self.divergence_guard * initial
+            if undone:
+                self._load_weights_state(saved)
+                self.undone_trainings.append(self.trainings)
         self.trainings += 1
-        return TrainingReport(epoch_losses=losses, orders=orders)
+        return TrainingReport(
+            epoch_losses=losses, orders=orders, undone=undone, guard_losses=guard_losses
+        )
+
+    @torch.no_grad()
+    def _mean_loss(self, frames: np.ndarray) -> float:
+        """The mean reconstruction loss of ``frames`` in eval mode (the surprise's mean),
+        in float64 over the minibatches; the network is left in the mode it was in."""
+        mode = self.net.training
+        _, errors = self.describe(frames)
+        self.net.train(mode)
+        return float(np.mean(errors, dtype=np.float64)) if len(errors) else float("nan")
 
     @torch.no_grad()
     def _set_output_bias(self, frames: np.ndarray) -> None:
@@ -404,23 +456,31 @@ class Autoencoder:
             mean = np.zeros_like(mean)  # standardised frames have a mean of 0 everywhere
         self.net.decoder[-2].bias.copy_(torch.as_tensor(mean, dtype=torch.float32))
 
-    def state_dict(self) -> dict:
-        state = {
-            "net": self.net.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            "trainings": self.trainings,
-        }
+    def _weights_state(self) -> dict:
+        """What a training changes: the network, Adam's state and the input normalisation."""
+        state = {"net": self.net.state_dict(), "optimizer": self.optimizer.state_dict()}
         if self.input_mean is not None:
             state["input_mean"] = self.input_mean.cpu()
             state["input_scale"] = self.input_scale.cpu()
         return state
 
-    def load_state_dict(self, state: dict) -> None:
+    def _load_weights_state(self, state: dict) -> None:
         self.net.load_state_dict(state["net"])
         self.optimizer.load_state_dict(state["optimizer"])
-        self.trainings = int(state["trainings"])
         if "input_mean" in state:
             self.input_mean = state["input_mean"].to(self.device)
             self.input_scale = state["input_scale"].to(self.device)
         else:  # a state saved before any per-pixel training: frames go in unscaled
             self.input_mean = self.input_scale = None
+
+    def state_dict(self) -> dict:
+        state = {**self._weights_state(), "trainings": self.trainings}
+        if self.divergence_guard > 0:
+            # only with the guard, so that a run without it writes the same files as before
+            state["undone_trainings"] = list(self.undone_trainings)
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        self._load_weights_state(state)
+        self.trainings = int(state["trainings"])
+        self.undone_trainings = [int(t) for t in state.get("undone_trainings", [])]

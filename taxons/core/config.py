@@ -128,6 +128,13 @@ class AutoencoderConfig:
         above=0.0,
         finite=True,
     )
+    divergence_guard: float = option(
+        0.0,
+        "undo a training that ends its frames' loss above this multiple of where it started "
+        "(0: off; else at least 1)",
+        min=0.0,
+        finite=True,
+    )
 
 
 @dataclass(frozen=True)

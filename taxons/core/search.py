@@ -48,7 +48,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from taxons.core.autoencoder import Autoencoder
+from taxons.core.autoencoder import Autoencoder, TrainingReport
 from taxons.core.coverage import coverage
 from taxons.core.job import Job
 from taxons.core.methods import METHODS, RANDOM, SURPRISE, descriptor_dim
@@ -270,6 +270,9 @@ class GenerationReport:
     coverage: float
     ae_loss: float
     seconds: float
+    #: whether the generation's training was undone by the divergence guard (its loss is
+    #: ``ae_loss``; the network kept is the one before it)
+    ae_undone: bool = False
     #: the generation's population: its final frames, and its novelty and surprise where the
     #: method computes them (None otherwise); for display, not copied
     frames: np.ndarray | None = None
@@ -406,7 +409,8 @@ class Search:
         t3 = time.perf_counter()
         # 6. every I generations, train and re-encode the archive
         retrained = self.training_due()
-        loss = self.train() if retrained else float("nan")
+        training = self.train() if retrained else None
+        loss = training.epoch_losses[-1] if training is not None else float("nan")
         t4 = time.perf_counter()
 
         q = len(best)
@@ -442,6 +446,7 @@ class Search:
             evaluations=st.evaluations,
             coverage=cov,
             ae_loss=loss,
+            ae_undone=training is not None and training.undone,
             seconds=time.perf_counter() - t0,
             frames=outcome.frames,
             novelty=novelty_scores,
@@ -495,11 +500,11 @@ class Search:
         interval = self.job.autoencoder.train_interval
         return self.method.trains and (self.state.generation + 1) % interval == 0
 
-    def train(self) -> float:
+    def train(self) -> TrainingReport:
         """Step 6, the training step: trains the autoencoder on the job's training set,
         empties the buffer and re-encodes the archive (so archived descriptors always match
-        the network); returns the last epoch's loss. :meth:`tell` calls it when
-        :meth:`training_due`."""
+        the network, the one kept when the divergence guard undid the training); returns the
+        training's report. :meth:`tell` calls it when :meth:`training_due`."""
         st, a = self.state, self.job.autoencoder
         # the buffer is the population's last I generations, bunched where it is now;
         # the archive is spread over every place the search has been (docs/notebook/README.md)
@@ -520,4 +525,4 @@ class Search:
         st.last_training = st.generation
         st.archive.latents = st.autoencoder.encode(st.archive.all_frames())
         self.novelty_index.invalidate()
-        return report.epoch_losses[-1]
+        return report

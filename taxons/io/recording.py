@@ -4,7 +4,8 @@ Entity paths (and what the default blueprint shows):
 
 - ``metrics/coverage``, ``metrics/archive_size``, ``metrics/evaluations``,
   ``metrics/ae_loss`` (scalars; the loss at training generations only, and under
-  ``metrics/ae_loss/jump`` the trainings whose loss rose over 3x): one plot each but the
+  ``metrics/ae_loss/jump`` the trainings whose loss rose over 3x, under
+  ``metrics/ae_loss/undone`` those the divergence guard undid): one plot each but the
   evaluations';
 - ``selection/novelty/{mean,max}``, ``selection/surprise/{mean,max}`` (the population's; the
   surprise in the generations that select by it, the only ones that compute it), a plot each,
@@ -199,7 +200,7 @@ def _blueprint(bounds: np.ndarray | None = None, y_down: bool = False):
         for name, title in (
             ("coverage", "coverage (%)"),
             ("archive_size", "archive size"),
-            ("ae_loss", "autoencoder loss (MSE; x: a jump of over 3x)"),
+            ("ae_loss", "autoencoder loss (MSE; x: a jump of over 3x, o: undone by the guard)"),
         )
     ]
     selection = [
@@ -363,6 +364,11 @@ class Recorder:
             rr.SeriesPoints(markers=["cross"], marker_sizes=[6.0], colors=[[255, 60, 60]]),
             static=True,
         )
+        self.stream.log(
+            "metrics/ae_loss/undone",
+            rr.SeriesPoints(markers=["circle"], marker_sizes=[6.0], colors=[[255, 160, 0]]),
+            static=True,
+        )
         self.stream.log("notes", rr.TextDocument(_run_note(method, reconstruct)), static=True)
 
     @classmethod
@@ -405,7 +411,10 @@ class Recorder:
             # a training that throws the network off (docs/notebook): marked where it lands
             if report.ae_loss > 3 * self.last_loss:
                 log("metrics/ae_loss/jump", rr.Scalars(report.ae_loss))
-            self.last_loss = report.ae_loss
+            if report.ae_undone:
+                log("metrics/ae_loss/undone", rr.Scalars(report.ae_loss))
+            else:  # an undone training left the network as it was
+                self.last_loss = report.ae_loss
         log("selection/metric", rr.Scalars(report.metric))
         for name, values in (("novelty", report.novelty), ("surprise", report.surprise)):
             if values is not None and len(values):

@@ -252,3 +252,88 @@ def test_from_config_passes_every_option_of_the_table_it_shares_with_the_constru
     for a, b in zip(made.net.state_dict().values(), by_hand.net.state_dict().values(), strict=True):
         assert torch.equal(a, b)
     assert any(isinstance(m, torch.nn.BatchNorm2d) for m in made.net.modules())
+
+
+def _weights(ae: Autoencoder) -> dict:
+    """A bitwise copy of what a training changes."""
+    import copy
+
+    return copy.deepcopy(ae._weights_state())
+
+
+def _same(a, b) -> bool:
+    """Whether two nested states of tensors, numbers and lists are equal to the bit."""
+    if isinstance(a, torch.Tensor):
+        return a.dtype == b.dtype and torch.equal(a, b)
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return a == b
+
+
+def test_the_divergence_guard_undoes_a_training_that_diverges_and_keeps_the_rest():
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (24, 64, 64, 3), dtype=np.uint8)
+    ae = Autoencoder(seed=0, batch_size=8, divergence_guard=1.0, input_normalisation="per-pixel")
+    first = ae.train(frames, epochs=2, rng=np.random.default_rng(1))
+    assert not first.undone and first.guard_losses[1] < first.guard_losses[0]
+    # the losses are the network's own on the frames, in eval mode, before and after
+    assert first.guard_losses[1] == pytest.approx(float(ae.describe(frames)[1].mean()), rel=1e-6)
+    # Adam steps of 1e3 throw the network off, as the one diverged ant training did
+    for group in ae.optimizer.param_groups:
+        group["lr"] = 1e3
+    before = _weights(ae)
+    order = np.random.default_rng(2)
+    thrown = ae.train(frames[::-1].copy(), epochs=2, rng=order)
+    assert thrown.undone and not thrown.guard_losses[1] <= thrown.guard_losses[0]
+    assert ae.undone_trainings == [1] and ae.trainings == 2
+    # the network, Adam's moments and the normalisation are as they were before it
+    assert _same(_weights(ae), before)
+    # the undone training still drew its epochs' orders, as it would have without the guard
+    expected = np.random.default_rng(2)
+    expected.permutation(len(frames)), expected.permutation(len(frames))
+    assert order.bit_generator.state == expected.bit_generator.state
+    for group in ae.optimizer.param_groups:
+        group["lr"] = 1e-3
+    third = ae.train(frames, epochs=2, rng=np.random.default_rng(3))
+    assert not third.undone and ae.undone_trainings == [1] and ae.trainings == 3
+
+
+def test_the_guard_s_undone_trainings_are_kept_in_the_state_and_absent_without_it():
+    frames = np.random.default_rng(0).integers(0, 256, (16, 64, 64, 3), dtype=np.uint8)
+    plain = Autoencoder(seed=0, batch_size=8)
+    plain.train(frames, epochs=1, rng=np.random.default_rng(0))
+    # a run without the guard writes the autoencoder state it always wrote
+    assert set(plain.state_dict()) == {"net", "optimizer", "trainings"}
+    assert plain.train(frames, epochs=1, rng=np.random.default_rng(0)).guard_losses is None
+    guarded = Autoencoder(seed=0, batch_size=8, divergence_guard=2.0)
+    guarded.train(frames, epochs=1, rng=np.random.default_rng(0))
+    guarded.undone_trainings = [7]
+    again = Autoencoder(seed=0, batch_size=8, divergence_guard=2.0)
+    again.load_state_dict(guarded.state_dict())
+    assert again.undone_trainings == [7]
+
+
+def test_a_training_that_does_not_diverge_is_the_same_with_the_guard_on_or_off():
+    frames = np.random.default_rng(0).integers(0, 256, (24, 64, 64, 3), dtype=np.uint8)
+    nets = {}
+    for guard in (0.0, 1.0):
+        ae = Autoencoder(
+            seed=0, batch_size=8, divergence_guard=guard, input_normalisation="per-pixel"
+        )
+        losses = [
+            ae.train(
+                frames[i::2] if i else frames, epochs=2, rng=np.random.default_rng(i)
+            ).epoch_losses
+            for i in range(3)
+        ]
+        nets[guard] = (losses, _weights(ae), ae.undone_trainings)
+    assert nets[1.0][2] == []
+    assert nets[0.0][0] == nets[1.0][0] and _same(nets[0.0][1], nets[1.0][1])
+
+
+@pytest.mark.parametrize("guard", [-1.0, 0.5, 0.999, float("nan"), float("inf")])
+def test_the_divergence_guard_is_0_or_at_least_1(guard):
+    with pytest.raises(ValueError, match="divergence_guard"):
+        Autoencoder(seed=0, divergence_guard=guard)

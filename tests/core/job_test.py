@@ -1,3 +1,4 @@
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -125,6 +126,11 @@ def test_round_trip_through_toml():
             "autoencoder.input_std_floor: must be a finite number > 0",
         ),
         ('name = "x"\n[autoencoder]\ntraining_frames = -1', "autoencoder.training_frames"),
+        (
+            'name = "x"\n[autoencoder]\ndivergence_guard = 0.5',
+            "autoencoder.divergence_guard: must be 0 (off) or at least 1",
+        ),
+        ('name = "x"\n[autoencoder]\ndivergence_guard = -2.0', "autoencoder.divergence_guard"),
         ('name = "x"\nmethod = "taxonz"', "method: unknown method (known: taxons"),
         ('name = "x"\nsearch = 3', "search: expected a table"),
         ('name = "a b"', "name: must be letters"),
@@ -133,7 +139,7 @@ def test_round_trip_through_toml():
     ],
 )
 def test_bad_values_name_their_key(text, key):
-    with pytest.raises(JobError, match=key.replace("(", r"\(").replace(".", r"\.")):
+    with pytest.raises(JobError, match=re.escape(key)):
         parse_job(text, "job.toml")
 
 

@@ -153,3 +153,49 @@ def test_the_readmes_run_session_example_runs_a_recorded_store(tmp_path, monkeyp
     with Store.open(tmp_path / "store" / "from-script") as store:
         assert store.summary()["generation"] == store.job.generations
     assert (tmp_path / "store" / "from-script" / "run.rrd").exists()
+
+
+GUARDED = parse_job(TINY_JOB.replace("[autoencoder]\n", "[autoencoder]\ndivergence_guard = 1.0\n"))
+
+
+def test_the_divergence_guard_leaves_a_run_in_which_no_training_diverges_as_it_was(
+    straight, env, tmp_path
+):
+    with start_run(GUARDED, env, tmp_path / "guarded") as run:
+        assert run.execute(InProcessPool(env))
+        assert run.state.autoencoder.trainings == 2 and run.state.autoencoder.undone_trainings == []
+    assert_same_run(straight, tmp_path / "guarded")
+
+
+def test_a_training_the_guard_undoes_leaves_the_network_and_codes_as_before_and_resumes(
+    env, tmp_path
+):
+    import copy
+
+    import torch
+
+    path, reports = tmp_path / "thrown", []
+    job = GUARDED.with_overrides(generations=6)
+    with start_run(job, env, path) as run:
+        assert not run.execute(InProcessPool(env), generations=2)  # the first training kept
+        ae = run.state.autoencoder
+        for group in ae.optimizer.param_groups:
+            group["lr"] = 1e3  # the second training diverges
+        before = copy.deepcopy(ae.net.state_dict())
+        assert not run.execute(InProcessPool(env), on_generation=reports.append, generations=4)
+        assert [r.ae_undone for r in reports] == [False, True]
+        assert ae.undone_trainings == [1] and ae.trainings == 2
+        assert all(torch.equal(before[k], v) for k, v in ae.net.state_dict().items())
+    with Store.open(path) as store:
+        latents, frames = store.archive()["latents"], store.archive()["frames"]
+        loss = store.history()["ae_loss"]
+    # the history keeps what the undone training reached; the codes are the kept network's
+    assert not loss[3] <= 1.5 * loss[1]  # (NaN here)
+    np.testing.assert_allclose(latents, ae.encode(frames), rtol=1e-6, atol=1e-6)
+    with resume_run(path) as run:
+        ae = run.state.autoencoder
+        assert ae.undone_trainings == [1]
+        for group in ae.optimizer.param_groups:
+            group["lr"] = 1e-3
+        assert run.execute(InProcessPool(env))
+        assert ae.trainings == 3 and ae.undone_trainings == [1]
