@@ -174,15 +174,16 @@ def main() -> None:
         return
     print(
         f"{'store':<44} {'gens':>5} {'cov %':>6} {'last losses':>24} {'mean-frame':>10} "
-        f"{'archive':>8} {'spread min/med':>15} {'rank corr':>9} {'nbr agree':>9}"
+        f"{'archive':>8} {'spread min/med/max':>20} {'live':>5} {'rank corr':>9} {'nbr agree':>9}"
     )
     for path, rep in runs.items():
         r = describe(path, rep)
-        spread = f"{r.get('spread_min', np.nan):.3f}/{r.get('spread_median', np.nan):.3f}"
+        spread = "/".join(f"{r.get(f'spread_{s}', np.nan):.3f}" for s in ("min", "median", "max"))
+        live = r.get("live_dimensions", "")
         print(
             f"{r['store']:<44} {r['generations']:>5} {r['coverage']:>6.2f} "
             f"{str(r['last_losses']):>24} {r['mean_frame_loss']:>10.4f} "
-            f"{r.get('archive_loss', np.nan):>8.4f} {spread:>15} "
+            f"{r.get('archive_loss', np.nan):>8.4f} {spread:>20} {live:>5} "
             f"{r.get('rank_correlation', np.nan):>9.3f} "
             f"{r.get('neighbour_agreement', np.nan):>9.3f}"
         )

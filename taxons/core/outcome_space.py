@@ -7,7 +7,9 @@ they are for judging the space, as coverage is):
 
 - :func:`code_spread`: each code dimension's standard deviation across the archive. A
   collapsed code (every frame mapped to almost the same point, as with a saturated SELU code
-  layer) shows as spreads near zero, however diverse a PCA of it may look.
+  layer) shows as spreads near zero, however diverse a PCA of it may look. A partly
+  collapsed one keeps a few live dimensions, which the minimum and median hide, so
+  :func:`summarise` also gives the maximum and the count of live dimensions.
 - :func:`distance_rank_correlation`: Spearman's rank correlation between code distances and
   position distances over random pairs of archived outcomes.
 - :func:`neighbour_agreement`: for each archived outcome, the fraction of its k nearest
@@ -58,13 +60,26 @@ def neighbour_agreement(latents: np.ndarray, positions: np.ndarray, *, k: int = 
 
 
 def summarise(
-    latents: np.ndarray, positions: np.ndarray, *, seed: int = 0, k: int = 15
+    latents: np.ndarray,
+    positions: np.ndarray,
+    *,
+    seed: int = 0,
+    k: int = 15,
+    live_spread: float = 0.01,
 ) -> dict[str, float]:
-    """The three measures in one dict (spread as its minimum and median over dimensions)."""
+    """The three measures in one dict.
+
+    The spread comes as its minimum, median and maximum over dimensions, and as
+    ``live_dimensions``, how many spread above ``live_spread``: the paper's saturated SELU
+    code spreads under 0.0063 in every dimension at 100 generations, while its two live
+    dimensions of a full-budget ant run spread 0.14 and 0.53 with a median of 0.
+    """
     spread = code_spread(latents)
     return {
         "spread_min": float(spread.min()),
         "spread_median": float(np.median(spread)),
+        "spread_max": float(spread.max()),
+        "live_dimensions": int((spread > live_spread).sum()),
         "rank_correlation": distance_rank_correlation(
             latents, positions, rng=np.random.default_rng(seed)
         ),

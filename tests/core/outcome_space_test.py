@@ -32,9 +32,23 @@ def test_a_collapsed_code_shows_in_its_spread():
     assert spread.shape == (10,) and spread.max() < 1e-2
     summary = summarise(collapsed, p)
     assert summary["spread_median"] < 1e-2
+    assert summary["live_dimensions"] == 0
     assert set(summary) == {
         "spread_min",
         "spread_median",
+        "spread_max",
+        "live_dimensions",
         "rank_correlation",
         "neighbour_agreement",
     }
+
+
+def test_live_dimensions_count_what_the_median_hides():
+    p = positions()
+    # eight dimensions pinned at SELU's floor, two still carrying the position
+    code = np.c_[np.full((len(p), 8), -1.758), p * 1e-3]
+    summary = summarise(code, p)
+    assert summary["spread_median"] < 1e-2
+    assert summary["live_dimensions"] == 2
+    assert summary["spread_max"] == code_spread(code).max()
+    assert summarise(code, p, live_spread=1.0)["live_dimensions"] == 0
