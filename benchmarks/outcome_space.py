@@ -10,7 +10,9 @@ reconstructs the robot; one at it has learned only the background), the final ne
 reconstruction error on the whole archive, in the space it trains in (its surprise: far above
 the last training loss, the last training diverged), and
 :func:`taxons.core.outcome_space.summarise` of the archive's codes against its ground-truth
-positions (code spread, distance rank correlation, neighbour agreement). With ``--figure``,
+positions (code spread, distance rank correlation, neighbour agreement, and over the coverage
+grid's cells: the archive's share in the grid's outer ring, and the share of the code's
+variance within cells, over all, in that ring and inside it). With ``--figure``,
 one row per store: the archive's positions coloured by the code's first two principal
 components, and archived frames above their reconstructions. With ``--markdown``, a table of
 each store's job options that differ from the defaults, its seed, generations and coverage,
@@ -25,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from taxons.core.coverage import coverage_cells
 from taxons.core.outcome_space import summarise
 from taxons.io.store import Store
 from taxons.tools.repertoire import Repertoire
@@ -50,7 +53,10 @@ def describe(path: Path, repertoire: Repertoire) -> dict:
     }
     if repertoire.method.uses_autoencoder:
         row["archive_loss"] = float(repertoire.autoencoder.describe(archive["frames"])[1].mean())
-        row.update(summarise(archive["latents"], archive["positions"]))
+        cells = None
+        if np.isfinite(repertoire.bounds).all():
+            cells = coverage_cells(archive["positions"], repertoire.bounds)
+        row.update(summarise(archive["latents"], archive["positions"], cells=cells))
     return row
 
 
@@ -174,18 +180,23 @@ def main() -> None:
         return
     print(
         f"{'store':<44} {'gens':>5} {'cov %':>6} {'last losses':>24} {'mean-frame':>10} "
-        f"{'archive':>8} {'spread min/med/max':>20} {'live':>5} {'rank corr':>9} {'nbr agree':>9}"
+        f"{'archive':>8} {'spread min/med/max':>20} {'live':>5} {'rank corr':>9} {'nbr agree':>9} "
+        f"{'edge %':>6} {'in-cell all/edge/inside':>23}"
     )
     for path, rep in runs.items():
         r = describe(path, rep)
         spread = "/".join(f"{r.get(f'spread_{s}', np.nan):.3f}" for s in ("min", "median", "max"))
         live = r.get("live_dimensions", "")
+        within = "/".join(
+            f"{r.get(f'within_cell_share{s}', np.nan):.3f}" for s in ("", "_edge", "_inside")
+        )
         print(
             f"{r['store']:<44} {r['generations']:>5} {r['coverage']:>6.2f} "
             f"{str(r['last_losses']):>24} {r['mean_frame_loss']:>10.4f} "
             f"{r.get('archive_loss', np.nan):>8.4f} {spread:>20} {live:>5} "
             f"{r.get('rank_correlation', np.nan):>9.3f} "
-            f"{r.get('neighbour_agreement', np.nan):>9.3f}"
+            f"{r.get('neighbour_agreement', np.nan):>9.3f} "
+            f"{100 * r.get('edge_share', np.nan):>6.1f} {within:>23}"
         )
     if args.figure:
         figure({p: r for p, r in runs.items() if r.method.uses_autoencoder}, args.figure)

@@ -1,10 +1,12 @@
 import numpy as np
 
+from taxons.core.coverage import coverage_cells
 from taxons.core.outcome_space import (
     code_spread,
     distance_rank_correlation,
     neighbour_agreement,
     summarise,
+    within_cell_share,
 )
 
 
@@ -52,3 +54,38 @@ def test_live_dimensions_count_what_the_median_hides():
     assert summary["live_dimensions"] == 2
     assert summary["spread_max"] == code_spread(code).max()
     assert summarise(code, p, live_spread=1.0)["live_dimensions"] == 0
+
+
+def test_within_cell_share_is_zero_for_a_code_of_the_cell_and_near_one_for_noise():
+    rng = np.random.default_rng(0)
+    cells = np.repeat(np.arange(20), 50)[:, None] * np.array([[1, 0]])
+    of_the_cell = np.c_[np.sin(cells[:, 0]), np.cos(cells[:, 0])]
+    noise = rng.normal(size=(len(cells), 3))
+    assert within_cell_share(of_the_cell, cells) < 1e-12
+    # independent of the cell: what stays within is (N - cells) / (N - 1) in expectation
+    assert 0.9 < within_cell_share(noise, cells) <= 1.0
+    assert np.isnan(within_cell_share(noise[:1], cells[:1]))
+    assert np.isnan(within_cell_share(np.ones((10, 2)), cells[:10]))
+
+
+def test_summarise_splits_the_within_cell_share_at_the_grid_edge():
+    rng = np.random.default_rng(1)
+    bounds = np.array([[0.0, 1.0], [0.0, 1.0]])
+    inside = rng.uniform(0.1, 0.9, (300, 2))
+    # outcomes piled against the x bound, their codes varying within the edge cells
+    edge = np.c_[np.full(100, 1.0), rng.uniform(0.1, 0.9, 100)]
+    p = np.r_[inside, edge]
+    cells = coverage_cells(p, bounds, grid=10)
+    code = np.c_[cells.astype(float), np.zeros((len(p), 2))]
+    code[300:, 2] = rng.normal(scale=5.0, size=100)
+    summary = summarise(code, p, cells=cells, grid=10)
+    on_edge = ((cells == 0) | (cells == 9)).any(axis=1)
+    assert summary["edge_share"] == on_edge.mean()
+    assert summary["within_cell_share_inside"] < 1e-12
+    assert summary["within_cell_share_edge"] > 0.5
+    assert 0 < summary["within_cell_share"] < summary["within_cell_share_edge"]
+    assert "within_cell_share" not in summarise(code, p)
+    # no outcome on the edge (the ant, whose episode ends inside its grid): NaN there, no error
+    away = summarise(code[:300], p[:300], cells=cells[:300], grid=10)
+    assert away["edge_share"] == on_edge[:300].mean()
+    assert np.isnan(away["within_cell_share_edge"]) == (not on_edge[:300].any())
