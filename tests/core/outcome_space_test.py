@@ -76,12 +76,14 @@ def test_summarise_splits_the_within_cell_share_at_the_grid_edge():
     edge = np.c_[np.full(100, 1.0), rng.uniform(0.1, 0.9, 100)]
     p = np.r_[inside, edge]
     cells = coverage_cells(p, bounds, grid=10)
-    code = np.c_[cells.astype(float), np.zeros((len(p), 2))]
+    # the cell, plus a trace of the position: no two codes coincide (a k-d tree of many
+    # identical points is slow, and crashed scipy's here)
+    code = np.c_[cells.astype(float), 1e-4 * p[:, :1], np.zeros(len(p))]
     code[300:, 2] = rng.normal(scale=5.0, size=100)
     summary = summarise(code, p, cells=cells, grid=10)
     on_edge = ((cells == 0) | (cells == 9)).any(axis=1)
     assert summary["edge_share"] == on_edge.mean()
-    assert summary["within_cell_share_inside"] < 1e-12
+    assert summary["within_cell_share_inside"] < 1e-6
     assert summary["within_cell_share_edge"] > 0.5
     assert 0 < summary["within_cell_share"] < summary["within_cell_share_edge"]
     assert "within_cell_share" not in summarise(code, p)
