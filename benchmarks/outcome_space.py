@@ -53,10 +53,12 @@ def describe(path: Path, repertoire: Repertoire) -> dict:
     }
     if repertoire.method.uses_autoencoder:
         row["archive_loss"] = float(repertoire.autoencoder.describe(archive["frames"])[1].mean())
+        # the run's own coverage grid, so that the cells are those its coverage counted
+        grid = repertoire.job.coverage.grid
         cells = None
         if np.isfinite(repertoire.bounds).all():
-            cells = coverage_cells(archive["positions"], repertoire.bounds)
-        row.update(summarise(archive["latents"], archive["positions"], cells=cells))
+            cells = coverage_cells(archive["positions"], repertoire.bounds, grid)
+        row.update(summarise(archive["latents"], archive["positions"], cells=cells, grid=grid))
     return row
 
 

@@ -76,8 +76,8 @@ def test_summarise_splits_the_within_cell_share_at_the_grid_edge():
     edge = np.c_[np.full(100, 1.0), rng.uniform(0.1, 0.9, 100)]
     p = np.r_[inside, edge]
     cells = coverage_cells(p, bounds, grid=10)
-    # the cell, plus a trace of the position: no two codes coincide (a k-d tree of many
-    # identical points is slow, and crashed scipy's here)
+    # the cell, plus a trace of the position, so that no two codes coincide: scipy's k-d tree
+    # segfaulted here on many identical points
     code = np.c_[cells.astype(float), 1e-4 * p[:, :1], np.zeros(len(p))]
     code[300:, 2] = rng.normal(scale=5.0, size=100)
     summary = summarise(code, p, cells=cells, grid=10)
