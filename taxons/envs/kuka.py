@@ -20,8 +20,12 @@ Targets change every ``frame_skip`` (5) physics steps: one control step.
 
 Episode: ``steps`` (400) control steps, 2000 physics steps, or until the cube leaves the table
 region x in [0.1, 1.1], |y| <= 0.45 (that code's bounds, which are also the coverage bounds).
-Then the arm is put back in its initial pose, without stepping the physics, so the final frame
-shows where the cube ended and not the arm. The frame is a 64x64 RGB elevated side view of the
+That early end comes from the author's later code; the paper's text ends only the ant's episode
+at a border, so ``stop_at_border=False`` runs every episode for all its steps, the kuka as the
+paper writes it. There is no floor: a cube pushed off the table falls out of view, and coverage
+counts its (x, y) in the grid's outer ring, as it counts every outcome past the bounds. At the
+episode's end the arm is put back in its initial pose, without stepping the physics, so the final
+frame shows where the cube ended and not the arm. The frame is a 64x64 RGB elevated side view of the
 table (``ER_TINY_RENDERER``); the ground truth is the cube's final (x, y).
 
 Every episode starts from a rebuilt start: the cube is removed and created anew at its start,
@@ -96,6 +100,8 @@ class Kuka:
         frame_skip: physics steps (1/240 s) per control step.
         waypoints: poses of the trajectory; the policy has ``7 * waypoints`` parameters.
         spread: radians a gene of 5 moves a joint away from the ready pose.
+        stop_at_border: end the episode when the cube leaves the table region (the author's
+            later code); False runs all ``steps`` (the paper's text).
     """
 
     #: positions in metres, y up (as the top camera shows them)
@@ -107,14 +113,25 @@ class Kuka:
     floor_colour = (222, 205, 170)
 
     def __init__(
-        self, *, steps: int = 400, frame_skip: int = 5, waypoints: int = 3, spread: float = 0.8
+        self,
+        *,
+        steps: int = 400,
+        frame_skip: int = 5,
+        waypoints: int = 3,
+        spread: float = 0.8,
+        stop_at_border: bool = True,
     ):
         for key, value in (("steps", steps), ("frame_skip", frame_skip), ("waypoints", waypoints)):
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"environment.{key} must be a positive integer, got {value!r}")
         if isinstance(spread, bool) or not isinstance(spread, (int, float)) or not spread > 0:
             raise ValueError(f"environment.spread must be a positive number, got {spread!r}")
+        if not isinstance(stop_at_border, bool):
+            raise ValueError(
+                f"environment.stop_at_border must be true or false, got {stop_at_border!r}"
+            )
         self.steps = steps
+        self.stop_at_border = stop_at_border
         self.frame_skip = frame_skip
         self.waypoints = waypoints
         self.spread = float(spread)
@@ -232,7 +249,7 @@ class Kuka:
             xy = self._control_step(targets[t])
             if track is not None:
                 track[t] = xy
-            if not (lo_x <= xy[0] <= hi_x and lo_y <= xy[1] <= hi_y):
+            if self.stop_at_border and not (lo_x <= xy[0] <= hi_x and lo_y <= xy[1] <= hi_y):
                 end = t
                 break
         if track is not None:

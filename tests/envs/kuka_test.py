@@ -92,9 +92,47 @@ def test_episode_ends_when_the_cube_leaves_the_table(monkeypatch):
     assert np.all(track[0] == final[0])
 
 
+def test_without_the_border_stop_every_episode_runs_all_its_steps(monkeypatch):
+    params = Kuka.initial_params(Kuka(), np.random.default_rng(3), 12)
+    env = Kuka(steps=60)
+    final, track = env.rollout(params, record=True)
+    env.close()
+    (lo_x, hi_x), (lo_y, hi_y) = TABLE_REGION
+    x, y = track[..., 0], track[..., 1]
+    inside = ((lo_x <= x) & (x <= hi_x) & (lo_y <= y) & (y <= hi_y)).all(axis=1)
+    moved = np.abs(track[:, -1] - track[:, 0]).max(axis=1) > 0.01
+    assert (inside & moved).any() and not inside.all()
+    free = Kuka(steps=60, stop_at_border=False)
+    f_final, f_track = free.rollout(params, record=True)
+    # where the cube stayed on the table nothing changes; where it left, the stop froze its
+    # track at the step it left, and without the stop it goes on moving from there
+    assert np.array_equal(f_track[inside], track[inside])
+    for b in np.flatnonzero(~inside):
+        left = np.argmax(~((lo_x <= x[b]) & (x[b] <= hi_x) & (lo_y <= y[b]) & (y[b] <= hi_y)))
+        assert np.array_equal(f_track[b, : left + 1], track[b, : left + 1])
+        assert np.all(track[b, left:] == final[b])
+        assert np.any(f_track[b, left + 1 :] != final[b])
+    # a region the untouched cube is already outside: with the stop each episode ends at its
+    # first step; without it, the region changes nothing
+    monkeypatch.setattr(kuka_module, "TABLE_REGION", np.array([[0.1, 0.6], [-0.45, 0.45]]))
+    stopped = Kuka(steps=60)
+    s_final, s_track = stopped.rollout(params, record=True)
+    stopped.close()
+    assert np.all(s_track == s_track[:, :1])
+    assert np.all(np.abs(s_final - np.array(CUBE_START[:2])) < 0.01)
+    assert np.array_equal(free.rollout(params, record=True)[1], f_track)
+    free.close()
+
+
 @pytest.mark.parametrize(
     "options, message",
-    [({"steps": 0}, "steps"), ({"waypoints": 2.0}, "waypoints"), ({"spread": -1}, "spread")],
+    [
+        ({"steps": 0}, "steps"),
+        ({"waypoints": 2.0}, "waypoints"),
+        ({"spread": -1}, "spread"),
+        ({"stop_at_border": "no"}, "stop_at_border"),
+        ({"stop_at_border": 0}, "stop_at_border"),
+    ],
 )
 def test_bad_options_are_named(options, message):
     with pytest.raises(ValueError, match=message):
