@@ -83,7 +83,8 @@ def test_summarise_splits_the_within_cell_share_at_the_grid_edge():
     summary = summarise(code, p, cells=cells, grid=10)
     on_edge = ((cells == 0) | (cells == 9)).any(axis=1)
     assert summary["edge_share"] == on_edge.mean()
-    assert summary["within_cell_share_inside"] < 1e-6
+    # all that varies within an inside cell is the trace: 1e-4 of a 0.1-wide cell
+    assert summary["within_cell_share_inside"] < 1e-11
     assert summary["within_cell_share_edge"] > 0.5
     assert 0 < summary["within_cell_share"] < summary["within_cell_share_edge"]
     assert "within_cell_share" not in summarise(code, p)
