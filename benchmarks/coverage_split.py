@@ -1,0 +1,69 @@
+"""Coverage split at the grid's outer ring, for stores at one generation: what the ring adds,
+how much of the archive lies on it, and how much ends far past the bounds.
+
+    .venv/bin/python -m benchmarks.coverage_split STORE... [--at GENERATION]
+
+Coverage clips every outcome past the bounds into the outer ring of cells, so outcomes far
+outside (a kuka cube knocked off the table) count there like outcomes at the edge. The
+interior coverage counts only the other cells (over the whole grid's cell count, so the two
+parts add up to the coverage). "Far past" is more than a tenth of the bounds' span beyond them.
+Prints a markdown table; the coverage column is checked against the store's own history.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from taxons.core.coverage import coverage_grid
+from taxons.tools.repertoire import Repertoire
+
+
+def split(positions: np.ndarray, bounds: np.ndarray, grid: int) -> dict[str, float]:
+    """Percentages: coverage, interior coverage, archive share on the ring, far past."""
+    filled = coverage_grid(positions, bounds, grid) > 0
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    margin = 0.1 * (hi - lo)
+    cells = np.floor((positions - lo) / (hi - lo) * grid)
+    ring = ((cells <= 0) | (cells >= grid - 1)).any(axis=1)
+    far = ((positions < lo - margin) | (positions > hi + margin)).any(axis=1)
+    return {
+        "coverage": 100 * filled.mean(),
+        "interior": 100 * filled[1:-1, 1:-1].sum() / filled.size,
+        "ring_share": 100 * ring.mean(),
+        "far_share": 100 * far.mean(),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("stores", type=Path, nargs="+")
+    parser.add_argument("--at", type=int, default=0, help="generation (default: each store's last)")
+    parser.add_argument("--grid", type=int, default=50)
+    args = parser.parse_args()
+    print("| store | generation | coverage (%) | interior (%) | on the ring (%) | far past (%) |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: |")
+    for store in args.stores:
+        bounds = np.asarray(Repertoire(store).bounds, dtype=np.float64)
+        with h5py.File(store / "archive.h5", "r", locking=False, swmr=True) as f:
+            history = f["history/coverage"][:]
+            added = f["archive/generation"][:]
+            positions = f["archive/positions"][:].astype(np.float64)
+        at = args.at or len(history)
+        if at > len(history):
+            print(f"| {store} | {len(history)} of {at} | | | | |")
+            continue
+        s = split(positions[added < at], bounds, args.grid)
+        if abs(s["coverage"] - history[at - 1]) > 1e-6:
+            raise SystemExit(f"{store}: {s['coverage']:.2f} % here, {history[at - 1]:.2f} % stored")
+        print(
+            f"| {store} | {at} | {s['coverage']:.2f} | {s['interior']:.2f} | "
+            f"{s['ring_share']:.1f} | {s['far_share']:.1f} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
