@@ -2,13 +2,16 @@
 the table region's border (the ``stop_at_border`` option).
 
     .venv/bin/python -m benchmarks.kuka_border STORE [--policies 40] [--from-generation 600]
-        [--figure frames.png]
+        [--figure frames.png] [--contacts]
 
 Replays policies drawn (seed 0) from the store's archive, among those that entered it at
 ``--from-generation`` or later, once with the stop and once without, each in one process.
 Each replay's cube ends inside the region, past it but still on the table, or fallen (below
 the table top by more than 0.1 m: the scene has no floor). ``--figure`` draws the first
 eight replays' final frames, with the stop on the left and without it on the right.
+``--contacts`` also counts, over all the steps of each episode (no stop), the contact points
+pybullet reports between the arm and the cube and between the cube and the table: contacts
+are what the solver's 150 iterations work on, so they are where an episode's cost goes.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from taxons.envs.kuka import TABLE_REGION, Kuka
+from taxons.envs.kuka import TABLE_REGION, Kuka, joint_targets
 
 PLACES = ("inside", "past the region, on the table", "fallen off")
 
@@ -44,6 +47,27 @@ def replay(params: np.ndarray, stop_at_border: bool) -> tuple[np.ndarray, list[s
         places.append(PLACES[2] if z < -0.1 else PLACES[0] if inside else PLACES[1])
     env.close()
     return np.array(seconds), places, np.array(frames)
+
+
+def contacts(params: np.ndarray) -> np.ndarray:
+    """Mean contact points a control step (arm-cube, cube-table) of each episode, run to its end."""
+    import pybullet
+
+    env = Kuka(stop_at_border=False)
+    env.rollout(params[:1])  # connects
+    c = env._client
+    table = 1  # loaded second, after the arm
+    assert pybullet.getBodyInfo(table, physicsClientId=c)[1] == b"table.urdf"
+    targets = joint_targets(params, env.limits, env.steps, env.spread)
+    counts = np.zeros((len(params), 2))
+    for b in range(len(params)):
+        env._reset()
+        for t in range(env.steps):
+            env._control_step(targets[b, t])
+            counts[b, 0] += len(pybullet.getContactPoints(env._arm, env._cube, physicsClientId=c))
+            counts[b, 1] += len(pybullet.getContactPoints(env._cube, table, physicsClientId=c))
+    env.close()
+    return counts / env.steps
 
 
 def montage(left: np.ndarray, right: np.ndarray, path: Path) -> None:
@@ -70,6 +94,7 @@ def main() -> None:
     parser.add_argument("--policies", type=int, default=40)
     parser.add_argument("--from-generation", type=int, default=0)
     parser.add_argument("--figure", type=Path, help="a PNG of eight replays' final frames")
+    parser.add_argument("--contacts", action="store_true", help="count contact points too")
     args = parser.parse_args()
     with h5py.File(args.store / "archive.h5", "r", locking=False, swmr=True) as f:
         generation = f["archive/generation"][:]
@@ -85,6 +110,13 @@ def main() -> None:
         print(
             f"stop_at_border={str(stop).lower():5}  {seconds.mean():.3f} s an episode "
             f"(median {np.median(seconds):.3f}); cube {shares}"
+        )
+    if args.contacts:
+        per_step = contacts(params[chosen])
+        touching = (per_step[:, 0] > 0).mean()
+        print(
+            f"contact points a step, run to the end: arm-cube {per_step[:, 0].mean():.2f} "
+            f"(touching in {touching:.0%} of episodes), cube-table {per_step[:, 1].mean():.2f}"
         )
     if args.figure:
         montage(frames[True][:8], frames[False][:8], args.figure)
