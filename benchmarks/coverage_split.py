@@ -18,7 +18,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from taxons.core.coverage import coverage_grid
+from taxons.core.coverage import coverage_cells, coverage_grid
 from taxons.tools.repertoire import Repertoire
 
 
@@ -27,8 +27,8 @@ def split(positions: np.ndarray, bounds: np.ndarray, grid: int) -> dict[str, flo
     filled = coverage_grid(positions, bounds, grid) > 0
     lo, hi = bounds[:, 0], bounds[:, 1]
     margin = 0.1 * (hi - lo)
-    cells = np.floor((positions - lo) / (hi - lo) * grid)
-    ring = ((cells <= 0) | (cells >= grid - 1)).any(axis=1)
+    cells = coverage_cells(positions, bounds, grid)
+    ring = ((cells == 0) | (cells == grid - 1)).any(axis=1)
     far = ((positions < lo - margin) | (positions > hi + margin)).any(axis=1)
     return {
         "coverage": 100 * filled.mean(),

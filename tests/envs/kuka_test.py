@@ -93,7 +93,7 @@ def test_episode_ends_when_the_cube_leaves_the_table(monkeypatch):
 
 
 def test_without_the_border_stop_every_episode_runs_all_its_steps(monkeypatch):
-    params = Kuka.initial_params(Kuka(), np.random.default_rng(3), 12)
+    params = Kuka().initial_params(np.random.default_rng(3), 12)
     env = Kuka(steps=60)
     final, track = env.rollout(params, record=True)
     env.close()
