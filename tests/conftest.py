@@ -110,7 +110,10 @@ def wait_for_generation(store: Path, generation: int, proc, timeout: float = 300
 
 def pytest_collection_modifyitems(items):
     # under pytest-xdist (scripts/test), the Ray tests share one worker: two local Ray
-    # instances at once would each claim a share of the machine's memory and cores
+    # instances at once would each claim a share of the machine's memory and cores, and the
+    # second's start slowed the first's timed tests past their timeouts (CI, 2026-12-22). A test
+    # on the ray_local instance joins the group even where its ray mark was forgotten.
     for item in items:
-        if item.get_closest_marker("ray") is not None:
+        uses_ray = "ray_local" in getattr(item, "fixturenames", ())
+        if uses_ray or item.get_closest_marker("ray") is not None:
             item.add_marker(pytest.mark.xdist_group("ray"))

@@ -106,13 +106,16 @@ def test_a_hung_actor_is_replaced_after_the_timeout(ray_local, population, tmp_p
 
 
 @pytest.mark.slow
+@pytest.mark.ray
 def test_the_timeout_does_not_count_the_actors_start(ray_local, population):
     params, expected = population
-    # the start is twice the timeout, and the timeout is several times a chunk's evaluation
-    # even on a loaded machine (at 1 s, a chunk timed out with 5 processes on 2 cores)
-    options = {"steps": 300, "start_delay": 8.0, "main_pid": os.getpid()}
+    # the start is twice the timeout, and the timeout is many times a chunk's evaluation even
+    # on a loaded machine. At 1 s a chunk timed out with 5 processes on 2 cores; at 4 s one
+    # timed out in CI when, without the ray mark, this test ran outside the ray group and
+    # started a second Ray instance of its own beside the other tests.
+    options = {"steps": 300, "start_delay": 16.0, "main_pid": os.getpid()}
     with pool(
-        environment="tests.fault_env:SlowStart", options=options, workers=2, timeout=4.0
+        environment="tests.fault_env:SlowStart", options=options, workers=2, timeout=8.0
     ) as p:
         got = p.evaluate(params)
         assert p.faults == 0
