@@ -1,7 +1,10 @@
 """Coverage split at the grid's outer ring, for stores at one generation: what the ring adds,
 how much of the archive lies on it, and how much ends far past the bounds.
 
-    .venv/bin/python -m benchmarks.coverage_split STORE... [--at GENERATION]
+    .venv/bin/python -m benchmarks.coverage_split RUN... [--at GENERATION]
+
+A RUN is a store (read live, beside the run writing it) or a run digest (``*.run.npz``, as a
+report's ``runs/`` keeps them), so a run whose store is gone can still be split.
 
 Coverage clips every outcome past the bounds into the outer ring of cells, so outcomes far
 outside (a kuka cube knocked off the table) count there like outcomes at the edge. The
@@ -20,6 +23,7 @@ import numpy as np
 
 from taxons.core.coverage import coverage_cells, coverage_grid
 from taxons.tools.repertoire import Repertoire
+from taxons.tools.report import DIGEST_SUFFIX, load_digest
 
 
 def split(positions: np.ndarray, bounds: np.ndarray, grid: int) -> dict[str, float]:
@@ -38,20 +42,34 @@ def split(positions: np.ndarray, bounds: np.ndarray, grid: int) -> dict[str, flo
     }
 
 
+def read(run: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A store's or a digest's coverage history, archive generations, positions and bounds."""
+    if run.name.endswith(DIGEST_SUFFIX):
+        digest = load_digest(run)
+        return (
+            digest.coverage,
+            digest.archive_generation,
+            digest.positions.astype(np.float64),
+            np.asarray(digest.bounds, dtype=np.float64),
+        )
+    bounds = np.asarray(Repertoire(run).bounds, dtype=np.float64)
+    with h5py.File(run / "archive.h5", "r", locking=False, swmr=True) as f:
+        history = f["history/coverage"][:]
+        added = f["archive/generation"][:]
+        positions = f["archive/positions"][:].astype(np.float64)
+    return history, added, positions, bounds
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("stores", type=Path, nargs="+")
+    parser.add_argument("stores", type=Path, nargs="+", help="stores or run digests")
     parser.add_argument("--at", type=int, default=0, help="generation (default: each store's last)")
     parser.add_argument("--grid", type=int, default=50)
     args = parser.parse_args()
     print("| store | generation | coverage (%) | interior (%) | on the ring (%) | far past (%) |")
     print("| --- | ---: | ---: | ---: | ---: | ---: |")
     for store in args.stores:
-        bounds = np.asarray(Repertoire(store).bounds, dtype=np.float64)
-        with h5py.File(store / "archive.h5", "r", locking=False, swmr=True) as f:
-            history = f["history/coverage"][:]
-            added = f["archive/generation"][:]
-            positions = f["archive/positions"][:].astype(np.float64)
+        history, added, positions, bounds = read(store)
         at = args.at or len(history)
         if at > len(history):
             print(f"| {store} | {len(history)} of {at} | | | | |")
