@@ -22,7 +22,14 @@ PACKAGES = ["util", "envs", "core", "io", "run", "tools", "cli"]  # bottom to to
 
 # bottom to top, each inside one package, in the packages' order
 LAYERS = {
-    "base": {"util.fds", "util.faults", "util.provenance", "util.exports", "util.moved"},
+    "base": {
+        "util.fds",
+        "util.faults",
+        "util.clock",
+        "util.provenance",
+        "util.exports",
+        "util.moved",
+    },
     "world": {"envs.environment", "envs.maze", "envs.ant", "envs.kuka", "envs.gym"},
     "parts": {
         "core.config",

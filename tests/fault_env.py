@@ -53,3 +53,38 @@ class SlowStart(HardMaze):
         super().__init__(**options)
         if os.getpid() != main_pid:
             time.sleep(start_delay)
+
+
+class TornResultOnce(HardMaze):
+    """Its worker dies in the middle of sending a result: it writes the start of a message on
+    the pool's result pipe, a header that promises more bytes than follow, then SIGKILLs
+    itself, as a worker killed while its result is in flight would."""
+
+    def __init__(self, *, marker: str = "", **options):
+        super().__init__(**options)
+        self.marker = marker
+
+    def evaluate(self, params):
+        if self.marker and _claim(self.marker):
+            import gc
+            import multiprocessing.queues
+            import struct
+
+            (results,) = [
+                o for o in gc.get_objects() if isinstance(o, multiprocessing.queues.SimpleQueue)
+            ]
+            os.write(results._writer.fileno(), struct.pack("!i", 1 << 20) + b"x" * 100)
+            os.kill(os.getpid(), signal.SIGKILL)
+        return super().evaluate(params)
+
+
+class SlowEvaluate(HardMaze):
+    """Takes ``delay`` seconds more for every chunk it evaluates."""
+
+    def __init__(self, *, delay: float = 0.0, **options):
+        super().__init__(**options)
+        self.delay = delay
+
+    def evaluate(self, params):
+        time.sleep(self.delay)
+        return super().evaluate(params)

@@ -16,6 +16,10 @@ for a generation) cannot pass for a hang. The wait hands out short empty tasks u
 one of the ``workers`` processes has answered one: a worker takes tasks only once its
 initializer (the simulator's build) has run.
 
+Both timeouts count only the time this process is awake (:class:`taxons.util.clock.AwakeDeadline`):
+a run stopped with Ctrl-Z, or any SIGSTOP, and resumed later finds its workers where it left
+them, not killed for a hang.
+
 Workers are started with the ``spawn`` context: simulators, EGL contexts and
 thread pools do not survive ``fork``. Each worker builds its environment once, from the
 environment's name and options (never a pickled object), in the pool's initializer.
@@ -28,7 +32,7 @@ import os
 import signal
 import threading
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
@@ -36,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from taxons.envs.environment import Environment, Outcome, make_environment
+from taxons.util.clock import AwakeDeadline
 
 __all__ = ["EvaluatorPool", "InProcessPool", "PoolError", "gather", "split", "worker_environment"]
 
@@ -102,10 +107,32 @@ def _evaluate_chunk(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _kill(executor: ProcessPoolExecutor) -> None:
     """Ends ``executor`` and its processes: a hung worker never returns, so shutdown() alone
-    would wait for ever."""
-    for process in list(getattr(executor, "_processes", {}).values()):
+    would wait for ever.
+
+    A worker killed while it was sending a result leaves the executor's manager thread
+    blocked in the middle of that message, and shutdown() joins that thread: the message's
+    end never comes, and no end of file either, since this process holds the pipe's write end
+    too. Closing that end once the workers are dead gives the thread its end of file."""
+    processes = list((getattr(executor, "_processes", None) or {}).values())
+    for process in processes:
         process.kill()
+    for process in processes:
+        process.join()
+    results = getattr(executor, "_result_queue", None)
+    writer = getattr(results, "_writer", None)
+    if writer is not None:
+        writer.close()
     executor.shutdown(wait=True, cancel_futures=True)
+
+
+def _result(future: Future, deadline: AwakeDeadline) -> Any:
+    """``future``'s result, or FutureTimeout once ``deadline`` is spent."""
+    while True:
+        try:
+            return future.result(timeout=deadline.wait_time())
+        except FutureTimeout:
+            if deadline.expired:
+                raise
 
 
 def split(n: int, chunks: int) -> list[slice]:
@@ -178,14 +205,14 @@ class EvaluatorPool:
             initializer=_init_worker,
             initargs=self._initargs,
         )
-        deadline = time.monotonic() + self.startup_timeout
+        deadline = AwakeDeadline(self.startup_timeout)
         ready: set[int] = set()
         try:
             # a submit with no idle worker starts a process: the first round starts them all
             while len(ready) < self.workers:
                 futures = [executor.submit(_report_ready) for _ in range(self.workers)]
                 for future in futures:
-                    ready.add(future.result(timeout=max(0.0, deadline - time.monotonic())))
+                    ready.add(_result(future, deadline))
         except (BrokenProcessPool, FutureTimeout) as exc:
             _kill(executor)
             reason = "a worker died" if isinstance(exc, BrokenProcessPool) else "timed out"
@@ -210,15 +237,15 @@ class EvaluatorPool:
         for _ in range(self.max_retries + 1):
             pending = [i for i in range(len(slices)) if i not in results]
             futures = {}
-            deadline = None if self.timeout is None else time.monotonic() + self.timeout
+            # awake time only: a run stopped (Ctrl-Z) past the timeout has hung nothing
+            deadline = AwakeDeadline(self.timeout)
             try:
                 # inside the try: a worker that died while idle (between populations) has
                 # already marked the executor broken, and submit itself raises
                 for i in pending:
                     futures[i] = self._executor.submit(_evaluate_chunk, params[slices[i]])
                 for i, future in futures.items():
-                    left = None if deadline is None else max(0.0, deadline - time.monotonic())
-                    results[i] = future.result(timeout=left)
+                    results[i] = _result(future, deadline)
                 break
             except (BrokenProcessPool, FutureTimeout):
                 # keep what finished, replace the workers, run the rest again

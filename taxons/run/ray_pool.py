@@ -19,13 +19,13 @@ a pool is made, and :func:`require_ray` says how to install it.
 from __future__ import annotations
 
 import os
-import time
 from typing import Any
 
 import numpy as np
 
 from taxons.envs.environment import Environment, Outcome
 from taxons.run.pool import PoolError, gather, split, worker_environment
+from taxons.util.clock import AwakeDeadline
 
 __all__ = ["RayEvaluatorPool", "RayMissingError", "require_ray"]
 
@@ -172,7 +172,8 @@ class RayEvaluatorPool:
         todo = [i for i in range(len(slices)) if i not in results]
         running: dict[Any, tuple[int, int]] = {}  # ref -> (chunk, actor slot)
         failed: set[int] = set()
-        deadline = None if self.timeout is None else time.monotonic() + self.timeout
+        # awake time only: a driver stopped (Ctrl-Z) past the timeout has hung nothing
+        deadline = AwakeDeadline(self.timeout)
 
         def give(slot: int) -> None:
             if todo:
@@ -182,9 +183,11 @@ class RayEvaluatorPool:
         for slot in range(len(self._actors)):
             give(slot)
         while running:
-            left = None if deadline is None else max(0.0, deadline - time.monotonic())
-            ready, _ = ray.wait(list(running), num_returns=1, timeout=left)
-            if not ready:  # past the deadline: whatever still runs is taken as hung
+            ready, _ = ray.wait(list(running), num_returns=1, timeout=deadline.wait_time())
+            if not ready:
+                if not deadline.expired:
+                    continue
+                # past the deadline: whatever still runs is taken as hung
                 failed.update(slot for _, slot in running.values())
                 break
             i, slot = running.pop(ready[0])

@@ -1,1 +1,2 @@
-"""Process plumbing below everything: muting C output, the crash tests' hook, provenance."""
+"""Process plumbing below everything: muting C output, the crash tests' hook, the pools' awake-time
+deadline, provenance."""

@@ -1,5 +1,8 @@
+import hashlib
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
 
@@ -8,6 +11,7 @@ import pytest
 
 from taxons.envs.maze import HardMaze
 from taxons.run.pool import EvaluatorPool, PoolError, split
+from tests.conftest import ROOT
 
 
 def test_split_covers_everything_in_order():
@@ -141,3 +145,77 @@ def test_workers_that_cannot_start_are_one_clear_error():
         EvaluatorPool(
             environment="tests.fault_env:SlowStart", options=options, workers=2, startup_timeout=1
         )
+
+
+def _pool_in_a_process(environment: str, options: dict, **pool) -> subprocess.Popen:
+    """A process that makes an EvaluatorPool, prints "ready", evaluates the test population
+    and prints its faults and a digest of the outcome (a hang shows as no answer)."""
+    script = f"""
+import hashlib, numpy as np
+from taxons.envs.maze import HardMaze
+from taxons.run.pool import EvaluatorPool
+params = HardMaze(steps=300).initial_params(np.random.default_rng(0), 40)
+with EvaluatorPool(environment={environment!r}, options={options!r}, workers=2, **{pool!r}) as p:
+    print("ready", flush=True)
+    out = p.evaluate(params)
+    digest = hashlib.sha256(out.frames.tobytes() + out.positions.tobytes()).hexdigest()
+    print("faults", p.faults, digest, flush=True)
+"""
+    return subprocess.Popen(
+        [sys.executable, "-c", script],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+
+
+def _answer(proc: subprocess.Popen, timeout: float) -> tuple[int, str]:
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        raise AssertionError(f"the pool hung: {out} {err[-2000:]}") from None
+    assert proc.returncode == 0, err[-2000:]
+    _, faults, digest = out.split()[-3:]
+    return int(faults), digest
+
+
+def _digest(outcome) -> str:
+    return hashlib.sha256(outcome.frames.tobytes() + outcome.positions.tobytes()).hexdigest()
+
+
+@pytest.mark.slow
+def test_a_run_stopped_longer_than_the_timeout_keeps_its_workers(population):
+    # Ctrl-Z, then fg: the workers only waited for this process to read their results. On the
+    # plain clock the stop passed the timeout, and the pool killed its workers as hung.
+    _, expected = population
+    proc = _pool_in_a_process(
+        "tests.fault_env:SlowEvaluate", {"steps": 300, "delay": 1.0}, timeout=4.0
+    )
+    assert proc.stdout.readline().strip() == "ready"
+    time.sleep(0.3)  # the first chunks are out
+    proc.send_signal(signal.SIGSTOP)
+    time.sleep(8.0)
+    proc.send_signal(signal.SIGCONT)
+    faults, digest = _answer(proc, timeout=120)
+    assert faults == 0
+    assert digest == _digest(expected)
+
+
+@pytest.mark.slow
+def test_a_worker_killed_while_sending_its_result_does_not_hang_the_pool(population, tmp_path):
+    # the executor's manager thread waits, inside the torn message, for bytes that never come;
+    # replacing the workers must end that wait, not join the thread for ever
+    _, expected = population
+    marker = tmp_path / "torn"
+    marker.touch()
+    proc = _pool_in_a_process(
+        "tests.fault_env:TornResultOnce", {"steps": 300, "marker": str(marker)}, timeout=3.0
+    )
+    faults, digest = _answer(proc, timeout=120)
+    assert not marker.exists()
+    assert faults == 1
+    assert digest == _digest(expected)
