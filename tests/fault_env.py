@@ -19,30 +19,35 @@ def _claim(marker: str) -> bool:
         return False
 
 
-class KillOnce(HardMaze):
+class _Once(HardMaze):
+    """The maze, whose first evaluation in the worker that claims ``marker`` calls
+    :meth:`misbehave` first."""
+
+    def __init__(self, *, marker: str = "", **options):
+        super().__init__(**options)
+        self.marker = marker
+
+    def misbehave(self) -> None:
+        raise NotImplementedError
+
+    def evaluate(self, params):
+        if self.marker and _claim(self.marker):
+            self.misbehave()
+        return super().evaluate(params)
+
+
+class KillOnce(_Once):
     """Its worker dies (SIGKILL) in the middle of one evaluation."""
 
-    def __init__(self, *, marker: str = "", **options):
-        super().__init__(**options)
-        self.marker = marker
-
-    def evaluate(self, params):
-        if self.marker and _claim(self.marker):
-            os.kill(os.getpid(), signal.SIGKILL)
-        return super().evaluate(params)
+    def misbehave(self):
+        os.kill(os.getpid(), signal.SIGKILL)
 
 
-class HangOnce(HardMaze):
+class HangOnce(_Once):
     """Its worker hangs in one evaluation."""
 
-    def __init__(self, *, marker: str = "", **options):
-        super().__init__(**options)
-        self.marker = marker
-
-    def evaluate(self, params):
-        if self.marker and _claim(self.marker):
-            time.sleep(3600)
-        return super().evaluate(params)
+    def misbehave(self):
+        time.sleep(3600)
 
 
 class SlowStart(HardMaze):
@@ -55,27 +60,21 @@ class SlowStart(HardMaze):
             time.sleep(start_delay)
 
 
-class TornResultOnce(HardMaze):
+class TornResultOnce(_Once):
     """Its worker dies in the middle of sending a result: it writes the start of a message on
     the pool's result pipe, a header that promises more bytes than follow, then SIGKILLs
     itself, as a worker killed while its result is in flight would."""
 
-    def __init__(self, *, marker: str = "", **options):
-        super().__init__(**options)
-        self.marker = marker
+    def misbehave(self):
+        import gc
+        import multiprocessing.queues
+        import struct
 
-    def evaluate(self, params):
-        if self.marker and _claim(self.marker):
-            import gc
-            import multiprocessing.queues
-            import struct
-
-            (results,) = [
-                o for o in gc.get_objects() if isinstance(o, multiprocessing.queues.SimpleQueue)
-            ]
-            os.write(results._writer.fileno(), struct.pack("!i", 1 << 20) + b"x" * 100)
-            os.kill(os.getpid(), signal.SIGKILL)
-        return super().evaluate(params)
+        (results,) = [
+            o for o in gc.get_objects() if isinstance(o, multiprocessing.queues.SimpleQueue)
+        ]
+        os.write(results._writer.fileno(), struct.pack("!i", 1 << 20) + b"x" * 100)
+        os.kill(os.getpid(), signal.SIGKILL)
 
 
 class SlowEvaluate(HardMaze):
