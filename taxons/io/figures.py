@@ -10,6 +10,7 @@ non-interactive back end.
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -256,7 +257,9 @@ def heatmap_figure(
 
         bar.locator = MaxNLocator(integer=True)  # counts: no ticks at 1.25
         bar.update_ticks()
-    ax.set_title(title, fontsize=9)
+    # wrapped: a long job name made the title wider than the figure, cut at its left edge
+    # and drawn over by the colour bar
+    ax.set_title(textwrap.fill(title, 48), fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

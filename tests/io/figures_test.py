@@ -38,3 +38,38 @@ def test_contact_sheet_scales_and_labels_each_frame():
     assert (big[:128, :128] == 200).all()
     strip = big[128 : 128 + 11, :128]
     assert (strip < 100).any() and (big[128 : 128 + 11, 3 * 128 :] == 255).all()
+
+
+def test_a_long_heatmap_title_stays_inside_the_figure_and_off_the_colour_bar(
+    tmp_path, monkeypatch
+):
+    import matplotlib.figure
+    import numpy as np
+
+    from taxons.io.figures import heatmap_figure
+
+    drawn = []
+    save = matplotlib.figure.Figure.savefig
+
+    def keep(fig, *args, **kwargs):
+        save(fig, *args, **kwargs)
+        drawn.append(fig)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
+    heatmap_figure(
+        positions=np.random.default_rng(0).uniform(0.1, 1.1, (50, 2)),
+        bounds=np.array([[0.1, 1.1], [-0.45, 0.45]]),
+        grid=50,
+        environment="kuka",
+        title="kuka-full-episode-and-more: TAXONS seed 0 after 400 generations, coverage 38.1%",
+        path=tmp_path / "heatmap.png",
+    )
+    (fig,) = drawn
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    heat, bar = fig.axes
+    title = heat.title.get_window_extent(renderer)
+    page = fig.bbox
+    assert page.x0 <= title.x0 and title.x1 <= page.x1 and title.y1 <= page.y1
+    assert title.x1 < bar.get_window_extent(renderer).x0
