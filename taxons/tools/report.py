@@ -48,7 +48,13 @@ import numpy as np
 
 from taxons.core.coverage import uniformity
 from taxons.core.methods import METHODS
-from taxons.io.figures import coverage_figure, display_name, final_figure, heatmap_figure
+from taxons.io.figures import (
+    coverage_figure,
+    display_name,
+    final_figure,
+    heatmap_figure,
+    method_of,
+)
 from taxons.io.store import ARCHIVE_FILE, Store, is_store, stores_under
 from taxons.util.provenance import describe as describe_provenance
 
@@ -402,6 +408,7 @@ def _markdown_tables(
     budget: int | None = None,
     ceiling: float | None = None,
     against: str | None = None,
+    longest: int = 0,
 ) -> tuple[str, str]:
     out = io.StringIO()
     out.write(f"Final coverage (%) of `{group}` {note}\n\n")
@@ -414,9 +421,17 @@ def _markdown_tables(
         )
     ranked = sorted(table, key=lambda row: -row["mean"])
     out.write("\nOrder by mean final coverage: " + " > ".join(r["method"] for r in ranked) + "\n")
-    if budget is not None and generations < budget:
+    if longest > generations:
+        # runs of several budgets side by side (a screen beside full runs) are compared where
+        # all of them are
         out.write(
-            f"\nThese runs stop at {generations} generations; the paper's column is its figure "
+            f"\nSome of these runs went on to {longest} generations; this table, the tests and "
+            f"the heatmap count every run at {generations}, the shortest run's.\n"
+        )
+    if budget is not None and generations < budget:
+        these = "These runs stop" if longest <= generations else "These figures are"
+        out.write(
+            f"\n{these} at {generations} generations; the paper's column is its figure "
             f"at its full budget ({budget} generations), not a comparison at this budget.\n"
         )
     if ceiling is not None:
@@ -513,6 +528,10 @@ def write_report(
     With ``against``, each group's tests are that method (a row name: ``job:method`` with
     ``compare``) against each other method only, and Holm's adjustment runs over those pairs:
     the paper's reported tests are TAXONS against each of the others. Every group must hold it.
+
+    Runs of several budgets in one group (a screen beside full runs) are all counted at the
+    shortest run's generation: the tables, the tests and the heatmap. The coverage figure
+    draws each run whole.
     """
     runs = [load_run(s) for s in stores]
     seen: dict[str, Path] = {}
@@ -569,8 +588,9 @@ def write_report(
         budget = PAPER_BUDGET.get(with_truth[0].environment)
         cells = min(r.grid for r in with_truth) ** 2
         ceiling = 100.0 * archive / cells if archive < cells else None
+        longest = max(r.generations for r in with_truth)
         table_md, tests_md = _markdown_tables(
-            group, table, pairs, note, generations, budget, ceiling, against
+            group, table, pairs, note, generations, budget, ceiling, against, longest
         )
         (out / f"{group}-table.md").write_text(table_md)
         (out / f"{group}-tests.md").write_text(tests_md)
@@ -580,8 +600,9 @@ def write_report(
         (out / f"{group}-seeds.md").write_text(seeds_md)
         target = next((r for r in with_truth if chosen and r.store.resolve() == chosen), None)
         if target is None:
-            pick = by_method["taxons"] if "taxons" in by_method else by_method[methods[0]]
-            pick = sorted(pick, key=lambda r: r.coverage[generations - 1])
+            # a row of a comparison is job:method, so TAXONS's rows are found by their method
+            pick = [r for r in with_truth if method_of(r.method) == "taxons"]
+            pick = sorted(pick or by_method[methods[0]], key=lambda r: r.coverage[generations - 1])
             target = pick[(len(pick) - 1) // 2]
         coverage_figure(out, group, methods, by_method, paper_budget=budget)
         final_figure(
@@ -594,14 +615,15 @@ def write_report(
             paper_budget=budget,
         )
         r = target
+        # at the table's generation: a run that went on longer is drawn as the table counts it
         heatmap_figure(
-            positions=r.positions,
+            positions=r.positions[r.archive_generation < generations],
             bounds=r.bounds,
             grid=r.grid,
             environment=r.environment,
             title=(
-                f"{group}: {display_name(r.method)} seed {r.seed} after {r.generations} "
-                f"generations, coverage {float(r.coverage[-1]):.1f}%"
+                f"{group}: {display_name(r.method)} seed {r.seed} after {generations} "
+                f"generations, coverage {float(r.coverage[generations - 1]):.1f}%"
             ),
             path=out / f"{group}-heatmap.png",
         )

@@ -244,3 +244,39 @@ def test_the_table_names_the_ceiling_a_small_archive_sets(tmp_path):
     # 30 policies in 5 x 5 cells: the archive is no bound
     write_report(sorted(large.iterdir()), tmp_path / "out-large")
     assert "can exceed" not in (tmp_path / "out-large" / "maze-table.md").read_text()
+
+
+def test_a_comparison_of_two_budgets_is_made_at_the_shorter_one(tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    import taxons.tools.report as report
+
+    drawn = {}
+    monkeypatch.setattr(report, "heatmap_figure", lambda **kwargs: drawn.update(kwargs))
+    screen = [
+        replace(_run(tmp_path, m, s, generations=4), group="screen")
+        for m in ("nt", "taxons")
+        for s in (0, 1, 2)
+    ]
+    full = [_run(tmp_path, m, s, generations=10) for m in ("nt", "taxons") for s in (0, 1, 2)]
+    for r in screen + full:
+        report.save_digest(r, tmp_path / r.digest_name)
+    out = tmp_path / "out"
+    report.write_report(sorted(tmp_path.glob("*.run.npz")), out, compare="both")
+    table = (out / "both-table.md").read_text()
+    assert "Some of these runs went on to 10 generations" in table
+    assert "count every run at 4" in table
+    rows = {
+        line.split(",")[0]: float(line.split(",")[2])
+        for line in (out / "both-table.csv").read_text().splitlines()[1:]
+    }
+    # each row's mean is its runs' coverage at generation 4, the longer runs' included
+    for label, runs in (("maze:taxons", full[3:]), ("screen:nt", screen[:3])):
+        assert rows[label] == pytest.approx(np.mean([r.coverage[3] for r in runs]), abs=1e-4)
+    # the heatmap: TAXONS's median run (by a row's method, job:taxons), its archive at
+    # generation 4, whichever budget it ran
+    taxons = sorted(full[3:] + screen[3:], key=lambda r: r.coverage[3])
+    median = taxons[(len(taxons) - 1) // 2]
+    assert f"TAXONS ({median.group}) seed {median.seed} after 4 generations" in drawn["title"]
+    assert f"coverage {median.coverage[3]:.1f}%" in drawn["title"]
+    assert np.array_equal(drawn["positions"], median.positions[:20])
