@@ -1,7 +1,7 @@
 """Coverage split at the grid's outer ring, for stores at one generation: what the ring adds,
 how much of the archive lies on it, and how much ends far past the bounds.
 
-    .venv/bin/python -m benchmarks.coverage_split RUN... [--at GENERATION]
+    .venv/bin/python -m benchmarks.coverage_split RUN... [--at GENERATION] [--frames PNG]
 
 A RUN is a store (read live, beside the run writing it) or a run digest (``*.run.npz``, as a
 report's ``runs/`` keeps them), so a run whose store is gone can still be split.
@@ -11,6 +11,9 @@ outside (a kuka cube knocked off the table) count there like outcomes at the edg
 interior coverage counts only the other cells (over the whole grid's cell count, so the two
 parts add up to the coverage). "Far past" is more than a tenth of the bounds' span beyond them.
 Prints a markdown table; the coverage column is checked against the store's own history.
+``--frames PNG`` draws, for one store, the final frames of policies drawn at random (seeded)
+from those of its archive on the ring (the upper sheet) and inside it (the lower), each labelled
+with its final (x, y): what the descriptor saw where the two parts differ.
 """
 
 from __future__ import annotations
@@ -60,12 +63,48 @@ def read(run: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     return history, added, positions, bounds
 
 
+def ring_frames(store: Path, at: int, grid: int, path: Path, count: int, seed: int) -> None:
+    """Writes a contact sheet of ``count`` ring and ``count`` interior final frames of
+    ``store``'s archive at generation ``at`` (fewer where the archive has fewer)."""
+    from PIL import Image
+
+    from taxons.io.figures import contact_sheet
+
+    _, added, positions, bounds = read(store)
+    n = int((added < at).sum())  # the archive only grows: its first n rows
+    with h5py.File(store / "archive.h5", "r", locking=False, swmr=True) as f:
+        frames = f["archive/frames"][:n]
+    cells = coverage_cells(positions[:n], bounds, grid)
+    ring = ((cells == 0) | (cells == grid - 1)).any(axis=1)
+    rng = np.random.default_rng(seed)
+    sheets = []
+    for part in (np.flatnonzero(ring), np.flatnonzero(~ring)):
+        if not len(part):
+            continue
+        take = sorted(rng.choice(part, min(count, len(part)), replace=False))
+        labels = [f"({positions[i, 0]:.2f}, {positions[i, 1]:.2f})" for i in take]
+        sheets.append(contact_sheet(frames[take], labels=labels, scale=2))
+    # the ring's sheet above the inside's, a white band between
+    width = max(sheet.shape[1] for sheet in sheets)
+    band = np.full((12, width, 3), 255, np.uint8)
+    padded = [
+        np.pad(x, ((0, 0), (0, width - x.shape[1]), (0, 0)), constant_values=255) for x in sheets
+    ]
+    stacked = padded[0] if len(padded) == 1 else np.concatenate([padded[0], band, padded[1]])
+    Image.fromarray(stacked).save(path)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("stores", type=Path, nargs="+", help="stores or run digests")
     parser.add_argument("--at", type=int, default=0, help="generation (default: each store's last)")
     parser.add_argument("--grid", type=int, default=50)
+    parser.add_argument("--frames", type=Path, help="a PNG of one store's ring and inside frames")
+    parser.add_argument("--count", type=int, default=12, help="frames of each part (--frames)")
+    parser.add_argument("--seed", type=int, default=0, help="the frames' draw (--frames)")
     args = parser.parse_args()
+    if args.frames and (len(args.stores) != 1 or args.stores[0].name.endswith(DIGEST_SUFFIX)):
+        parser.error("--frames draws one store's frames: give one store (a digest has none)")
     print("| store | generation | coverage (%) | interior (%) | on the ring (%) | far past (%) |")
     print("| --- | ---: | ---: | ---: | ---: | ---: |")
     for store in args.stores:
@@ -81,6 +120,9 @@ def main() -> None:
             f"| {store} | {at} | {s['coverage']:.2f} | {s['interior']:.2f} | "
             f"{s['ring_share']:.1f} | {s['far_share']:.1f} |"
         )
+        if args.frames:
+            ring_frames(store, at, args.grid, args.frames, args.count, args.seed)
+            print(f"\nframes: {args.frames}")
 
 
 if __name__ == "__main__":
