@@ -29,13 +29,18 @@ from taxons.tools.repertoire import Repertoire
 from taxons.tools.report import DIGEST_SUFFIX, load_digest
 
 
+def on_ring(positions: np.ndarray, bounds: np.ndarray, grid: int) -> np.ndarray:
+    """Whether each outcome falls in the grid's outer ring of cells."""
+    cells = coverage_cells(positions, bounds, grid)
+    return ((cells == 0) | (cells == grid - 1)).any(axis=1)
+
+
 def split(positions: np.ndarray, bounds: np.ndarray, grid: int) -> dict[str, float]:
     """Percentages: coverage, interior coverage, archive share on the ring, far past."""
     filled = coverage_grid(positions, bounds, grid) > 0
     lo, hi = bounds[:, 0], bounds[:, 1]
     margin = 0.1 * (hi - lo)
-    cells = coverage_cells(positions, bounds, grid)
-    ring = ((cells == 0) | (cells == grid - 1)).any(axis=1)
+    ring = on_ring(positions, bounds, grid)
     far = ((positions < lo - margin) | (positions > hi + margin)).any(axis=1)
     return {
         "coverage": 100 * filled.mean(),
@@ -63,19 +68,26 @@ def read(run: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     return history, added, positions, bounds
 
 
-def ring_frames(store: Path, at: int, grid: int, path: Path, count: int, seed: int) -> None:
+def ring_frames(
+    store: Path,
+    positions: np.ndarray,
+    bounds: np.ndarray,
+    grid: int,
+    path: Path,
+    *,
+    count: int,
+    seed: int,
+) -> None:
     """Writes a contact sheet of ``count`` ring and ``count`` interior final frames of
-    ``store``'s archive at generation ``at`` (fewer where the archive has fewer)."""
+    ``store``'s archive, whose first rows ``positions`` are (the archive only grows, so the
+    archive at a generation is its first rows); fewer where the archive has fewer."""
     from PIL import Image
 
     from taxons.io.figures import contact_sheet
 
-    _, added, positions, bounds = read(store)
-    n = int((added < at).sum())  # the archive only grows: its first n rows
     with h5py.File(store / "archive.h5", "r", locking=False, swmr=True) as f:
-        frames = f["archive/frames"][:n]
-    cells = coverage_cells(positions[:n], bounds, grid)
-    ring = ((cells == 0) | (cells == grid - 1)).any(axis=1)
+        frames = f["archive/frames"][: len(positions)]
+    ring = on_ring(positions, bounds, grid)
     rng = np.random.default_rng(seed)
     sheets = []
     for part in (np.flatnonzero(ring), np.flatnonzero(~ring)):
@@ -113,7 +125,8 @@ def main() -> None:
         if at > len(history):
             print(f"| {store} | {len(history)} of {at} | | | | |")
             continue
-        s = split(positions[added < at], bounds, args.grid)
+        kept = positions[added < at]
+        s = split(kept, bounds, args.grid)
         if abs(s["coverage"] - history[at - 1]) > 1e-6:
             raise SystemExit(f"{store}: {s['coverage']:.2f} % here, {history[at - 1]:.2f} % stored")
         print(
@@ -121,7 +134,9 @@ def main() -> None:
             f"{s['ring_share']:.1f} | {s['far_share']:.1f} |"
         )
         if args.frames:
-            ring_frames(store, at, args.grid, args.frames, args.count, args.seed)
+            ring_frames(
+                store, kept, bounds, args.grid, args.frames, count=args.count, seed=args.seed
+            )
             print(f"\nframes: {args.frames}")
 
 
