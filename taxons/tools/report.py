@@ -297,11 +297,15 @@ def _method_order(methods) -> list[str]:
     return [m for m in METHODS if m in methods] + sorted(set(methods) - set(METHODS))
 
 
+def _archive_at(run: RunResult, generations: int) -> np.ndarray:
+    """The final positions of ``run``'s archive after ``generations``."""
+    return run.positions[run.archive_generation < generations]
+
+
 def _final(run: RunResult, generations: int) -> tuple[float, float]:
     """Coverage and uniformity of ``run``'s archive after ``generations``."""
     cov = float(run.coverage[generations - 1])
-    positions = run.positions[run.archive_generation < generations]
-    return cov, uniformity(positions, run.bounds, run.grid)
+    return cov, uniformity(_archive_at(run, generations), run.bounds, run.grid)
 
 
 def _tested(methods, against: str | None):
@@ -617,7 +621,7 @@ def write_report(
         r = target
         # at the table's generation: a run that went on longer is drawn as the table counts it
         heatmap_figure(
-            positions=r.positions[r.archive_generation < generations],
+            positions=_archive_at(r, generations),
             bounds=r.bounds,
             grid=r.grid,
             environment=r.environment,
