@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import copy
 import inspect
+from contextlib import contextmanager
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -39,6 +40,7 @@ __all__ = [
     "AutoencoderNet",
     "TrainingReport",
     "config_keywords",
+    "denormals_flushed",
     "resolve_precision",
 ]
 
@@ -189,6 +191,33 @@ def resolve_precision(precision: str, device: torch.device) -> str:
     return "bf16" if _cpu_has_bf16() else "fp32"
 
 
+def _flushing_denormals() -> bool:
+    """Whether this thread flushes denormal results to zero: the smallest normal float64 halved
+    is a denormal, which the mode turns into 0."""
+    return bool(np.float64(np.finfo(np.float64).smallest_normal) / np.float64(2.0) == 0.0)
+
+
+@contextmanager
+def denormals_flushed():
+    """Denormal floats flushed to zero while the network computes (a context and a decorator);
+    after it the thread's mode is what it was before.
+
+    Without the flush, CPU training slows down tenfold once weights and Adam's moments drift
+    into denormals (seen in a full maze run: 28 s per training at first, 300 s after 600
+    generations). The mode is the thread's, and left on it reaches code that must not run
+    under it: scipy's ``cKDTree``, built with its default median splits over repeated values
+    (ns descriptors clipped onto a bound of 0), recursed until the process died of a
+    segmentation fault. So it is on only around the network's work.
+    """
+    before = _flushing_denormals()
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        if not before:
+            torch.set_flush_denormal(False)
+
+
 class Autoencoder:
     """The network with its optimiser, precision and device, as the search uses it.
 
@@ -269,17 +298,13 @@ class Autoencoder:
         self.input_scale: torch.Tensor | None = None
         _check_choice("output_bias", output_bias, OutputBias)
         self.output_bias = output_bias
-        # Without this, CPU training slows down tenfold once weights and Adam's moments drift
-        # into denormal floats (seen in a full maze run: 28 s per training at first, 300 s
-        # after 600 generations). It is process-wide and flushes them to zero.
-        torch.set_flush_denormal(True)
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
         self.precision = resolve_precision(precision, self.device)
         self.batch_size = batch_size
         self.latent_dim = latent_dim
-        with torch.random.fork_rng(devices=[]):
+        with torch.random.fork_rng(devices=[]), denormals_flushed():
             torch.manual_seed(seed)
             self.net = AutoencoderNet(
                 latent_dim=latent_dim,
@@ -338,6 +363,7 @@ class Autoencoder:
         for start in range(0, len(frames), self.batch_size):
             yield self._to_input(frames[start : start + self.batch_size])
 
+    @denormals_flushed()
     @torch.no_grad()
     def describe(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Outcome descriptors (B, latent) and surprise (B,) of uint8 frames (B, 64, 64, 3)."""
@@ -353,6 +379,7 @@ class Autoencoder:
             return np.zeros((0, self.latent_dim), np.float32), np.zeros(0, np.float32)
         return torch.cat(latents).numpy(), torch.cat(errors).numpy()
 
+    @denormals_flushed()
     @torch.no_grad()
     def encode(self, frames: np.ndarray) -> np.ndarray:
         """Outcome descriptors (B, latent) of uint8 frames (B, 64, 64, 3).
@@ -367,6 +394,7 @@ class Autoencoder:
                 latents.append(self.net.encode(x).float().cpu().numpy())
         return np.concatenate(latents)
 
+    @denormals_flushed()
     @torch.no_grad()
     def reconstruct(self, frames: np.ndarray) -> np.ndarray:
         """The network's reconstructions of uint8 frames, as uint8 frames (for display)."""
@@ -379,6 +407,7 @@ class Autoencoder:
         y = y.clamp(0.0, 1.0).mul(255.0).round().to(torch.uint8)
         return y.permute(0, 2, 3, 1).cpu().numpy()
 
+    @denormals_flushed()
     def train(self, frames: np.ndarray, *, epochs: int, rng: np.random.Generator) -> TrainingReport:
         """Trains on ``frames`` for ``epochs`` epochs; every frame is used once per epoch.
 

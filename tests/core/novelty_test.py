@@ -88,3 +88,33 @@ def test_answers_do_not_depend_on_threads():
     archive, population = rng.normal(size=(3000, 10)), rng.normal(size=(100, 10))
     one = NoveltyIndex(k=15, workers=1).novelty(population, archive)
     assert np.array_equal(one, NoveltyIndex(k=15, workers=-1).novelty(population, archive))
+
+
+# in a child process: before the fix the autoencoder left denormals flushed for the whole
+# thread, and the k-d tree's build over repeated values (clipped ns descriptors on a bound of
+# 0) then recursed until the process died of a segmentation fault
+REPEATED_VALUES_AFTER_THE_AUTOENCODER = """
+import numpy as np
+from taxons.core.autoencoder import Autoencoder
+from taxons.core.novelty import novelty
+frames = np.zeros((4, 64, 64, 3), np.uint8)
+ae = Autoencoder(seed=0, batch_size=4)
+ae.train(frames, epochs=1, rng=np.random.default_rng(0)), ae.encode(frames)
+rows = np.zeros((18, 2), np.float32)
+rows[:, 1] = 600.0
+rows[[0, 3, 6, 15], 0] = [85.45, 93.11, 97.58, 96.53]
+print(novelty(rows[6:], rows, 15)[:2])
+"""
+
+
+def test_the_tree_of_repeated_values_builds_after_the_autoencoder_has_run():
+    import subprocess
+    import sys
+
+    child = subprocess.run(
+        [sys.executable, "-c", REPEATED_VALUES_AFTER_THE_AUTOENCODER],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert child.returncode == 0, child.stderr[-2000:]
