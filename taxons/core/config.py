@@ -25,6 +25,7 @@ __all__ = [
     "CodeActivation",
     "InputNormalisation",
     "OutputBias",
+    "PositionDescriptor",
     "Precision",
     "TrainingSet",
     "AutoencoderConfig",
@@ -50,6 +51,9 @@ TrainingSet = Literal["buffer", "buffer+archive", "archive"]
 #: the frames as they are (the paper), or each pixel and colour standardised by the training
 #: frames' mean and spread
 InputNormalisation = Literal["none", "per-pixel"]
+#: ns's outcome descriptor: the final (x, y) as simulated, or clipped into the environment's
+#: bounds (the coverage region), where an outcome can end far outside them
+PositionDescriptor = Literal["raw", "clipped"]
 #: where evaluations run: this machine's worker processes, or the actors of a Ray cluster
 BackendName = Literal["local", "ray"]
 
@@ -80,6 +84,11 @@ class SearchConfig:
     )
     mutation_sigma: float = option(
         0.05, "standard deviation of the mutation noise", min=0.0, finite=True
+    )
+    position_descriptor: PositionDescriptor = option(
+        "raw",
+        "ns's descriptor: the final (x, y) as simulated, or clipped into the bounds (the cube "
+        "'on the table' where it can fall off it)",
     )
 
 

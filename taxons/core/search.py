@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -456,12 +456,20 @@ class Search:
 
     def describe(self, outcome: Outcome) -> tuple[int, np.ndarray, np.ndarray | None]:
         """Step 3: the generation's metric, and the population's outcome descriptors and
-        surprise (None where no one reads it); the frames join the training buffer.
+        surprise (None where no one reads it); the frames join the training buffer. With
+        ``search.position_descriptor = "clipped"`` a position descriptor (``ns``) is the final
+        (x, y) clipped into the environment's bounds; the archive keeps the positions as
+        simulated, so coverage and goal reaching see the same outcomes either way.
 
         The metric is drawn first (from its own stream) so that the surprise is computed only
         in the generations that select by it."""
         st, method = self.state, self.method
         metric = method.choose_metric(st.rngs["metric"], st.autoencoder.trainings)
+        bounds = self.spec.bounds
+        if self.job.search.position_descriptor == "clipped" and bounds is not None:
+            # only the descriptor is clipped: the archive keeps the simulated positions
+            clipped = np.clip(outcome.positions, bounds[:, 0], bounds[:, 1])
+            outcome = replace(outcome, positions=clipped.astype(np.float32))
         latents, surprise = method.describe(
             outcome,
             st.population,

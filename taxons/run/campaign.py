@@ -44,7 +44,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-from taxons.core.config import BackendName, check_options, field_types, option
+from taxons.core.config import BackendName, SearchConfig, check_options, field_types, option
 from taxons.core.job import Job, JobError, coerce_value, load_job, parse_job, unknown_key_hint
 from taxons.core.methods import METHODS
 
@@ -300,12 +300,19 @@ def _kept_runs(
 
 def _spelled_out(job: Job) -> Job:
     """``job`` with its environment's defaulted options written out, so that a job file that
-    later spelled a default out still matches the runs made before."""
+    later spelled a default out still matches the runs made before, and with the keys its
+    method never reads at their defaults (``search.position_descriptor`` outside ``ns``), so
+    that a job file that later set one for ``ns`` still matches the other methods' runs."""
     from taxons.envs.environment import options_with_defaults
 
     env = job.environment
+    search = job.search
+    if METHODS[job.method].descriptor != "position":
+        search = replace(search, position_descriptor=SearchConfig().position_descriptor)
     return replace(
-        job, environment=replace(env, options=options_with_defaults(env.name, env.options))
+        job,
+        search=search,
+        environment=replace(env, options=options_with_defaults(env.name, env.options)),
     )
 
 

@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -249,6 +251,43 @@ def test_ask_and_tell_with_an_evaluator_of_ones_own_is_step_to_the_bit():
             np.concatenate(getattr(states[1].archive, name)),
         ), name
     assert np.array_equal(states[0].archive.latents, states[1].archive.latents)
+
+
+@pytest.mark.parametrize("descriptor", ["raw", "clipped"])
+def test_ns_descriptor_is_the_position_raw_or_clipped_into_the_bounds(descriptor):
+    job = parse_job(
+        SMALL_JOB.replace(
+            "population = 12", f"population = 12\nposition_descriptor = '{descriptor}'"
+        )
+    )
+    job = job.with_overrides(method="ns", generations=4)
+    env = HardMaze(**job.environment.options)
+
+    def far(params):  # outcomes that end up to 600 units outside the maze, as a fallen cube
+        outcome = env.evaluate(params)
+        return replace(outcome, positions=(outcome.positions * 3 - 600).astype(np.float32))
+
+    state = SearchState.fresh(job, env.spec, env.initial_params)
+    search = Search(
+        job=job, spec=env.spec, state=state, evaluate=far, initial_params=env.initial_params
+    )
+    for _ in range(4):
+        search.step()
+    positions = np.concatenate(state.archive.positions)
+    (x0, x1), (y0, y1) = env.spec.bounds
+    outside = (
+        (positions[:, 0] < x0)
+        | (positions[:, 0] > x1)
+        | (positions[:, 1] < y0)
+        | (positions[:, 1] > y1)
+    )
+    assert outside.any()  # the archive keeps the outcomes as they ended
+    expected = (
+        positions
+        if descriptor == "raw"
+        else np.clip(positions, env.spec.bounds[:, 0], env.spec.bounds[:, 1])
+    )
+    assert np.array_equal(state.archive.latents, expected.astype(np.float32))
 
 
 def test_ask_and_tell_must_alternate():

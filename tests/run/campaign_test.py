@@ -199,6 +199,24 @@ def test_a_kept_digest_that_spells_out_a_default_still_matches(tiny, tmp_path):
     assert [r.label for r in kept_runs] == ["tiny rs seed 0"]
 
 
+def test_a_key_only_ns_reads_does_not_make_the_other_methods_runs_another_job(tmp_path):
+    # a job file that later clips ns's descriptor still stands for its taxons runs, not its ns
+    clipped = TINY_JOB.replace(
+        "population = 20", 'population = 20\nposition_descriptor = "clipped"'
+    )
+    (tmp_path / "tiny.toml").write_text(clipped)
+    campaign = tmp_path / "campaign.toml"
+    campaign.write_text('name = "c"\njobs = ["tiny.toml"]\nmethods = ["taxons", "ns"]\nseeds = 1\n')
+    kept = tmp_path / "kept"
+    _digest(kept, TINY_JOB, method="taxons", seed=0, generations=4)
+    plan = load_campaign(campaign, kept=load_digests([kept]))
+    assert [r.label for r in plan.kept] == ["tiny taxons seed 0"]
+    _digest(kept, TINY_JOB, method="ns", seed=0, generations=4)
+    message = "tiny ns seed 0 (search.position_descriptor: 'raw' there, 'clipped' in"
+    with pytest.raises(JobError, match=re.escape(message)):
+        load_campaign(campaign, kept=load_digests([kept]))
+
+
 @pytest.mark.parametrize(
     "make, message",
     [
