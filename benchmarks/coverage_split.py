@@ -14,6 +14,11 @@ Prints a markdown table; the coverage column is checked against the store's own 
 ``--frames PNG`` draws, for one store, the final frames of policies drawn at random (seeded)
 from those of its archive on the ring (the upper sheet) and inside it (the lower), each labelled
 with its final (x, y): what the descriptor saw where the two parts differ.
+
+``--bounds X0 X1 Y0 Y1`` counts over other bounds than the run's (the kuka's whole table top,
+say, where the run's are the author's cube region, 0.15 m short of the table's far edge): the
+same metric over a different region, so the figures differ from the stored coverage and are
+not checked against it. A sensitivity check of the metric, not a result to report in its place.
 """
 
 from __future__ import annotations
@@ -111,10 +116,19 @@ def main() -> None:
     parser.add_argument("stores", type=Path, nargs="+", help="stores or run digests")
     parser.add_argument("--at", type=int, default=0, help="generation (default: each store's last)")
     parser.add_argument("--grid", type=int, default=50)
+    parser.add_argument(
+        "--bounds",
+        type=float,
+        nargs=4,
+        metavar=("X0", "X1", "Y0", "Y1"),
+        help="count over these bounds instead of the run's (not checked against its history)",
+    )
     parser.add_argument("--frames", type=Path, help="a PNG of one store's ring and inside frames")
     parser.add_argument("--count", type=int, default=12, help="frames of each part (--frames)")
     parser.add_argument("--seed", type=int, default=0, help="the frames' draw (--frames)")
     args = parser.parse_args()
+    if args.bounds and not (args.bounds[0] < args.bounds[1] and args.bounds[2] < args.bounds[3]):
+        parser.error(f"--bounds must be X0 < X1 and Y0 < Y1, got {args.bounds}")
     if args.frames and (len(args.stores) != 1 or args.stores[0].name.endswith(DIGEST_SUFFIX)):
         parser.error("--frames draws one store's frames: give one store (a digest has none)")
     print("| store | generation | coverage (%) | interior (%) | on the ring (%) | far past (%) |")
@@ -126,8 +140,10 @@ def main() -> None:
             print(f"| {store} | {len(history)} of {at} | | | | |")
             continue
         kept = positions[added < at]
+        if args.bounds:
+            bounds = np.asarray(args.bounds, dtype=np.float64).reshape(2, 2)
         s = split(kept, bounds, args.grid)
-        if abs(s["coverage"] - history[at - 1]) > 1e-6:
+        if not args.bounds and abs(s["coverage"] - history[at - 1]) > 1e-6:
             raise SystemExit(f"{store}: {s['coverage']:.2f} % here, {history[at - 1]:.2f} % stored")
         print(
             f"| {store} | {at} | {s['coverage']:.2f} | {s['interior']:.2f} | "
