@@ -127,8 +127,11 @@ def main() -> None:
     parser.add_argument("--count", type=int, default=12, help="frames of each part (--frames)")
     parser.add_argument("--seed", type=int, default=0, help="the frames' draw (--frames)")
     args = parser.parse_args()
-    if args.bounds and not (args.bounds[0] < args.bounds[1] and args.bounds[2] < args.bounds[3]):
-        parser.error(f"--bounds must be X0 < X1 and Y0 < Y1, got {args.bounds}")
+    override = None
+    if args.bounds:
+        override = np.asarray(args.bounds, dtype=np.float64).reshape(2, 2)
+        if not (override[:, 0] < override[:, 1]).all():
+            parser.error(f"--bounds must be X0 < X1 and Y0 < Y1, got {args.bounds}")
     if args.frames and (len(args.stores) != 1 or args.stores[0].name.endswith(DIGEST_SUFFIX)):
         parser.error("--frames draws one store's frames: give one store (a digest has none)")
     print("| store | generation | coverage (%) | interior (%) | on the ring (%) | far past (%) |")
@@ -140,10 +143,10 @@ def main() -> None:
             print(f"| {store} | {len(history)} of {at} | | | | |")
             continue
         kept = positions[added < at]
-        if args.bounds:
-            bounds = np.asarray(args.bounds, dtype=np.float64).reshape(2, 2)
+        if override is not None:
+            bounds = override
         s = split(kept, bounds, args.grid)
-        if not args.bounds and abs(s["coverage"] - history[at - 1]) > 1e-6:
+        if override is None and abs(s["coverage"] - history[at - 1]) > 1e-6:
             raise SystemExit(f"{store}: {s['coverage']:.2f} % here, {history[at - 1]:.2f} % stored")
         print(
             f"| {store} | {at} | {s['coverage']:.2f} | {s['interior']:.2f} | "
