@@ -19,6 +19,11 @@ with its final (x, y): what the descriptor saw where the two parts differ.
 say, where the run's are the author's cube region, 0.15 m short of the table's far edge): the
 same metric over a different region, so the figures differ from the stored coverage and are
 not checked against it. A sensitivity check of the metric, not a result to report in its place.
+
+``--region X0 X1 Y0 Y1`` adds two columns on the run's own grid: the share of the cells whose
+centres lie in [X0, X1) x [Y0, Y1) that the archive fills, and the share of the archive whose
+outcomes fall in those cells (clipped as coverage clips them). The kuka's cells by the arm's
+base, say, are ``--region 0.1 0.5 -0.45 0.45``.
 """
 
 from __future__ import annotations
@@ -52,6 +57,25 @@ def split(positions: np.ndarray, bounds: np.ndarray, grid: int) -> dict[str, flo
         "interior": 100 * filled[1:-1, 1:-1].sum() / filled.size,
         "ring_share": 100 * ring.mean(),
         "far_share": 100 * far.mean(),
+    }
+
+
+def region_split(
+    positions: np.ndarray, bounds: np.ndarray, grid: int, region: np.ndarray
+) -> dict[str, float]:
+    """Percentages over the grid cells whose centres lie in ``region`` ((x0, x1), (y0, y1),
+    half-open): of those cells, how many hold an outcome; of the outcomes, how many lie in
+    them. NaN where no cell centre lies in the region."""
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    centres = lo[:, None] + (np.arange(grid) + 0.5) * ((hi - lo) / grid)[:, None]
+    inside = (centres >= region[:, :1]) & (centres < region[:, 1:])
+    if not inside.any(axis=1).all():
+        return {"region_filled": float("nan"), "region_share": float("nan")}
+    filled = coverage_grid(positions, bounds, grid) > 0
+    cells = coverage_cells(positions, bounds, grid)
+    return {
+        "region_filled": 100 * filled[np.ix_(inside[0], inside[1])].mean(),
+        "region_share": 100 * (inside[0][cells[:, 0]] & inside[1][cells[:, 1]]).mean(),
     }
 
 
@@ -123,6 +147,13 @@ def main() -> None:
         metavar=("X0", "X1", "Y0", "Y1"),
         help="count over these bounds instead of the run's (not checked against its history)",
     )
+    parser.add_argument(
+        "--region",
+        type=float,
+        nargs=4,
+        metavar=("X0", "X1", "Y0", "Y1"),
+        help="also the share of the cells in this region filled, and of the archive in them",
+    )
     parser.add_argument("--frames", type=Path, help="a PNG of one store's ring and inside frames")
     parser.add_argument("--count", type=int, default=12, help="frames of each part (--frames)")
     parser.add_argument("--seed", type=int, default=0, help="the frames' draw (--frames)")
@@ -132,15 +163,24 @@ def main() -> None:
         override = np.asarray(args.bounds, dtype=np.float64).reshape(2, 2)
         if not (override[:, 0] < override[:, 1]).all():
             parser.error(f"--bounds must be X0 < X1 and Y0 < Y1, got {args.bounds}")
+    region = None
+    if args.region:
+        region = np.asarray(args.region, dtype=np.float64).reshape(2, 2)
+        if not (region[:, 0] < region[:, 1]).all():
+            parser.error(f"--region must be X0 < X1 and Y0 < Y1, got {args.region}")
     if args.frames and (len(args.stores) != 1 or args.stores[0].name.endswith(DIGEST_SUFFIX)):
         parser.error("--frames draws one store's frames: give one store (a digest has none)")
-    print("| store | generation | coverage (%) | interior (%) | on the ring (%) | far past (%) |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: |")
+    extra = " region filled (%) | archive in region (%) |" if region is not None else ""
+    print(
+        "| store | generation | coverage (%) | interior (%) | on the ring (%) | far past (%) |"
+        + extra
+    )
+    print("| --- | ---: | ---: | ---: | ---: | ---: |" + " ---: | ---: |" * (region is not None))
     for store in args.stores:
         history, added, positions, bounds = read(store)
         at = args.at or len(history)
         if at > len(history):
-            print(f"| {store} | {len(history)} of {at} | | | | |")
+            print(f"| {store} | {len(history)} of {at} | | | | |" + " | |" * (region is not None))
             continue
         kept = positions[added < at]
         if override is not None:
@@ -148,10 +188,14 @@ def main() -> None:
         s = split(kept, bounds, args.grid)
         if override is None and abs(s["coverage"] - history[at - 1]) > 1e-6:
             raise SystemExit(f"{store}: {s['coverage']:.2f} % here, {history[at - 1]:.2f} % stored")
-        print(
+        row = (
             f"| {store} | {at} | {s['coverage']:.2f} | {s['interior']:.2f} | "
             f"{s['ring_share']:.1f} | {s['far_share']:.1f} |"
         )
+        if region is not None:
+            r = region_split(kept, bounds, args.grid, region)
+            row += f" {r['region_filled']:.1f} | {r['region_share']:.1f} |"
+        print(row)
         if args.frames:
             ring_frames(
                 store, kept, bounds, args.grid, args.frames, count=args.count, seed=args.seed
