@@ -135,39 +135,35 @@ def ring_frames(
     Image.fromarray(stacked).save(path)
 
 
+def box(parser: argparse.ArgumentParser, flag: str, values: list[float] | None):
+    """``flag``'s X0 X1 Y0 Y1 as ((x0, x1), (y0, y1)), or None when not given; exits with
+    the parser's message when a lower end is not below its upper end."""
+    if values is None:
+        return None
+    out = np.asarray(values, dtype=np.float64).reshape(2, 2)
+    if not (out[:, 0] < out[:, 1]).all():
+        parser.error(f"{flag} must be X0 < X1 and Y0 < Y1, got {values}")
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("stores", type=Path, nargs="+", help="stores or run digests")
     parser.add_argument("--at", type=int, default=0, help="generation (default: each store's last)")
     parser.add_argument("--grid", type=int, default=50)
-    parser.add_argument(
-        "--bounds",
-        type=float,
-        nargs=4,
-        metavar=("X0", "X1", "Y0", "Y1"),
-        help="count over these bounds instead of the run's (not checked against its history)",
-    )
-    parser.add_argument(
-        "--region",
-        type=float,
-        nargs=4,
-        metavar=("X0", "X1", "Y0", "Y1"),
-        help="also the share of the cells in this region filled, and of the archive in them",
-    )
+    for flag, text in (
+        ("--bounds", "count over these bounds instead of the run's (not checked against it)"),
+        ("--region", "also the share of the cells in this region filled, and of the archive"),
+    ):
+        parser.add_argument(flag, type=float, nargs=4, metavar=("X0", "X1", "Y0", "Y1"), help=text)
     parser.add_argument("--frames", type=Path, help="a PNG of one store's ring and inside frames")
     parser.add_argument("--count", type=int, default=12, help="frames of each part (--frames)")
     parser.add_argument("--seed", type=int, default=0, help="the frames' draw (--frames)")
     args = parser.parse_args()
-    override = None
-    if args.bounds:
-        override = np.asarray(args.bounds, dtype=np.float64).reshape(2, 2)
-        if not (override[:, 0] < override[:, 1]).all():
-            parser.error(f"--bounds must be X0 < X1 and Y0 < Y1, got {args.bounds}")
-    region = None
-    if args.region:
-        region = np.asarray(args.region, dtype=np.float64).reshape(2, 2)
-        if not (region[:, 0] < region[:, 1]).all():
-            parser.error(f"--region must be X0 < X1 and Y0 < Y1, got {args.region}")
+    override, region = (
+        box(parser, flag, values)
+        for flag, values in (("--bounds", args.bounds), ("--region", args.region))
+    )
     if args.frames and (len(args.stores) != 1 or args.stores[0].name.endswith(DIGEST_SUFFIX)):
         parser.error("--frames draws one store's frames: give one store (a digest has none)")
     extra = " region filled (%) | archive in region (%) |" if region is not None else ""
