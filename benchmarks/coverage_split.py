@@ -20,10 +20,10 @@ say, where the run's are the author's cube region, 0.15 m short of the table's f
 same metric over a different region, so the figures differ from the stored coverage and are
 not checked against it. A sensitivity check of the metric, not a result to report in its place.
 
-``--region X0 X1 Y0 Y1`` adds two columns on the run's own grid: the share of the cells whose
-centres lie in [X0, X1) x [Y0, Y1) that the archive fills, and the share of the archive whose
-outcomes fall in those cells (clipped as coverage clips them). The kuka's cells by the arm's
-base, say, are ``--region 0.1 0.5 -0.45 0.45``.
+``--region X0 X1 Y0 Y1`` adds two columns on the grid counted (the run's, or ``--bounds``'s):
+the share of the cells whose centres lie in [X0, X1) x [Y0, Y1) that the archive fills, and the
+share of the archive whose outcomes fall in those cells (clipped as coverage clips them). The
+kuka's cells by the arm's base, say, are ``--region 0.1 0.5 -0.45 0.45``.
 """
 
 from __future__ import annotations
@@ -166,17 +166,16 @@ def main() -> None:
     )
     if args.frames and (len(args.stores) != 1 or args.stores[0].name.endswith(DIGEST_SUFFIX)):
         parser.error("--frames draws one store's frames: give one store (a digest has none)")
-    extra = " region filled (%) | archive in region (%) |" if region is not None else ""
-    print(
-        "| store | generation | coverage (%) | interior (%) | on the ring (%) | far past (%) |"
-        + extra
-    )
-    print("| --- | ---: | ---: | ---: | ---: | ---: |" + " ---: | ---: |" * (region is not None))
+    columns = ["coverage (%)", "interior (%)", "on the ring (%)", "far past (%)"]
+    if region is not None:
+        columns += ["region filled (%)", "archive in region (%)"]
+    print("| store | generation | " + " | ".join(columns) + " |")
+    print("| --- | ---: |" + " ---: |" * len(columns))
     for store in args.stores:
         history, added, positions, bounds = read(store)
         at = args.at or len(history)
         if at > len(history):
-            print(f"| {store} | {len(history)} of {at} | | | | |" + " | |" * (region is not None))
+            print(f"| {store} | {len(history)} of {at} |" + " |" * len(columns))
             continue
         kept = positions[added < at]
         if override is not None:
