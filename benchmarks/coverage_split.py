@@ -24,6 +24,11 @@ not checked against it. A sensitivity check of the metric, not a result to repor
 the share of the cells whose centres lie in [X0, X1) x [Y0, Y1) that the archive fills, and the
 share of the archive whose outcomes fall in those cells (clipped as coverage clips them). The
 kuka's cells by the arm's base, say, are ``--region 0.1 0.5 -0.45 0.45``.
+
+``--since G`` counts the archive's shares (on the ring, far past, in the region) over the
+policies archived in generations G to ``--at`` alone, while the coverage columns stay the whole
+archive's: where the search was sending its archive lately, which the cumulative shares blur
+(``--since 300 --at 400`` is generation 300-399's hundred rows of 5). NaN where none were.
 """
 
 from __future__ import annotations
@@ -45,37 +50,49 @@ def on_ring(positions: np.ndarray, bounds: np.ndarray, grid: int) -> np.ndarray:
     return ((cells == 0) | (cells == grid - 1)).any(axis=1)
 
 
-def split(positions: np.ndarray, bounds: np.ndarray, grid: int) -> dict[str, float]:
-    """Percentages: coverage, interior coverage, archive share on the ring, far past."""
+def share(mask: np.ndarray) -> float:
+    """The percentage of ``mask`` that is true; NaN for an empty one (no policy to count)."""
+    return 100 * float(mask.mean()) if len(mask) else float("nan")
+
+
+def split(
+    positions: np.ndarray, bounds: np.ndarray, grid: int, counted: np.ndarray | None = None
+) -> dict[str, float]:
+    """Percentages: coverage, interior coverage, archive share on the ring, far past. The
+    shares count the outcomes ``counted`` selects (all by default); coverage counts all."""
     filled = coverage_grid(positions, bounds, grid) > 0
     lo, hi = bounds[:, 0], bounds[:, 1]
     margin = 0.1 * (hi - lo)
-    ring = on_ring(positions, bounds, grid)
-    far = ((positions < lo - margin) | (positions > hi + margin)).any(axis=1)
+    shared = positions if counted is None else positions[counted]
+    far = ((shared < lo - margin) | (shared > hi + margin)).any(axis=1)
     return {
         "coverage": 100 * filled.mean(),
         "interior": 100 * filled[1:-1, 1:-1].sum() / filled.size,
-        "ring_share": 100 * ring.mean(),
-        "far_share": 100 * far.mean(),
+        "ring_share": share(on_ring(shared, bounds, grid)),
+        "far_share": share(far),
     }
 
 
 def region_split(
-    positions: np.ndarray, bounds: np.ndarray, grid: int, region: np.ndarray
+    positions: np.ndarray,
+    bounds: np.ndarray,
+    grid: int,
+    region: np.ndarray,
+    counted: np.ndarray | None = None,
 ) -> dict[str, float]:
     """Percentages over the grid cells whose centres lie in ``region`` ((x0, x1), (y0, y1),
-    half-open): of those cells, how many hold an outcome; of the outcomes, how many lie in
-    them. NaN where no cell centre lies in the region."""
+    half-open): of those cells, how many hold an outcome; of the outcomes ``counted`` selects
+    (all by default), how many lie in them. NaN where no cell centre lies in the region."""
     lo, hi = bounds[:, 0], bounds[:, 1]
     centres = lo[:, None] + (np.arange(grid) + 0.5) * ((hi - lo) / grid)[:, None]
     inside = (centres >= region[:, :1]) & (centres < region[:, 1:])
     if not inside.any(axis=1).all():
         return {"region_filled": float("nan"), "region_share": float("nan")}
     filled = coverage_grid(positions, bounds, grid) > 0
-    cells = coverage_cells(positions, bounds, grid)
+    cells = coverage_cells(positions if counted is None else positions[counted], bounds, grid)
     return {
         "region_filled": 100 * filled[np.ix_(inside[0], inside[1])].mean(),
-        "region_share": 100 * (inside[0][cells[:, 0]] & inside[1][cells[:, 1]]).mean(),
+        "region_share": share(inside[0][cells[:, 0]] & inside[1][cells[:, 1]]),
     }
 
 
@@ -151,6 +168,9 @@ def main() -> None:
     parser.add_argument("stores", type=Path, nargs="+", help="stores or run digests")
     parser.add_argument("--at", type=int, default=0, help="generation (default: each store's last)")
     parser.add_argument("--grid", type=int, default=50)
+    parser.add_argument(
+        "--since", type=int, default=0, help="the shares over generations SINCE to --at alone"
+    )
     for flag, text in (
         ("--bounds", "count over these bounds instead of the run's (not checked against it)"),
         ("--region", "also the share of the cells in this region filled, and of the archive"),
@@ -164,6 +184,8 @@ def main() -> None:
         box(parser, flag, values)
         for flag, values in (("--bounds", args.bounds), ("--region", args.region))
     )
+    if args.since < 0 or (args.at and args.since >= args.at):
+        parser.error(f"--since must be at least 0 and below --at, got {args.since}")
     if args.frames and (len(args.stores) != 1 or args.stores[0].name.endswith(DIGEST_SUFFIX)):
         parser.error("--frames draws one store's frames: give one store (a digest has none)")
     columns = ["coverage (%)", "interior (%)", "on the ring (%)", "far past (%)"]
@@ -177,10 +199,13 @@ def main() -> None:
         if at > len(history):
             print(f"| {store} | {len(history)} of {at} |" + " |" * len(columns))
             continue
+        if args.since >= at:
+            raise SystemExit(f"{store}: --since {args.since} is not below its generation {at}")
         kept = positions[added < at]
+        counted = added[added < at] >= args.since if args.since else None
         if override is not None:
             bounds = override
-        s = split(kept, bounds, args.grid)
+        s = split(kept, bounds, args.grid, counted)
         if override is None and abs(s["coverage"] - history[at - 1]) > 1e-6:
             raise SystemExit(f"{store}: {s['coverage']:.2f} % here, {history[at - 1]:.2f} % stored")
         row = (
@@ -188,7 +213,7 @@ def main() -> None:
             f"{s['ring_share']:.1f} | {s['far_share']:.1f} |"
         )
         if region is not None:
-            r = region_split(kept, bounds, args.grid, region)
+            r = region_split(kept, bounds, args.grid, region, counted)
             row += f" {r['region_filled']:.1f} | {r['region_share']:.1f} |"
         print(row)
         if args.frames:
