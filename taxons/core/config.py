@@ -85,6 +85,13 @@ class SearchConfig:
     mutation_sigma: float = option(
         0.05, "standard deviation of the mutation noise", min=0.0, finite=True
     )
+    archive_parents: int = option(
+        0,
+        "R: after the Q best replace the Q worst, the R next worst are replaced by copies of "
+        "the archive's R most novel policies (0: the paper's loop, where offspring come from "
+        "the population alone)",
+        min=0,
+    )
     position_descriptor: PositionDescriptor = option(
         "raw",
         "ns's descriptor: the final (x, y) as simulated, or clipped into the bounds (the cube "
@@ -116,9 +123,7 @@ class AutoencoderConfig:
     code_activation: CodeActivation = option(
         "linear", "after the code layer: nothing, or the paper's SELU (which saturates)"
     )
-    batch_norm: bool = option(
-        False, "a BatchNorm after every convolution, as the paper's code had"
-    )
+    batch_norm: bool = option(False, "a BatchNorm after every convolution, as the paper's code had")
     training_set: TrainingSet = option(
         "archive", "the frames a training sees: the paper's text is buffer, its code both"
     )

@@ -216,6 +216,17 @@ def _check_values(job: Job, source: str) -> None:
             f"{s.population // 2}] (the best replace as many worst), got "
             f"{s.archive_per_generation}"
         )
+    if not 2 * s.archive_per_generation + s.archive_parents <= s.population:
+        raise JobError(
+            f"{at}search.archive_parents: must be in [0, population - 2 * "
+            f"archive_per_generation = {s.population - 2 * s.archive_per_generation}] (the "
+            f"archive's picks replace the worst that the best did not), got {s.archive_parents}"
+        )
+    if s.archive_parents and job.method == "rs":
+        raise JobError(
+            f"{at}search.archive_parents: rs draws a new population every generation, so it "
+            f"has no parents to replace; leave it 0, got {s.archive_parents}"
+        )
     if 0.0 < a.divergence_guard < 1.0:
         raise JobError(
             f"{at}autoencoder.divergence_guard: must be 0 (off) or at least 1 (a multiple of "

@@ -11,7 +11,8 @@ One generation, read top to bottom in :meth:`Search.step`:
    the current population (itself excluded); a fair coin picks novelty or surprise as this
    generation's metric;
 5. **select**: the Q best by that metric enter the archive (the repertoire) and replace the Q
-   worst in the population;
+   worst in the population (with ``search.archive_parents`` R, a departure from the paper,
+   the R next worst are then replaced by the archive's R most novel policies);
 6. every I generations the autoencoder trains J epochs on the buffer, the buffer is emptied and
    every archived frame is re-encoded, so archived descriptors always match the autoencoder.
 
@@ -62,7 +63,9 @@ __all__ = [
     "Search",
     "SearchState",
     "make_autoencoder",
+    "most_novel",
     "mutate",
+    "next_worst",
     "novelty",
     "select",
 ]
@@ -91,6 +94,20 @@ def select(scores: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
     """Indices of the ``q`` best (highest) and ``q`` worst scores; ties go to the lower index."""
     order = np.argsort(-np.asarray(scores), kind="stable")
     return order[:q], order[len(order) - q :]
+
+
+def next_worst(scores: np.ndarray, q: int, r: int) -> np.ndarray:
+    """Indices of the ``r`` worst scores after the ``q`` worst (the order of :func:`select`)."""
+    order = np.argsort(-np.asarray(scores), kind="stable")
+    return order[len(order) - q - r : len(order) - q]
+
+
+def most_novel(descriptors: np.ndarray, r: int, k: int) -> np.ndarray:
+    """Indices of the ``r`` rows of ``descriptors`` most novel among the rows themselves (k
+    nearest, itself excluded), most novel first; ties go to the lower index. All rows, most
+    novel first, where there are fewer than ``r``."""
+    scores = novelty(descriptors, descriptors, k)
+    return np.argsort(-scores, kind="stable")[:r]
 
 
 def make_autoencoder(job: Job, *, seed: int = 0) -> Autoencoder:
@@ -492,14 +509,23 @@ class Search:
         return (surprise if metric == SURPRISE else novelty_scores), novelty_scores
 
     def _select(self, outcome: Outcome, latents: np.ndarray, scores: np.ndarray) -> np.ndarray:
-        """Step 5: the Q best enter the archive and replace the Q worst; returns the best."""
-        st = self.state
-        best, worst = select(scores, self.job.search.archive_per_generation)
+        """Step 5: the Q best enter the archive and replace the Q worst; returns the best. With
+        ``search.archive_parents`` R, the R next worst are then replaced by the archive's R
+        most novel policies (novelty among the archive's descriptors alone, the ones just
+        archived included), which brings parents back to where the population has left: a
+        function of the archive, so it draws nothing and needs nothing more in a checkpoint."""
+        st, s = self.state, self.job.search
+        q = s.archive_per_generation
+        best, worst = select(scores, q)
         st.archive.params.append(st.population[best].copy())
         st.archive.frames.append(outcome.frames[best])
         st.archive.positions.append(outcome.positions[best])
         st.archive.latents = np.concatenate([st.archive.latents, latents[best]])
         st.population[worst] = st.population[best]
+        if s.archive_parents:
+            picks = most_novel(st.archive.latents, s.archive_parents, s.novelty_k)
+            slots = next_worst(scores, q, len(picks))
+            st.population[slots] = np.concatenate(st.archive.params)[picks]
         return best
 
     def training_due(self) -> bool:

@@ -108,6 +108,19 @@ def test_round_trip_through_toml():
             'name = "x"\n[search]\npopulation = 10\narchive_per_generation = 6',
             "search.archive_per_generation",
         ),
+        (
+            'name = "x"\n[search]\npopulation = 10\narchive_per_generation = 3\n'
+            "archive_parents = 5",
+            "search.archive_parents: must be in [0, population - 2 * archive_per_generation = 4]",
+        ),
+        (
+            'name = "x"\n[search]\narchive_parents = -1',
+            "search.archive_parents: must be at least 0",
+        ),
+        (
+            'name = "x"\nmethod = "rs"\n[search]\narchive_parents = 2',
+            "search.archive_parents: rs draws a new population every generation",
+        ),
         ('name = "x"\n[autoencoder]\nlearning_rate = -1.0', "autoencoder.learning_rate"),
         ('name = "x"\n[autoencoder]\nprecision = "fp8"', "autoencoder.precision"),
         ('name = "x"\n[autoencoder]\ncode_activation = "tanh"', "autoencoder.code_activation"),
@@ -191,7 +204,7 @@ def test_the_job_key_reference_is_made_from_the_fields():
 
     assert (ROOT / "docs" / "job-keys.md").read_text() == job_keys_markdown(), (
         "regenerate: python -c 'from taxons.core.job import job_keys_markdown; "
-        "open(\"docs/job-keys.md\", \"w\").write(job_keys_markdown())'"
+        'open("docs/job-keys.md", "w").write(job_keys_markdown())\''
     )
 
 

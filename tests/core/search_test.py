@@ -6,7 +6,15 @@ import pytest
 from taxons.core.autoencoder import Autoencoder
 from taxons.core.job import parse_job
 from taxons.core.methods import NOVELTY, SURPRISE
-from taxons.core.search import Search, SearchState, mutate, novelty, select
+from taxons.core.search import (
+    Search,
+    SearchState,
+    most_novel,
+    mutate,
+    next_worst,
+    novelty,
+    select,
+)
 from taxons.envs.maze import HardMaze
 from taxons.run.pool import InProcessPool
 from tests.conftest import make_run, run_generations
@@ -98,6 +106,87 @@ def test_generation_archives_q_best_and_replaces_q_worst(small_search, monkeypat
     keep = np.setdiff1d(np.arange(12), worst)
     assert np.array_equal(search.population[keep], evaluated[keep])
     assert run.store.file["history/metric"][0] == NOVELTY
+
+
+def test_most_novel_picks_the_archives_sparsest_rows_first():
+    rng = np.random.default_rng(0)
+    cluster = rng.normal(0.0, 0.01, size=(20, 3))
+    rows = np.concatenate([cluster[:7], [[5.0, 0, 0]], cluster[7:], [[-2.0, 0, 0]]])
+    assert most_novel(rows, 2, 5).tolist() == [7, 21]
+    assert sorted(most_novel(rows[:3], 5, 5).tolist()) == [0, 1, 2]  # fewer rows than asked
+    assert next_worst(np.array([5.0, 1.0, 4.0, 0.0, 3.0, 2.0]), 2, 2).tolist() == [4, 5]
+
+
+def test_archive_parents_replace_the_next_worst_with_the_archives_most_novel(tmp_path, monkeypatch):
+    job = parse_job(
+        SMALL_JOB.replace(
+            "archive_per_generation = 3", "archive_per_generation = 3\narchive_parents = 2"
+        )
+    )
+    env = HardMaze(**job.environment.options)
+    seen = []
+    original = Search._select
+
+    def spy(self, outcome, latents, scores):
+        before = self.state.population.copy()
+        best = original(self, outcome, latents, scores)
+        archived = np.concatenate(self.state.archive.params)
+        seen.append(
+            (before, self.state.population.copy(), scores, self.state.archive.latents, archived)
+        )
+        return best
+
+    monkeypatch.setattr(Search, "_select", spy)
+    run_generations(job, env, tmp_path / "run", 6).close()
+    assert len(seen) == 6
+    moved = 0
+    for before, after, scores, latents, archived in seen:
+        order = np.argsort(-scores, kind="stable")
+        expected = before.copy()
+        expected[order[-3:]] = before[order[:3]]
+        picks = np.argsort(-novelty(latents, latents, 15), kind="stable")[:2]
+        expected[order[-5:-3]] = archived[picks]
+        assert np.array_equal(after, expected)
+        moved += not np.array_equal(archived[picks], before[order[-5:-3]])
+    assert moved == 6  # the archive's picks are not the policies already in those slots
+
+
+def test_archive_parents_resume_exactly_and_zero_is_the_papers_loop(tmp_path):
+    from taxons.run.pool import InProcessPool
+    from taxons.run.session import resume_run
+
+    text = SMALL_JOB.replace(
+        "archive_per_generation = 3", "archive_per_generation = 3\narchive_parents = 2"
+    )
+    job = parse_job(text)
+    env = HardMaze(**job.environment.options)
+
+    def archive(run):
+        return np.concatenate(run.state.archive.params), run.state.population.copy()
+
+    straight = run_generations(job, env, tmp_path / "straight", 6)
+    want = archive(straight)
+    straight.close()
+    run_generations(job, env, tmp_path / "split", 3).close()
+    with resume_run(tmp_path / "split") as run:
+        run.execute(InProcessPool(env), generations=6)
+        got = archive(run)
+    assert all(np.array_equal(a, b) for a, b in zip(want, got, strict=True))
+    paper = run_generations(parse_job(SMALL_JOB), env, tmp_path / "paper", 6)
+    explicit = run_generations(
+        parse_job(
+            SMALL_JOB.replace(
+                "archive_per_generation = 3", "archive_per_generation = 3\narchive_parents = 0"
+            )
+        ),
+        env,
+        tmp_path / "zero",
+        6,
+    )
+    assert all(np.array_equal(a, b) for a, b in zip(archive(paper), archive(explicit), strict=True))
+    assert not np.array_equal(archive(paper)[0], want[0])  # the option changes the search
+    paper.close()
+    explicit.close()
 
 
 def test_latents_always_match_the_current_autoencoder(small_search):
