@@ -123,7 +123,9 @@ class AutoencoderConfig:
     code_activation: CodeActivation = option(
         "linear", "after the code layer: nothing, or the paper's SELU (which saturates)"
     )
-    batch_norm: bool = option(False, "a BatchNorm after every convolution, as the paper's code had")
+    batch_norm: bool = option(
+        False, "a BatchNorm after every convolution, as the paper's code had"
+    )
     training_set: TrainingSet = option(
         "archive", "the frames a training sees: the paper's text is buffer, its code both"
     )

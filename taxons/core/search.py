@@ -67,6 +67,7 @@ __all__ = [
     "mutate",
     "next_worst",
     "novelty",
+    "ranking",
     "select",
 ]
 
@@ -90,15 +91,20 @@ def mutate(
     return np.clip(out, -limit, limit).astype(np.float32)
 
 
+def ranking(scores: np.ndarray) -> np.ndarray:
+    """Indices of ``scores`` from the highest to the lowest; ties go to the lower index."""
+    return np.argsort(-np.asarray(scores), kind="stable")
+
+
 def select(scores: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
     """Indices of the ``q`` best (highest) and ``q`` worst scores; ties go to the lower index."""
-    order = np.argsort(-np.asarray(scores), kind="stable")
+    order = ranking(scores)
     return order[:q], order[len(order) - q :]
 
 
 def next_worst(scores: np.ndarray, q: int, r: int) -> np.ndarray:
     """Indices of the ``r`` worst scores after the ``q`` worst (the order of :func:`select`)."""
-    order = np.argsort(-np.asarray(scores), kind="stable")
+    order = ranking(scores)
     return order[len(order) - q - r : len(order) - q]
 
 
@@ -106,8 +112,7 @@ def most_novel(descriptors: np.ndarray, r: int, k: int) -> np.ndarray:
     """Indices of the ``r`` rows of ``descriptors`` most novel among the rows themselves (k
     nearest, itself excluded), most novel first; ties go to the lower index. All rows, most
     novel first, where there are fewer than ``r``."""
-    scores = novelty(descriptors, descriptors, k)
-    return np.argsort(-scores, kind="stable")[:r]
+    return ranking(novelty(descriptors, descriptors, k))[:r]
 
 
 def make_autoencoder(job: Job, *, seed: int = 0) -> Autoencoder:
@@ -525,7 +530,8 @@ class Search:
         if s.archive_parents:
             picks = most_novel(st.archive.latents, s.archive_parents, s.novelty_k)
             slots = next_worst(scores, q, len(picks))
-            st.population[slots] = np.concatenate(st.archive.params)[picks]
+            # archive row i is row i % q of generation i // q's block: no copy of the archive
+            st.population[slots] = [st.archive.params[i // q][i % q] for i in picks]
         return best
 
     def training_due(self) -> bool:

@@ -204,7 +204,7 @@ def test_the_job_key_reference_is_made_from_the_fields():
 
     assert (ROOT / "docs" / "job-keys.md").read_text() == job_keys_markdown(), (
         "regenerate: python -c 'from taxons.core.job import job_keys_markdown; "
-        'open("docs/job-keys.md", "w").write(job_keys_markdown())\''
+        "open(\"docs/job-keys.md\", \"w\").write(job_keys_markdown())'"
     )
 
 

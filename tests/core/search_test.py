@@ -108,6 +108,12 @@ def test_generation_archives_q_best_and_replaces_q_worst(small_search, monkeypat
     assert run.store.file["history/metric"][0] == NOVELTY
 
 
+def archive_parents_job(r):
+    """SMALL_JOB with ``search.archive_parents = r``."""
+    q = "archive_per_generation = 3"
+    return parse_job(SMALL_JOB.replace(q, f"{q}\narchive_parents = {r}"))
+
+
 def test_most_novel_picks_the_archives_sparsest_rows_first():
     rng = np.random.default_rng(0)
     cluster = rng.normal(0.0, 0.01, size=(20, 3))
@@ -118,11 +124,7 @@ def test_most_novel_picks_the_archives_sparsest_rows_first():
 
 
 def test_archive_parents_replace_the_next_worst_with_the_archives_most_novel(tmp_path, monkeypatch):
-    job = parse_job(
-        SMALL_JOB.replace(
-            "archive_per_generation = 3", "archive_per_generation = 3\narchive_parents = 2"
-        )
-    )
+    job = archive_parents_job(2)
     env = HardMaze(**job.environment.options)
     seen = []
     original = Search._select
@@ -155,10 +157,7 @@ def test_archive_parents_resume_exactly_and_zero_is_the_papers_loop(tmp_path):
     from taxons.run.pool import InProcessPool
     from taxons.run.session import resume_run
 
-    text = SMALL_JOB.replace(
-        "archive_per_generation = 3", "archive_per_generation = 3\narchive_parents = 2"
-    )
-    job = parse_job(text)
+    job = archive_parents_job(2)
     env = HardMaze(**job.environment.options)
 
     def archive(run):
@@ -173,16 +172,7 @@ def test_archive_parents_resume_exactly_and_zero_is_the_papers_loop(tmp_path):
         got = archive(run)
     assert all(np.array_equal(a, b) for a, b in zip(want, got, strict=True))
     paper = run_generations(parse_job(SMALL_JOB), env, tmp_path / "paper", 6)
-    explicit = run_generations(
-        parse_job(
-            SMALL_JOB.replace(
-                "archive_per_generation = 3", "archive_per_generation = 3\narchive_parents = 0"
-            )
-        ),
-        env,
-        tmp_path / "zero",
-        6,
-    )
+    explicit = run_generations(archive_parents_job(0), env, tmp_path / "zero", 6)
     assert all(np.array_equal(a, b) for a, b in zip(archive(paper), archive(explicit), strict=True))
     assert not np.array_equal(archive(paper)[0], want[0])  # the option changes the search
     paper.close()
