@@ -134,6 +134,9 @@ class Archive:
     def __len__(self) -> int:
         return sum(len(p) for p in self.params)
 
+    def all_params(self) -> np.ndarray:
+        return np.concatenate(self.params) if self.params else np.zeros((0, 0), np.float32)
+
     def all_frames(self) -> np.ndarray:
         return np.concatenate(self.frames) if self.frames else np.zeros((0, 64, 64, 3), np.uint8)
 
@@ -530,8 +533,7 @@ class Search:
         if s.archive_parents:
             picks = most_novel(st.archive.latents, s.archive_parents, s.novelty_k)
             slots = next_worst(scores, q, len(picks))
-            # archive row i is row i % q of generation i // q's block: no copy of the archive
-            st.population[slots] = [st.archive.params[i // q][i % q] for i in picks]
+            st.population[slots] = st.archive.all_params()[picks]
         return best
 
     def training_due(self) -> bool:
