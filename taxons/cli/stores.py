@@ -191,12 +191,20 @@ def verify(store_dir: Path, replay: int, seed: int) -> None:
     help="Test METHOD against each other method only, Holm over those pairs (the paper's tests "
     "are TAXONS against each) [default: every pair].",
 )
+@click.option(
+    "--at",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Count every run after this many generations, and keep its digest cut there (a run "
+    "with fewer is refused) [default: the shortest run's].",
+)
 def report(
     paths: tuple[Path, ...],
     out: Path,
     heatmap: Path | None,
     compare: str | None,
     against: str | None,
+    at: int | None,
 ) -> None:
     """Figures, tables and statistics of the stores, campaign directories or campaign files
     in PATHS, or of run digests (the runs/*.run.npz an earlier report wrote, one per run: a
@@ -211,7 +219,9 @@ def report(
         stores = find_stores(list(paths))
         if heatmap is not None and heatmap.resolve() not in {s.resolve() for s in stores}:
             raise JobError(f"--heatmap {heatmap}: not one of the stores in this report")
-        written = write_report(stores, out, heatmap=heatmap, compare=compare, against=against)
+        written = write_report(
+            stores, out, heatmap=heatmap, compare=compare, against=against, at=at
+        )
     except (JobError, ReportError) as exc:
         fail(str(exc))
     except (FileNotFoundError, StoreError) as exc:

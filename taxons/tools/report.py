@@ -118,6 +118,26 @@ class RunResult:
     def digest_name(self) -> str:
         return f"{self.group}-{self.method}-seed-{self.seed}{DIGEST_SUFFIX}"
 
+    def cut(self, generations: int) -> RunResult:
+        """This run as it stood after its first ``generations``: its history cut there, its
+        archive the policies that entered before it. The run itself is left as it is.
+
+        Raises:
+            ReportError: the run has fewer generations than ``generations``.
+        """
+        if generations > self.generations:
+            raise ReportError(
+                f"{self.store}: {self.generations} generations, fewer than the {generations} asked"
+            )
+        kept = self.archive_generation < generations
+        return replace(
+            self,
+            archive_size=self.archive_size[:generations],
+            coverage=self.coverage[:generations],
+            positions=self.positions[kept],
+            archive_generation=self.archive_generation[kept],
+        )
+
 
 class ReportError(ValueError):
     """Inputs that cannot make one report (the message names them)."""
@@ -522,6 +542,7 @@ def write_report(
     heatmap: Path | None = None,
     compare: str | None = None,
     against: str | None = None,
+    at: int | None = None,
 ) -> Path:
     """Writes the report of ``stores`` into ``out``; returns the path of ``report.md``.
 
@@ -536,6 +557,12 @@ def write_report(
     Runs of several budgets in one group (a screen beside full runs) are all counted at the
     shortest run's generation: the tables, the tests and the heatmap. The coverage figure
     draws each run whole.
+
+    With ``at``, every run is first cut to its first ``at`` generations (:meth:`RunResult.cut`):
+    a budget of one's choosing (full runs beside a screen at the screen's budget), and the
+    digests written to ``runs/`` are the cut runs, so that a report made from them is this one.
+    A run with fewer generations is refused, and so is a longer digest that is itself one of
+    ``out/runs``' files, which cutting would overwrite; either before anything is written.
     """
     runs = [load_run(s) for s in stores]
     seen: dict[str, Path] = {}
@@ -546,6 +573,20 @@ def write_report(
                 f"seed {r.seed}); give each run once, as a store or as its digest"
             )
         seen[r.digest_name] = r.store
+    if at is not None:
+        for r in runs:
+            if r.generations < at:
+                raise ReportError(
+                    f"--at {at}: {r.store} has {r.generations} generations, fewer than {at}"
+                )
+            own = out / "runs" / r.digest_name
+            if r.generations > at and own.exists() and own.resolve() == Path(r.store).resolve():
+                raise ReportError(
+                    f"--at {at}: {r.store} is this report's own digest, of {r.generations} "
+                    f"generations, which cutting to {at} would overwrite; write the report to "
+                    "another --out"
+                )
+        runs = [r.cut(at) for r in runs]
     # the rows as the tables show them; the digests keep each run's own group and method
     shown = runs
     if compare is not None:

@@ -280,3 +280,65 @@ def test_a_comparison_of_two_budgets_is_made_at_the_shorter_one(tmp_path, monkey
     assert f"TAXONS ({median.group}) seed {median.seed} after 4 generations" in drawn["title"]
     assert f"coverage {median.coverage[3]:.1f}%" in drawn["title"]
     assert np.array_equal(drawn["positions"], median.positions[:20])
+
+
+def test_a_report_at_a_chosen_generation_cuts_every_run_and_its_digest(tmp_path):
+    from taxons.tools.report import find_stores, load_digest, save_digest, write_report
+
+    src = tmp_path / "src"
+    src.mkdir()
+    runs = [_run(tmp_path, m, s, generations=10) for m in ("taxons", "nt") for s in (0, 1, 2)]
+    for r in runs:
+        save_digest(r, src / r.digest_name)
+    before = {p.name: p.read_bytes() for p in src.iterdir()}
+    out = tmp_path / "out"
+    write_report(find_stores([src]), out, at=4)
+    rows = {
+        line.split(",")[0]: float(line.split(",")[2])
+        for line in (out / "maze-table.csv").read_text().splitlines()[1:]
+    }
+    assert rows["taxons"] == pytest.approx(np.mean([r.coverage[3] for r in runs[:3]]), abs=1e-4)
+    assert "after 4 generations" in (out / "maze-table.md").read_text()
+    for r in runs:
+        cut = load_digest(out / "runs" / r.digest_name)
+        assert cut.generations == 4 and np.array_equal(cut.coverage, r.coverage[:4])
+        assert np.array_equal(cut.positions, r.positions[:20])
+        assert cut.archive_generation.max() == 3
+    # the inputs are as they were, and a report made from the cut digests is this one
+    assert {p.name: p.read_bytes() for p in src.iterdir()} == before
+    table = (out / "maze-table.csv").read_text()
+    write_report(find_stores([out / "runs"]), tmp_path / "again")
+    assert (tmp_path / "again" / "maze-table.csv").read_text() == table
+
+
+def test_a_report_at_a_generation_some_run_lacks_is_refused(tmp_path):
+    from taxons.tools.report import ReportError, find_stores, save_digest, write_report
+
+    src = tmp_path / "src"
+    src.mkdir()
+    for r in (_run(tmp_path, "taxons", 0, generations=10), _run(tmp_path, "nt", 0, generations=6)):
+        save_digest(r, src / r.digest_name)
+    with pytest.raises(ReportError, match=r"--at 8: .*maze-nt-seed-0.run.npz has 6 generations"):
+        write_report(find_stores([src]), tmp_path / "out", at=8)
+    assert not (tmp_path / "out").exists()
+    # a report's own longer digests would be overwritten by their cut: refused, left whole
+    write_report(find_stores([src]), tmp_path / "full")
+    kept = {p.name: p.read_bytes() for p in (tmp_path / "full" / "runs").iterdir()}
+    with pytest.raises(ReportError, match="this report's own digest, of 10 generations"):
+        write_report(find_stores([tmp_path / "full" / "runs"]), tmp_path / "full", at=6)
+    assert {p.name: p.read_bytes() for p in (tmp_path / "full" / "runs").iterdir()} == kept
+    # from the command line: one message naming the run, exit code 2, nothing written
+    from click.testing import CliRunner
+
+    from taxons.cli import main
+
+    result = CliRunner().invoke(
+        main, ["report", str(src), "--out", str(tmp_path / "c"), "--at", "8"]
+    )
+    assert result.exit_code == 2 and "has 6 generations, fewer than 8" in result.output
+    assert not (tmp_path / "c").exists()
+    result = CliRunner().invoke(
+        main, ["report", str(src), "--out", str(tmp_path / "c"), "--at", "6"]
+    )
+    assert result.exit_code == 0, result.output
+    assert "after 6 generations" in (tmp_path / "c" / "maze-table.md").read_text()
