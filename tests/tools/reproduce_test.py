@@ -11,25 +11,13 @@ from tests.conftest import ROOT, run_taxons
 NS_DIGEST = ROOT / "docs" / "results" / "maze-default-1000" / "runs" / "maze-ns-seed-0.run.npz"
 
 
-def _prefix(run, generations):
-    """The run as a shorter run of the same job would have left it."""
-    rows = run.archive_generation < generations
-    return replace(
-        run,
-        coverage=run.coverage[:generations],
-        archive_size=run.archive_size[:generations],
-        positions=run.positions[rows],
-        archive_generation=run.archive_generation[rows],
-    )
-
-
 def test_a_run_and_its_prefix_agree_and_a_change_is_found_where_it_is():
     digest = load_digest(NS_DIGEST)
-    same = compare_runs(_prefix(digest, 50), digest)
+    same = compare_runs(digest.cut(50), digest)
     assert same.identical and same.generations == 50
     assert "bit-identical over 50 generations" in same.describe()
     # one archived policy of generation 30 one ulp elsewhere
-    moved = _prefix(digest, 50)
+    moved = digest.cut(50)
     row = int(np.flatnonzero(moved.archive_generation == 30)[2])
     positions = moved.positions.copy()
     positions[row, 1] = np.nextafter(positions[row, 1], np.inf)
