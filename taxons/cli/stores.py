@@ -193,9 +193,10 @@ def verify(store_dir: Path, replay: int, seed: int) -> None:
 )
 @click.option(
     "--at",
+    metavar="G",
     type=click.IntRange(min=1),
     default=None,
-    help="Count every run after this many generations, and keep its digest cut there (a run "
+    help="Count every run after G generations, and keep its digest cut there (a run "
     "with fewer is refused) [default: the shortest run's].",
 )
 def report(
