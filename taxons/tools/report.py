@@ -536,6 +536,12 @@ def _platforms_markdown(runs: list[RunResult]) -> str:
     return "\n".join(out) + "\n"
 
 
+def _is_own_digest(run: RunResult, out: Path) -> bool:
+    """Whether ``run`` was read from the digest that a report into ``out`` writes for it."""
+    own = out / "runs" / run.digest_name
+    return own.exists() and own.resolve() == Path(run.store).resolve()
+
+
 def write_report(
     stores: list[Path],
     out: Path,
@@ -579,8 +585,7 @@ def write_report(
                 raise ReportError(
                     f"--at {at}: {r.store} has {r.generations} generations, fewer than {at}"
                 )
-            own = out / "runs" / r.digest_name
-            if r.generations > at and own.exists() and own.resolve() == Path(r.store).resolve():
+            if r.generations > at and _is_own_digest(r, out):
                 raise ReportError(
                     f"--at {at}: {r.store} is this report's own digest, of {r.generations} "
                     f"generations, which cutting to {at} would overwrite; write the report to "
@@ -606,9 +611,8 @@ def write_report(
     out.mkdir(parents=True, exist_ok=True)
     (out / "runs").mkdir(exist_ok=True)
     for r in runs:
-        target = out / "runs" / r.digest_name
-        if not (target.exists() and target.resolve() == Path(r.store).resolve()):
-            save_digest(r, target)
+        if not _is_own_digest(r, out):
+            save_digest(r, out / "runs" / r.digest_name)
     # runs/ holds this report's runs only, so that a report made from it is this one
     for stale in (out / "runs").glob(f"*{DIGEST_SUFFIX}"):
         if stale.name not in seen:
