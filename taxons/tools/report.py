@@ -38,6 +38,7 @@ import csv
 import io
 import json
 import math
+import shlex
 import zipfile
 from collections import defaultdict
 from dataclasses import dataclass, replace
@@ -69,6 +70,7 @@ __all__ = [
     "load_digest",
     "load_digests",
     "load_run",
+    "remake_command",
     "save_digest",
     "write_report",
 ]
@@ -542,6 +544,23 @@ def _is_own_digest(run: RunResult, out: Path) -> bool:
     return own.exists() and own.resolve() == Path(run.store).resolve()
 
 
+def remake_command(
+    out: Path, *, compare: str | None = None, against: str | None = None, heatmap: str | None = None
+) -> list[str]:
+    """The ``taxons report`` arguments that make the report in ``out`` again from its digests
+    alone (``out/runs``), into a directory ``DIR`` of one's choosing: the same tables, tests and
+    heatmap. ``--at`` is not among them, as the digests a report writes are already cut;
+    ``heatmap`` is the chosen run's digest name in ``out/runs``."""
+    args = ["taxons", "report", f"{out}/runs", "--out", "DIR"]
+    if compare is not None:
+        args += ["--compare", compare]
+    if against is not None:
+        args += ["--against", against]
+    if heatmap is not None:
+        args += ["--heatmap", f"{out}/runs/{heatmap}"]
+    return args
+
+
 def write_report(
     stores: list[Path],
     out: Path,
@@ -682,12 +701,14 @@ def write_report(
         )
     report = out / "report.md"
     listing = "\n".join(f"- `{s}`" for s in stores)
+    picked = next((r.digest_name for r in runs if r.store.resolve() == chosen), None)
+    remake = shlex.join(remake_command(out, compare=compare, against=against, heatmap=picked))
     report.write_text(
         "# taxons report\n\n"
         + "\n\n".join(sections)
         + f"\n\n{_platforms_markdown(shown)}"
         + f"\n\nRuns read (stores and run digests):\n\n{listing}\n\n"
-        + f"Each run's digest is in `runs/`: `taxons report {out}/runs --out DIR` makes this "
-        "report again without the stores.\n"
+        + f"Each run's digest is in `runs/`: `{remake}` makes this report again without the "
+        "stores.\n"
     )
     return report

@@ -342,3 +342,39 @@ def test_a_report_at_a_generation_some_run_lacks_is_refused(tmp_path):
     )
     assert result.exit_code == 0, result.output
     assert "after 6 generations" in (tmp_path / "c" / "maze-table.md").read_text()
+
+
+def test_a_report_names_the_command_that_makes_it_again(tmp_path, monkeypatch):
+    import re
+    import shlex
+    from dataclasses import replace
+    from pathlib import Path
+
+    from click.testing import CliRunner
+
+    from taxons.cli import main
+    from taxons.tools.report import save_digest, write_report
+
+    src = tmp_path / "src"
+    src.mkdir()
+    for k, m in enumerate(("taxons", "nt", "ns")):
+        for s in (0, 1, 2):
+            r = replace(_run(tmp_path, m, 10 * k + s), seed=s)
+            save_digest(r, src / r.digest_name)
+    monkeypatch.chdir(tmp_path)
+    heat = src / "maze-nt-seed-1.run.npz"
+    write_report(sorted(src.iterdir()), Path("first"), against="nt", heatmap=heat)
+    last = (tmp_path / "first" / "report.md").read_text().rstrip("\n").rsplit("\n", 1)[-1]
+    command = re.search(r"`(taxons report [^`]*)` makes this report again", last).group(1)
+    args = shlex.split(command)
+    assert args == [
+        "taxons", "report", "first/runs", "--out", "DIR", "--against", "nt",
+        "--heatmap", "first/runs/maze-nt-seed-1.run.npz",
+    ]  # fmt: skip
+    result = CliRunner().invoke(main, [a.replace("DIR", "again") for a in args[1:]])
+    assert result.exit_code == 0, result.output
+    for name in ("maze-table.md", "maze-tests.md", "maze-seeds.md", "maze-heatmap.png"):
+        assert (tmp_path / "again" / name).read_bytes() == (tmp_path / "first" / name).read_bytes()
+    # a comparison names its group, so that its rows are job:method again
+    write_report(sorted(src.iterdir()), Path("cmp"), compare="variants")
+    assert "--compare variants" in (tmp_path / "cmp" / "report.md").read_text()

@@ -1,0 +1,94 @@
+"""The results page and its reports, checked against the run digests committed beside them.
+
+A report under ``docs/results/`` that keeps its runs' digests names, on its last line, the
+command that makes it again from them alone. Running that command must give the committed
+tables, tests and per-seed files to the byte, so a figure on the page is one the digests give
+with today's code. And every coverage or test table on ``docs/results.md`` must be one a report
+wrote, so that a headline is neither typed in by hand nor left behind when a report is made
+again.
+"""
+
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT
+
+RESULTS = ROOT / "docs" / "results"
+PAGE = ROOT / "docs" / "results.md"
+REMAKE = re.compile(r"`(taxons report [^`]*)` makes this report again without the stores\.")
+
+
+def _remade_reports() -> list[Path]:
+    return sorted(
+        d
+        for d in RESULTS.iterdir()
+        if (d / "report.md").is_file() and any((d / "runs").glob("*.run.npz"))
+    )
+
+
+def _tables(text: str) -> list[str]:
+    """Each run of consecutive table lines, joined."""
+    blocks, current = [], []
+    for line in text.splitlines():
+        if line.startswith("|"):
+            current.append(line)
+        elif current:
+            blocks.append("\n".join(current))
+            current = []
+    if current:
+        blocks.append("\n".join(current))
+    return blocks
+
+
+def test_every_report_with_digests_names_the_command_that_remakes_it():
+    reports = _remade_reports()
+    assert reports, "no report under docs/results keeps its digests"
+    for d in reports:
+        last = (d / "report.md").read_text().rstrip("\n").rsplit("\n", 1)[-1]
+        match = REMAKE.search(last)
+        assert match, f"{d}: its report's last line names no remake command"
+        args = shlex.split(match.group(1))
+        assert args[2] == f"docs/results/{d.name}/runs", d
+        assert args[args.index("--out") + 1] == "DIR", d
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("report", _remade_reports(), ids=lambda d: d.name)
+def test_a_committed_report_is_what_its_digests_give(report, tmp_path, monkeypatch):
+    from click.testing import CliRunner
+
+    from taxons.cli import main
+
+    monkeypatch.chdir(ROOT)  # the command's paths are the repository's
+    args = shlex.split(REMAKE.search((report / "report.md").read_text()).group(1))
+    out = tmp_path / "again"
+    result = CliRunner().invoke(main, [str(out) if a == "DIR" else a for a in args[1:]])
+    assert result.exit_code == 0, result.output
+    written = sorted(p.name for p in report.iterdir() if p.suffix in (".md", ".csv"))
+    # the figures are left out: their bytes follow the order the runs were read in
+    made = sorted(p.name for p in out.iterdir() if p.suffix in (".md", ".csv"))
+    assert set(made) <= set(written), f"{report}: the remake writes files the commit lacks"
+    for name in made:
+        committed, again = (report / name).read_text(), (out / name).read_text()
+        if name == "report.md":  # its last line names its own directory
+            committed, again = committed.rsplit("\n", 2)[0], again.rsplit("\n", 2)[0]
+        assert again == committed, f"{report / name} is not what its digests give"
+
+
+def test_the_results_page_tables_are_the_reports_own():
+    reports = "\n".join(p.read_text() for p in RESULTS.glob("*/*.md"))
+    headers = ("| method | seeds | mean |", "| methods | U | p | p (Holm) |")
+    shown = [t for t in _tables(PAGE.read_text()) if t.startswith(headers)]
+    assert len(shown) >= 4, "the results page lost its coverage tables"
+    stale = [t.splitlines()[2] for t in shown if t not in reports]
+    assert not stale, f"tables on docs/results.md that no report wrote (first rows): {stale}"
+
+
+def test_the_results_page_figures_exist():
+    linked = re.findall(r"\]\((results/[^)\s]+)\)", PAGE.read_text())
+    assert linked
+    missing = [p for p in linked if not (PAGE.parent / p).is_file()]
+    assert not missing, f"figures linked from docs/results.md that are not there: {missing}"
