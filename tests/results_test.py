@@ -4,8 +4,8 @@ A report under ``docs/results/`` that keeps its runs' digests names, on its last
 command that makes it again from them alone. Running that command must give the committed
 tables, tests and per-seed files to the byte, so a figure on the page is one the digests give
 with today's code. And every coverage or test table on ``docs/results.md`` must be one a report
-wrote, so that a headline is neither typed in by hand nor left behind when a report is made
-again.
+wrote, and the summary at its top each report's figures, so that a headline is neither typed
+in by hand nor left behind when a report is made again.
 """
 
 import re
@@ -92,3 +92,27 @@ def test_the_results_page_figures_exist():
     assert linked
     missing = [p for p in linked if not (PAGE.parent / p).is_file()]
     assert not missing, f"figures linked from docs/results.md that are not there: {missing}"
+
+
+def test_the_results_page_summary_is_its_reports():
+    import csv
+
+    text = PAGE.read_text()
+    summary = next(t for t in _tables(text) if t.startswith("| environment, generations |"))
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in summary.splitlines()[2:]]
+    assert len(rows) == 3
+    for env, seeds, taxons, nt, ns, paper, test, report in rows:
+        name = report.strip("`")
+        (table_csv,) = (RESULTS / name).glob("*-table.csv")
+        group = table_csv.name[: -len("-table.csv")]
+        table = {r["method"]: r for r in csv.DictReader(table_csv.open())}
+        for method, shown in (("taxons", taxons), ("nt", nt), ("ns", ns)):
+            assert shown == f"{float(table[method]['mean']):.2f}", (env, method)
+            assert seeds == table[method]["seeds"], (env, method)
+        assert paper == f"{float(table['taxons']['paper']):.2f}, {float(table['ns']['paper']):.2f}"
+        tests = {
+            (r["a"], r["b"]): r
+            for r in csv.DictReader((RESULTS / name / f"{group}-tests.csv").open())
+        }
+        pair = tests[("taxons", "nt")]
+        assert test == f"{float(pair['p']):.3g} ({float(pair['p_holm']):.3g})", env
