@@ -73,8 +73,8 @@ def test_a_committed_report_is_what_its_digests_give(report, tmp_path, monkeypat
     assert set(made) <= set(written), f"{report}: the remake writes files the commit lacks"
     for name in made:
         committed, again = (report / name).read_text(), (out / name).read_text()
-        if name == "report.md":  # its last line names its own directory
-            committed, again = committed.rsplit("\n", 2)[0], again.rsplit("\n", 2)[0]
+        if name == "report.md":  # from "Runs read" on: the stores read, and its own directory
+            committed, again = committed.split("\nRuns read")[0], again.split("\nRuns read")[0]
         assert again == committed, f"{report / name} is not what its digests give"
 
 
