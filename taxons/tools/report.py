@@ -521,7 +521,9 @@ def _platforms_markdown(runs: list[RunResult]) -> str:
     """What the runs ran on, one row per distinct platform, with the runs on it: torch's
     kernels differ between CPUs and thread counts, so runs of one seed on two rows may differ."""
     rows: dict[str, list[str]] = defaultdict(list)
-    for r in runs:
+    # in the runs' own order, not the order they were read in: a report made from its stores
+    # and made again from its digests lists the same rows
+    for r in sorted(runs, key=lambda r: (r.group, r.method, r.seed)):
         name = f"{r.group} {r.method} seed {r.seed}"
         sessions = json.loads(r.provenance or "[]")
         lines = dict.fromkeys(describe_provenance(s) for s in sessions) or {"not recorded": None}

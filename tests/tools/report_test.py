@@ -378,3 +378,21 @@ def test_a_report_names_the_command_that_makes_it_again(tmp_path, monkeypatch):
     # a comparison names its group, so that its rows are job:method again
     write_report(sorted(src.iterdir()), Path("cmp"), compare="variants")
     assert "--compare variants" in (tmp_path / "cmp" / "report.md").read_text()
+
+
+def test_a_report_does_not_depend_on_the_order_its_runs_are_given_in(tmp_path):
+    from taxons.tools.report import save_digest, write_report
+
+    src = tmp_path / "src"
+    src.mkdir()
+    for m in ("taxons", "nt"):
+        for s in (0, 1, 2, 10):
+            r = _run(tmp_path, m, s)
+            save_digest(r, src / r.digest_name)
+    given = sorted(src.iterdir())
+    write_report(given, tmp_path / "a")
+    write_report(given[::-1], tmp_path / "b")
+    a, b = ((tmp_path / d / "report.md").read_text() for d in "ab")
+    assert a.split("\nRuns read")[0] == b.split("\nRuns read")[0]
+    # seeds in their numeric order, 10 last
+    assert "maze nt seed 2, maze nt seed 10, maze taxons seed 0" in a
