@@ -68,7 +68,7 @@ def test_a_committed_report_is_what_its_digests_give(report, tmp_path, monkeypat
     result = CliRunner().invoke(main, [str(out) if a == "DIR" else a for a in args[1:]])
     assert result.exit_code == 0, result.output
     written = sorted(p.name for p in report.iterdir() if p.suffix in (".md", ".csv"))
-    # the figures are left out: their bytes follow the order the runs were read in
+    # the figures are left out: an SVG's bytes change from one write to the next
     made = sorted(p.name for p in out.iterdir() if p.suffix in (".md", ".csv"))
     assert set(made) <= set(written), f"{report}: the remake writes files the commit lacks"
     for name in made:

@@ -638,9 +638,12 @@ def write_report(
     for stale in (out / "runs").glob(f"*{DIGEST_SUFFIX}"):
         if stale.name not in seen:
             stale.unlink()
-    chosen = Path(heatmap).resolve() if heatmap is not None else None
-    if chosen is not None and chosen not in {r.store.resolve() for r in runs}:
-        raise ValueError(f"--heatmap {heatmap}: not one of the stores in this report")
+    picked = None
+    if heatmap is not None:
+        chosen = Path(heatmap).resolve()
+        picked = next((r for r in runs if r.store.resolve() == chosen), None)
+        if picked is None:
+            raise ValueError(f"--heatmap {heatmap}: not one of the stores in this report")
     sections = []
     for group, members in sorted(groups.items()):
         with_truth = [r for r in members if not np.isnan(r.bounds).any()]
@@ -668,7 +671,7 @@ def write_report(
         _write_csv(out / f"{group}-seeds.csv", seed_rows, ["seed", *methods])
         seeds_md = _seeds_markdown(group, methods, seed_rows, note)
         (out / f"{group}-seeds.md").write_text(seeds_md)
-        target = next((r for r in with_truth if chosen and r.store.resolve() == chosen), None)
+        target = next((r for r in with_truth if picked and r.store == picked.store), None)
         if target is None:
             # a row of a comparison is job:method, so TAXONS's rows are found by their method
             pick = [r for r in with_truth if method_of(r.method) == "taxons"]
@@ -703,8 +706,10 @@ def write_report(
         )
     report = out / "report.md"
     listing = "\n".join(f"- `{s}`" for s in stores)
-    picked = next((r.digest_name for r in runs if r.store.resolve() == chosen), None)
-    remake = shlex.join(remake_command(out, compare=compare, against=against, heatmap=picked))
+    chosen_digest = picked.digest_name if picked is not None else None
+    remake = shlex.join(
+        remake_command(out, compare=compare, against=against, heatmap=chosen_digest)
+    )
     report.write_text(
         "# taxons report\n\n"
         + "\n\n".join(sections)
