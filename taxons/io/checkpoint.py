@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from taxons.core.records import Checkpoint, autoencoder_file
+from taxons.io.space import require_free
 from taxons.util.faults import fault_point
 
 __all__ = [
@@ -43,11 +44,13 @@ __all__ = [
     "MissingCheckpointError",
     "atomic_write",
     "autoencoder_file",
+    "checkpoint_bytes",
     "checkpoint_problem",
     "fault_point",
     "file_sha256",
     "load_autoencoder",
     "load_checkpoint",
+    "remove_temporaries",
     "save_autoencoder",
     "save_checkpoint",
 ]
@@ -55,6 +58,9 @@ __all__ = [
 CHECKPOINT_DIR = "checkpoint"
 STATE_FILE = "state.npz"
 STATE_VERSION = 1
+#: bytes beyond a file's own that its write may need (the directory entry, the file system's
+#: blocks), and the growth of the state between two checkpoints
+FILE_MARGIN = 1 << 16
 
 
 class CheckpointError(Exception):
@@ -74,14 +80,43 @@ def _fsync_dir(path: Path) -> None:
 
 
 def atomic_write(path: Path, data: bytes) -> None:
-    """Writes ``data`` to ``path`` so that ``path`` is always either old or new and whole."""
+    """Writes ``data`` to ``path`` so that ``path`` is always either old or new and whole.
+
+    Raises:
+        DiskFullError: too little space for ``data``, found before writing.
+        OSError: the write failed; the temporary file is removed (a full disk is not left
+            fuller), ``path`` is as it was.
+    """
+    require_free(path.parent, len(data) + FILE_MARGIN, f"writing {path.name}")
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     _fsync_dir(path.parent)
+
+
+def remove_temporaries(directory: Path) -> None:
+    """Deletes the temporary files of writes that a kill interrupted (they hold nothing
+    that a checkpoint names, and on a full disk they hold the space a resume needs)."""
+    if directory.is_dir():
+        for path in directory.glob("*.tmp"):
+            path.unlink(missing_ok=True)
+
+
+def checkpoint_bytes(directory: Path) -> int:
+    """What the next checkpoint may write, at most: a new state file and a new autoencoder
+    file, each as large as the present one (the state grows by a generation's codes, within
+    the margin)."""
+    sizes = [p.stat().st_size for p in directory.glob("autoencoder-*.pt")]
+    state = directory / STATE_FILE
+    total = max(sizes, default=0) + (state.stat().st_size if state.exists() else 0)
+    return total + 2 * FILE_MARGIN
 
 
 def save_checkpoint(directory: Path, checkpoint: Checkpoint) -> None:

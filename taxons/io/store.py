@@ -63,7 +63,8 @@ from taxons.core.job import Job, parse_job
 from taxons.core.methods import METRIC_NAMES
 from taxons.core.records import HISTORY_FIELDS, GenerationRecord
 from taxons.envs.environment import FRAME_SHAPE
-from taxons.io.checkpoint import CHECKPOINT_DIR
+from taxons.io.checkpoint import CHECKPOINT_DIR, checkpoint_bytes, remove_temporaries
+from taxons.io.space import DiskFullError, require_free, reserve
 from taxons.util.faults import fault_point
 
 __all__ = [
@@ -82,6 +83,8 @@ __all__ = [
 
 ARCHIVE_FILE = "archive.h5"
 FORMAT_VERSION = 1
+#: bytes a write may add to HDF5's metadata (object headers, chunk indices), at most
+METADATA_BOUND = 1 << 20
 
 ARCHIVE_FIELDS = ("params", "frames", "latents", "positions", "generation", "score", "metric")
 
@@ -251,14 +254,13 @@ class Store:
         # the writer's datasets, looked up once: h5py's path lookups were a tenth of a
         # generation's store write
         self._writing: dict[str, h5py.Dataset] | None = None
+        self._bound: int | None = None
         #: a write failed: the file must not be flushed or closed again (see append)
         self.broken = False
 
     def _datasets(self) -> dict[str, h5py.Dataset]:
         if self._writing is None:
-            names = [f"archive/{n}" for n in self.file["archive"]]
-            names += [f"history/{n}" for n in HISTORY_FIELDS] + ["buffer/frames"]
-            self._writing = {n: self.file[n] for n in names if n in self.file}
+            self._writing = _store_datasets(self.file)
         return self._writing
 
     @classmethod
@@ -270,8 +272,12 @@ class Store:
         force: bool = False,
         checksums: bool = True,
         provenance: dict | None = None,
+        space: int = 0,
     ) -> Store:
         """Makes a new store at ``path``, its datasets sized by ``schema``.
+
+        ``space``: bytes the run needs beside the store's first generation (its first
+        checkpoints); a file system with less free is refused before anything is written.
 
         ``provenance`` is the first session's record
         (:func:`taxons.util.provenance.session_provenance`), kept as :attr:`provenance`.
@@ -292,6 +298,13 @@ class Store:
                 f"{path}: a store is already there; use --force to replace it, "
                 f"'taxons resume {path}' to continue it, or 'taxons status {path}' to see it"
             )
+        # the empty file, one generation's write at most (two chunks of each dataset), and
+        # ``space``, checked where the directory will be, before it is made
+        frame = int(np.prod(FRAME_SHAPE))
+        first = METADATA_BOUND + 2 * (schema.population + 64) * frame
+        first += 2 * 1024 * 4 * (schema.param_count + schema.descriptor_dim + 16)
+        existing = next(p for p in (path, *path.parents) if p.exists())
+        require_free(existing, first + space, "a new run (its first generation and checkpoints)")
         path.mkdir(parents=True, exist_ok=True)
         if not writable(path):
             raise StoreError(f"{path}: the directory is read-only")
@@ -480,11 +493,37 @@ class Store:
                 checkpoint says.
         """
         path = Path(path)
-        cls._open_file(path, "r").close()  # every check before anything is written
-        lock = cls._take_over(path)
+        reader = cls._open_file(path, "r")  # every check before anything is written
+        try:
+            # HDF5 outside SWMR mode writes metadata in no safe order: a flush that fails half
+            # way (a full disk) had left a file no library opens, so the space the writes
+            # below may take is reserved first (see taxons.io.space), and the session must
+            # get as far as its first generation and checkpoint
+            need = METADATA_BOUND + latents.nbytes + len(job_toml.encode())
+            need += len(json.dumps(provenance or {}).encode())
+            need += len(str(reader.attrs.get("provenance", "")))
+            first = _write_bound(_store_datasets(reader).values())
+        finally:
+            reader.close()
+
+        def room() -> None:
+            # with the lock held, before the first byte is written: a refusal here leaves
+            # the store as it was (temporaries of interrupted writes aside, which it frees)
+            remove_temporaries(path / CHECKPOINT_DIR)
+            total = need + first + checkpoint_bytes(path / CHECKPOINT_DIR)
+            require_free(path, total, "resuming (a generation and its checkpoint)")
+
+        lock = cls._take_over(path, before=room)
         try:
             file = cls._open_file(path, "r+")
             try:
+                reserve(
+                    file.id.get_vfd_handle(),
+                    int(file.id.get_filesize()),
+                    need,
+                    path=path / ARCHIVE_FILE,
+                    what="resuming",
+                )
                 cls._truncate(file, generation, archive_size, latents)
                 file.attrs["job"] = job_toml
                 if provenance:
@@ -512,9 +551,10 @@ class Store:
         cls._take_over(Path(path)).release()
 
     @staticmethod
-    def _take_over(path: Path) -> StoreLock:
+    def _take_over(path: Path, *, before=None) -> StoreLock:
         """Locks a store for writing and clears the "open for writing" flag that a killed
         writer leaves in HDF5's superblock (with the lock held, no writer is alive).
+        ``before()`` runs with the lock held, before the flag is touched.
 
         Raises:
             StoreError: the store is read-only or in use.
@@ -524,6 +564,8 @@ class Store:
         lock = StoreLock(path)
         lock.acquire()
         try:
+            if before is not None:
+                before()
             clear_status_flags(path / ARCHIVE_FILE)
         except BaseException:
             lock.release()
@@ -669,6 +711,8 @@ class Store:
         """
         try:
             self._append(record)
+        except DiskFullError:
+            raise  # refused before anything was written: the store is whole and open
         except RuntimeError as exc:
             self.broken = True
             raise _os_error(exc) from None
@@ -676,9 +720,33 @@ class Store:
             self.broken = True
             raise
 
+    def write_bound(self) -> int:
+        """Bytes one generation may add to ``archive.h5``, at most: every dataset's chunks
+        that its rows can touch written anew (a chunk with a checksum is rewritten whole, and
+        may move), all the latent codes (rewritten after a training), and room for HDF5's
+        metadata. What :meth:`append` reserves before it writes."""
+        if self._bound is None:  # the chunks' part, fixed for the store's life
+            ds_ = self._datasets()
+            self._bound = _write_bound(d for n, d in ds_.items() if n != "archive/latents")
+        latents = self._datasets()["archive/latents"]
+        return self._bound + _write_bound([latents]) - METADATA_BOUND
+
+    def _reserve(self, length: int, what: str) -> None:
+        """Reserves ``length`` bytes past what HDF5 has allocated (see :mod:`taxons.io.space`),
+        so that the writes that follow cannot meet a full disk half way."""
+        reserve(
+            self.file.id.get_vfd_handle(),
+            int(self.file.id.get_filesize()),
+            length,
+            path=self.path / ARCHIVE_FILE,
+            what=what,
+        )
+
     def _append(self, record: GenerationRecord) -> None:
         start = time.perf_counter()
         g = int(record.history.generation)
+        # before any write: a disk too full for the generation fails here, with the file whole
+        self._reserve(self.write_bound(), f"generation {g}'s write")
         ds_ = self._datasets()
         n, q = self.archive_size, len(record.params)
         if record.relabelled is not None:
@@ -819,6 +887,23 @@ class Store:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _store_datasets(file: h5py.File) -> dict[str, h5py.Dataset]:
+    """Every dataset a generation writes, by name."""
+    names = [f"archive/{n}" for n in file["archive"]]
+    names += [f"history/{n}" for n in HISTORY_FIELDS] + ["buffer/frames"]
+    return {n: file[n] for n in names if n in file}
+
+
+def _write_bound(datasets) -> int:
+    """:meth:`Store.write_bound` of these datasets (every one of a store's)."""
+    total, latents = METADATA_BOUND, 0
+    for ds in datasets:
+        total += 2 * int(np.prod(ds.chunks)) * ds.dtype.itemsize if ds.chunks else 0
+        if ds.name == "/archive/latents":
+            latents = int(np.prod(ds.shape)) * ds.dtype.itemsize
+    return total + latents
 
 
 def _os_error(exc: RuntimeError) -> OSError:

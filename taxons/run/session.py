@@ -46,6 +46,7 @@ from taxons.io.checkpoint import (
     CHECKPOINT_DIR,
     CheckpointError,
     MissingCheckpointError,
+    checkpoint_bytes,
     file_sha256,
     load_autoencoder,
     load_checkpoint,
@@ -53,6 +54,7 @@ from taxons.io.checkpoint import (
     save_autoencoder,
     save_checkpoint,
 )
+from taxons.io.space import DiskFullError, require_free
 from taxons.io.store import ARCHIVE_FILE, Store, StoreError, StoreLock, StoreSchema
 from taxons.run.pool import EvaluatorPool, PoolError
 from taxons.run.ray_pool import RayEvaluatorPool, RayMissingError, require_ray
@@ -270,6 +272,13 @@ class Run:
         every = self.job.checkpoint_interval
         try:
             while self.state.generation < budget and not should_stop():
+                # before the generation runs: a disk that cannot take its write and the
+                # checkpoint after it stops the run here, with every generation so far kept
+                require_free(
+                    self.path,
+                    self.store.write_bound() + checkpoint_bytes(self.checkpoint_dir),
+                    f"generation {self.state.generation} (its write and checkpoint)",
+                )
                 record, report = search.step()
                 self.store.append(record)
                 self.state.faults = pool.faults
@@ -285,6 +294,13 @@ class Run:
             raise RunError(
                 f"{exc}; the store keeps every checkpointed generation: "
                 f"'taxons resume {self.path}' continues",
+                code=1,
+            ) from None
+        except DiskFullError as exc:
+            # found before writing: the store is whole and closes as usual
+            raise RunError(
+                f"{exc}; the store keeps every checkpointed generation: free space, then "
+                f"'taxons resume {self.path}'",
                 code=1,
             ) from None
         except OSError as exc:
@@ -357,31 +373,44 @@ def start_run(job: Job, environment: Environment, path: str | Path, *, force: bo
         RunError: the store exists (without ``force``), is in use, or cannot be created.
     """
     path = Path(path)
+    from taxons.core.search import SearchState
+
+    state = SearchState.fresh(job, environment.spec, environment.initial_params)
     try:
         store = Store.create(
             path,
             schema=store_schema(job, environment.spec),
             force=force,
             provenance=session_provenance(generation=0),
+            space=_first_checkpoint_bytes(state),
         )
     except StoreError as exc:
         raise RunError(str(exc)) from None
+    except DiskFullError as exc:
+        raise RunError(f"{exc}; free space or pick another --store", code=1) from None
     except OSError as exc:
         raise RunError(f"{path}: cannot create the store: {exc.strerror or exc}") from None
-    from taxons.core.search import SearchState
-
-    run = Run(
-        job=job,
-        environment=environment,
-        store=store,
-        state=SearchState.fresh(job, environment.spec, environment.initial_params),
-    )
+    run = Run(job=job, environment=environment, store=store, state=state)
     try:
         run._checkpoint()
     except OSError as exc:
         store.close()
         raise RunError(f"{path}: cannot write the checkpoint: {exc.strerror or exc}") from None
     return run
+
+
+def _first_checkpoint_bytes(state: SearchState) -> int:
+    """What the checkpoints up to the first training write, at most: the network's tensors
+    three times over (its weights and Adam's two moments), with the state's arrays."""
+
+    def tensors(value) -> int:
+        if isinstance(value, dict):
+            return sum(tensors(v) for v in value.values())
+        if isinstance(value, (list, tuple)):
+            return sum(tensors(v) for v in value)
+        return int(value.nbytes) if hasattr(value, "nbytes") else 0
+
+    return 3 * tensors(state.autoencoder.state_dict()) + 2 * int(state.population.nbytes)
 
 
 def resume_run(
@@ -457,6 +486,10 @@ def resume_run(
         )
     except (StoreError, CheckpointError) as exc:
         raise RunError(str(exc)) from None
+    except DiskFullError as exc:
+        raise RunError(
+            f"{exc}; the store is as it was: free space, then 'taxons resume {path}'", code=1
+        ) from None
     except OSError as exc:
         raise RunError(
             f"{path}: cannot open the store for writing: {exc.strerror or exc}"

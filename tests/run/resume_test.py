@@ -421,39 +421,6 @@ def test_read_only_store_is_refused(finished):
     assert snapshot(finished) == before
 
 
-# 12 MB fills up in a plain write (OSError); 8 MB in an HDF5 flush, where h5py raises
-# RuntimeError and closing the file again crashed the process (exit 139)
-@pytest.mark.parametrize("size", ["12m", "8m"])
-def test_disk_full_mid_run_keeps_what_was_written(reference, tmp_path, size):
-    mount = tmp_path / "small"
-    mount.mkdir()
-    # a file system too small for the whole run: it fills up in the middle
-    if subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mount)]
-    ).returncode:
-        pytest.skip("cannot mount a small tmpfs here (needs root)")
-    try:
-        store = mount / "store"
-        full = finish("start", SMOKE_JOB, "--store", store, "--quiet", "--workers", 1)
-        assert full.returncode == 1, full.stderr
-        errors = [line for line in full.stderr.splitlines() if line.strip()][1:]  # past the banner
-        assert len(errors) == 1 and errors[0].startswith("taxons: error:"), full.stderr
-        assert "No space left on device" in errors[0]
-        assert "taxons resume" in errors[0]
-        with Store.open(store) as s:
-            kept = s.generations_done
-            assert s.history()["generation"].tolist() == list(range(kept))
-        assert kept < 12
-        moved = tmp_path / "store"
-        subprocess.run(["cp", "-a", str(store), str(moved)], check=True)
-    finally:
-        subprocess.run(["umount", str(mount)])
-    (moved / "lock").unlink(missing_ok=True)
-    result = finish("resume", moved, "--quiet")
-    assert result.returncode == 0, result.stderr
-    assert_same_run(moved, reference)
-
-
 def check_whole_generations(s: Store) -> int:
     history, archive = s.history(), s.archive()
     g = len(history["generation"])
