@@ -47,6 +47,7 @@ from __future__ import annotations
 import ctypes
 import errno
 import fcntl
+import hashlib
 import json
 import os
 import re
@@ -394,6 +395,7 @@ class Store:
         for name, (description, units) in DATASET_ATTRIBUTES.items():
             file[name].attrs["description"] = description
             file[name].attrs["units"] = units
+        seal_attributes(file)
         file.flush()
         # single-writer/multiple-reader mode: `taxons status` and user scripts may read the
         # store while the run writes it (no new datasets or attributes after this point)
@@ -407,7 +409,7 @@ class Store:
         return cls(path, file, lock)
 
     @staticmethod
-    def _open_file(path: Path, mode: str) -> h5py.File:
+    def _open_file(path: Path, mode: str, *, attributes: bool = True) -> h5py.File:
         if not path.exists():
             raise StoreError(f"{path}: no such store (the directory does not exist)")
         if not path.is_dir():
@@ -453,21 +455,29 @@ class Store:
             for name in ("job", "seed", "environment", "method", "param_count", "bounds"):
                 if name not in file.attrs:
                     raise StoreError(f"{archive}: not a complete store: missing attribute {name}")
+            if attributes:
+                damage = damaged_attributes(file)
+                if damage:
+                    raise StoreError(damage[0])
         except BaseException:
             file.close()
             raise
         return file
 
     @classmethod
-    def open(cls, path: str | Path) -> Store:
+    def open(cls, path: str | Path, *, check_attributes: bool = True) -> Store:
         """Opens an existing store for reading (also while a run writes it).
+
+        ``check_attributes=False`` opens one whose root attributes do not match their
+        SHA-256 (for :func:`taxons.tools.verify.verify_store`, which lists the damage).
 
         Raises:
             StoreError: the directory or its ``archive.h5`` is missing, unreadable, of
-                another format version, or lacks a dataset.
+                another format version, lacks a dataset, or an attribute it is run and read
+                by (the job text, the environment, ...) changed on disk.
         """
         path = Path(path)
-        return cls(path, cls._open_file(path, "r"))
+        return cls(path, cls._open_file(path, "r", attributes=check_attributes))
 
     @classmethod
     def reopen(
@@ -529,6 +539,7 @@ class Store:
                 if provenance:
                     sessions = _provenance(file) + [provenance]
                     file.attrs["provenance"] = json.dumps(sessions)
+                seal_attributes(file)
                 file.flush()
                 _fsync(file)
                 file.swmr_mode = True
@@ -887,6 +898,77 @@ class Store:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+#: the root attributes a run is resumed and read by, each under a SHA-256 kept in
+#: ``attributes_sha256`` (a JSON object, name to hex digest)
+SEALED_ATTRIBUTES = (
+    "job",
+    "version",
+    "format_version",
+    "seed",
+    "environment",
+    "method",
+    "param_count",
+    "bounds",
+    "metric_names",
+    "run_id",
+    "provenance",
+)
+ATTRIBUTES_DIGEST = "attributes_sha256"
+
+
+def _attribute_sha256(value) -> str:
+    """SHA-256 of an attribute's value as h5py reads it: text by its characters, numbers by
+    their dtype, shape and bytes."""
+    array = np.asarray(value)
+    if array.dtype.kind in "OUS":
+        items = [v.decode() if isinstance(v, bytes) else str(v) for v in array.ravel()]
+        data = json.dumps([list(array.shape), items]).encode()
+    else:
+        data = f"{array.dtype.str}:{array.shape}:".encode() + array.tobytes()
+    return hashlib.sha256(data).hexdigest()
+
+
+def seal_attributes(file: h5py.File) -> None:
+    """Records the SHA-256 of every sealed attribute the file has (after writing them)."""
+    digests = {
+        name: _attribute_sha256(file.attrs[name])
+        for name in SEALED_ATTRIBUTES
+        if name in file.attrs
+    }
+    file.attrs[ATTRIBUTES_DIGEST] = json.dumps(digests, sort_keys=True)
+
+
+def damaged_attributes(file: h5py.File) -> list[str]:
+    """One line per sealed attribute that no longer matches its recorded SHA-256, or whose
+    record is missing; empty for a whole file and for one written before the seals (taxons
+    0.2.0 before issue 59), which has no record to check."""
+    recorded = file.attrs.get(ATTRIBUTES_DIGEST)
+    if recorded is None:
+        return []
+    where = file.filename
+    try:
+        digests = json.loads(str(recorded))
+        if not isinstance(digests, dict) or not all(
+            isinstance(k, str) and isinstance(v, str) for k, v in digests.items()
+        ):
+            raise ValueError("not an object of names and digests")
+    except ValueError as exc:
+        return [f"{where}: the attribute {ATTRIBUTES_DIGEST} is damaged ({exc})"]
+    problems = []
+    for name in SEALED_ATTRIBUTES:
+        if name in file.attrs and name not in digests:
+            problems.append(f"{where}: the attribute {name} has no recorded SHA-256")
+    for name, digest in digests.items():
+        if name not in file.attrs:
+            problems.append(f"{where}: the attribute {name} is missing")
+        elif _attribute_sha256(file.attrs[name]) != digest:
+            problems.append(
+                f"{where}: the attribute {name} is damaged: it does not match its recorded "
+                "SHA-256 (it changed on disk)"
+            )
+    return problems
 
 
 def _store_datasets(file: h5py.File) -> dict[str, h5py.Dataset]:

@@ -35,7 +35,7 @@ from taxons.io.checkpoint import (
     load_autoencoder,
     load_checkpoint,
 )
-from taxons.io.store import ARCHIVE_FIELDS, Store
+from taxons.io.store import ARCHIVE_FIELDS, ATTRIBUTES_DIGEST, Store, damaged_attributes
 
 __all__ = ["Verdict", "verify_store"]
 
@@ -72,7 +72,13 @@ def verify_store(path: str | Path, *, replay: int = 0, seed: int = 0) -> Verdict
     """
     path = Path(path)
     verdict = Verdict()
-    with Store.open(path) as store:
+    with Store.open(path, check_attributes=False) as store:
+        verdict.problems += damaged_attributes(store.file)
+        if ATTRIBUTES_DIGEST not in store.file.attrs:
+            verdict.notes.append(
+                "the root attributes (job text, environment, ...) have no checksums "
+                "(written before they were kept)"
+            )
         verdict.problems += store.damaged()
         unchecked = store.unchecked()
         if unchecked:

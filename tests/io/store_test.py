@@ -148,3 +148,43 @@ def test_a_store_is_sized_by_its_schema_alone(tmp_path):
             "somewhere",
             'name = "x"\n',
         )
+
+
+def _flip_on_disk(archive, old: bytes, new: bytes) -> None:
+    data = archive.read_bytes()
+    assert data.count(old) == 1, data.count(old)
+    archive.write_bytes(data.replace(old, new))
+
+
+@pytest.mark.parametrize(
+    "old, new, name",
+    [(b"steps = 100", b"steps = 500", "job"), (b"\x00maze\x00", b"\x00mazf\x00", "environment")],
+)
+def test_a_root_attribute_changed_on_disk_is_refused_and_verify_names_it(
+    written, old, new, name
+):
+    from taxons.tools.verify import verify_store
+
+    path = written.path
+    written.close()
+    with Store.open(path) as s:
+        assert s.job.environment.options["steps"] == 100
+    _flip_on_disk(path / "archive.h5", old, new)
+    with pytest.raises(StoreError, match=f"the attribute {name} is damaged"):
+        Store.open(path)
+    verdict = verify_store(path)
+    assert len(verdict.problems) == 1 and f"attribute {name} is damaged" in verdict.problems[0]
+
+
+def test_a_store_written_before_the_seals_is_read_with_a_note(written):
+    from taxons.io.store import ATTRIBUTES_DIGEST
+    from taxons.tools.verify import verify_store
+
+    path = written.path
+    written.close()
+    with h5py.File(path / "archive.h5", "r+", libver="latest") as f:
+        del f.attrs[ATTRIBUTES_DIGEST]  # as a store written before the seals
+    with Store.open(path):
+        pass
+    verdict = verify_store(path)
+    assert verdict.problems == [] and any("attributes" in n for n in verdict.notes)
