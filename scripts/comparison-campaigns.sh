@@ -23,6 +23,9 @@ lane() {
     done
 }
 mkdir -p store
+# nice alone does not yield to a shell's work where the kernel groups processes by session
+# (autogroup): lower the whole group too
+if [ -w /proc/self/autogroup ]; then echo 19 > /proc/self/autogroup; fi
 lane 1 comparison-kuka-confirm.toml comparison-kuka-ablations.toml &
 lane 2 comparison-maze-baselines.toml comparison-ant-baselines.toml \
     comparison-kuka-baselines.toml &

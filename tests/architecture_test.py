@@ -29,6 +29,7 @@ LAYERS = {
         "util.provenance",
         "util.exports",
         "util.moved",
+        "util.allowed",
     },
     "world": {"envs.environment", "envs.maze", "envs.ant", "envs.kuka", "envs.gym"},
     "parts": {
@@ -41,7 +42,7 @@ LAYERS = {
         "core.outcome_space",
     },
     "algorithm": {"core.job", "core.search"},
-    "storage": {"io.store", "io.checkpoint", "io.recording", "io.figures"},
+    "storage": {"io.space", "io.store", "io.checkpoint", "io.recording", "io.figures"},
     "evaluators": {"run.pool", "run.ray_pool", "run.resources"},
     "session": {"run.session"},
     "campaigns": {"run.campaign", "run.scheduler", "run.ray_campaign"},

@@ -13,8 +13,21 @@ __all__ = ["main"]
 
 @click.group()
 @click.version_option(__version__, prog_name="taxons")
-def main() -> None:
+@click.option(
+    "--allow-module",
+    "allow",
+    multiple=True,
+    metavar="MODULE",
+    help="Let a store's or digest's 'module:Class' environment import MODULE (a job file "
+    "passed on the command line allows its own); repeat for several.",
+)
+def main(allow: tuple[str, ...]) -> None:
     """TAXONS: a repertoire of diverse controllers learnt from final camera frames."""
+    if allow:
+        from taxons.util.allowed import allow_module
+
+        for module in allow:
+            allow_module(module)
 
 
 for command in (

@@ -76,14 +76,44 @@ viewer_option = click.option(
     is_flag=True,
     help="Also stream the recording to a rerun viewer spawned for it.",
 )
+def _viewer_url(ctx, param, value: str | None) -> str | None:
+    """Refuses, before anything starts, an address rerun cannot connect to (it had failed with
+    a traceback once the run was under way, leaving a store behind)."""
+    if value is None:
+        return None
+    from urllib.parse import urlsplit
+
+    try:
+        url = urlsplit(value)
+        port = url.port
+    except ValueError as exc:
+        raise click.BadParameter(f"{value!r}: {exc}") from None
+    if url.scheme not in ("rerun", "rerun+http", "rerun+https") or not url.hostname or not port:
+        raise click.BadParameter(
+            f"{value!r}: expected rerun+http://HOST:PORT/proxy (what 'rerun' prints)"
+        )
+    return value
+
+
 viewer_address_option = click.option(
     "--viewer-address",
     default=None,
     metavar="URL",
+    callback=_viewer_url,
     help="Also stream the recording to the rerun viewer at URL (rerun+http://HOST:PORT/proxy).",
 )
 #: a week: beyond it a timeout means none, and threading's waits overflow past ~292 years
 MAX_WORKER_TIMEOUT = 7 * 24 * 3600.0
+
+
+def store_path(ctx, param, value: str | None) -> Path | None:
+    """``--store``'s value as a path; an empty one is refused (it had made the current
+    directory the store)."""
+    if value is None:
+        return None
+    if not value.strip():
+        raise click.BadParameter("an empty path (name the run's directory)")
+    return Path(value)
 
 
 def _finite_timeout(ctx, param, value: float) -> float:

@@ -9,7 +9,8 @@ from typing import TYPE_CHECKING
 import click
 import numpy as np
 
-from taxons.envs.environment import ground_truth_axes
+from taxons.core.job import JobError
+from taxons.envs.environment import UnknownEnvironmentError, ground_truth_axes
 from taxons.io.checkpoint import CheckpointError
 from taxons.io.store import StoreError
 
@@ -26,8 +27,9 @@ def _repertoire(store_dir: Path):
     from taxons.tools.repertoire import Repertoire
 
     try:
+        # the job is parsed as it opens: a text that does not parse is one line too
         return Repertoire(store_dir)
-    except StoreError as exc:
+    except (StoreError, JobError) as exc:
         fail(str(exc))
 
 
@@ -71,6 +73,8 @@ def export(
         fail(f"--generations/--indices: {exc}")
     try:
         written = rep.export(out, generations=span, indices=chosen, replace=force)
+    except UnknownEnvironmentError as exc:
+        fail(f"{store_dir}: {exc}")
     except ValueError as exc:
         fail(f"--generations {generations}: {exc}")
     except IndexError as exc:
@@ -110,6 +114,8 @@ def replay(store_dir: Path, index: int, recording: Path | None, force: bool) -> 
         result = rep.replay_to(index, path)
     except IndexError as exc:
         fail(str(exc.args[0]))
+    except UnknownEnvironmentError as exc:
+        fail(f"{store_dir}: {exc}")
     except OSError as exc:
         fail_now(str(exc))
     units, _ = ground_truth_axes(rep.job.environment.name)

@@ -11,6 +11,7 @@ import click
 from tqdm import tqdm
 
 from taxons import __version__
+from taxons.core.config import MAX_THREADS
 from taxons.core.job import METHODS, JobError, load_job
 from taxons.core.methods import METRIC_NAMES
 from taxons.run.ray_pool import RayMissingError
@@ -38,6 +39,7 @@ from taxons.cli.common import (
     fail_now,
     percent,
     quiet_option,
+    store_path,
     viewer_address_option,
     viewer_option,
     viewer_target,
@@ -57,7 +59,8 @@ from taxons.cli.common import (
 @click.option(
     "--store",
     "store_dir",
-    type=click.Path(path_type=Path),
+    type=click.Path(),
+    callback=store_path,
     help="Run directory [default: store/<job name>].",
 )
 @workers_option
@@ -460,7 +463,8 @@ def campaign(
 @click.option(
     "--store",
     "store_dir",
-    type=click.Path(path_type=Path),
+    type=click.Path(),
+    callback=store_path,
     help="Run directory [default: store/reproduce/<the digest's name>].",
 )
 @click.option(
@@ -471,7 +475,7 @@ def campaign(
 )
 @click.option(
     "--threads",
-    type=click.IntRange(min=1),
+    type=click.IntRange(min=1, max=MAX_THREADS),
     default=None,
     help="Torch threads [default: the digest's recorded count, else 1, as campaigns run].",
 )
@@ -504,7 +508,7 @@ def reproduce(
     stem = digest.name.removesuffix(".run.npz")
     store_dir = store_dir or DEFAULT_STORE_ROOT / "reproduce" / stem
     try:
-        environment = validate(job, str(digest), workers=workers, address=None)
+        environment = validate(job, str(digest), workers=workers, address=None, stored=True)
         run = start_run(job, environment, store_dir, force=force)
     except RunError as exc:
         fail(exc.message, exc.code)

@@ -107,13 +107,18 @@ def _duration(seconds: float) -> str:
 
 
 def _status_of_many(root: Path, many: dict, as_json: bool) -> None:
+    """Prints every store's row; exits 1 where a store could not be read (each named on
+    stderr), so that a script sees it."""
+    rows = many["stores"]
+    unreadable = [row for row in rows if "error" in row]
     if as_json:
         click.echo(json.dumps(many))
+        if unreadable:
+            sys.exit(1)
         return
-    rows = many["stores"]
     for row in rows:
         if "error" in row:
-            click.echo(f"{row['store']}: {row['error']}")
+            click.echo(f"taxons: error: {row['error']}", err=True)
             continue
         cov = "n/a" if row["coverage"] is None else f"{row['coverage']:.2f}%"
         click.echo(
@@ -126,7 +131,10 @@ def _status_of_many(root: Path, many: dict, as_json: bool) -> None:
     click.echo(
         f"{root}: {len(rows)} stores, {finished} finished; {done} of {todo} generations "
         f"({100 * done / max(todo, 1):.0f} %)"
+        + (f"; {len(unreadable)} unreadable" if unreadable else "")
     )
+    if unreadable:
+        sys.exit(1)
 
 
 @click.command(epilog="Example: taxons verify store/maze --replay 20")

@@ -58,6 +58,15 @@ PositionDescriptor = Literal["raw", "clipped"]
 BackendName = Literal["local", "ray"]
 
 
+#: the most torch threads a run may ask for (a recorded count comes from another machine, so
+#: the bound is stated, not this machine's cores: more threads than cores still reproduce)
+MAX_THREADS = 256
+
+#: the most steps an episode may have (the shipped jobs run 1000 to 2000; at 10**12 a
+#: generation never ended)
+MAX_STEPS = 100_000
+
+
 def option(default: Any, help: str, **checks: Any) -> Any:
     """A config field: its default, its help and its checks (see the module)."""
     unknown = set(checks) - {"min", "max", "above", "finite", "pattern", "choices", "message"}

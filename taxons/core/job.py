@@ -40,6 +40,7 @@ from taxons.core.config import (
     reference_markdown,
 )
 from taxons.core.methods import METHODS as _METHODS
+from taxons.util.allowed import allow_module
 
 __all__ = [
     "BACKENDS",
@@ -290,4 +291,8 @@ def load_job(path: str | Path) -> Job:
         raise JobError(f"{path}: job file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise JobError(f"{path}: cannot read the job file: {exc}") from None
-    return parse_job(text, str(path))
+    job = parse_job(text, str(path))
+    if ":" in job.environment.name:
+        # a job file the user passed names its module: that is leave to import it
+        allow_module(job.environment.name.partition(":")[0])
+    return job

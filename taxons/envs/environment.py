@@ -39,6 +39,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from taxons.util.allowed import allowed_modules
+
 __all__ = [
     "FRAME_SHAPE",
     "Environment",
@@ -142,8 +144,14 @@ def registered_environments() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def resolve_environment(name: str) -> Any:
-    """The class registered as ``name``, or named by a ``module:Class`` path."""
+def resolve_environment(name: str, *, stored: bool = False) -> Any:
+    """The class registered as ``name``, or named by a ``module:Class`` path.
+
+    ``stored``: the name was read from a store or a run digest. Importing a module runs its
+    code, so such a ``module:Class`` is imported only where the user allowed its module
+    (:func:`taxons.util.allowed.allow_module`: a job file they passed, ``--allow-module``, or
+    a run they started from Python) or it is taxons's own.
+    """
     target = _REGISTRY.get(name, name)
     if ":" not in target:
         raise UnknownEnvironmentError(
@@ -151,6 +159,17 @@ def resolve_environment(name: str) -> Any:
             "(or give 'package.module:Class')"
         )
     module_name, _, attr = target.partition(":")
+    if not module_name or not attr:
+        raise UnknownEnvironmentError(
+            f"environment {name!r}: expected 'package.module:Class', both parts named"
+        )
+    own = module_name == "taxons" or module_name.startswith("taxons.")
+    if stored and name not in _REGISTRY and not own and module_name not in allowed_modules():
+        raise UnknownEnvironmentError(
+            f"environment {name!r}: taxons imports no module you did not name, and "
+            f"{module_name!r} was not (pass --allow-module {module_name}, or start from the "
+            "job file, to import it)"
+        )
     try:
         module = importlib.import_module(module_name)
         return getattr(module, attr)
@@ -158,23 +177,26 @@ def resolve_environment(name: str) -> Any:
         raise UnknownEnvironmentError(f"environment {name!r} cannot be loaded: {exc}") from exc
 
 
-def make_environment(name: str, options: dict[str, Any] | None = None) -> Environment:
+def make_environment(
+    name: str, options: dict[str, Any] | None = None, *, stored: bool = False
+) -> Environment:
     """Builds the environment ``name`` with the job's ``options``.
 
     Raises:
         UnknownEnvironmentError: ``name`` is not registered and not an importable
-            ``module:Class``.
+            ``module:Class``, or (``stored``) one whose module the user did not allow.
         ValueError: an option is unknown or out of range (the environment's own message).
     """
-    cls = resolve_environment(name)
+    cls = resolve_environment(name, stored=stored)
     return cls(**(options or {}))
 
 
 def environment_class(name: str) -> type | None:
     """The class of environment ``name``, or None where it cannot be loaded here (a store
-    made with an environment this machine lacks still reports, without its extras)."""
+    made with an environment this machine lacks, or whose module the user did not allow,
+    still reports, without its extras)."""
     try:
-        return resolve_environment(name)
+        return resolve_environment(name, stored=True)
     except UnknownEnvironmentError:
         return None
 
@@ -230,7 +252,7 @@ def arena_picture(name: str, size: int, options: dict[str, Any] | None = None) -
     x, the longer side ``size``; None where it draws none."""
     if not callable(getattr(environment_class(name), "arena_picture", None)):
         return None
-    environment = make_environment(name, options)
+    environment = make_environment(name, options, stored=True)
     try:
         return np.asarray(environment.arena_picture(size), dtype=np.uint8)
     finally:

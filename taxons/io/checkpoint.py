@@ -27,6 +27,7 @@ import hashlib
 import io
 import json
 import os
+import re
 import zipfile
 import zlib
 from pathlib import Path
@@ -153,18 +154,102 @@ def load_checkpoint(directory: Path) -> Checkpoint:
             entries = {name: data[name] for name in ("meta", "population", "latents")}
             recorded = str(data["sha256"]) if "sha256" in data.files else None
         meta = json.loads(str(entries["meta"]))
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+    except (
+        OSError,
+        ValueError,
+        KeyError,
+        EOFError,
+        NotImplementedError,
+        zipfile.BadZipFile,
+        zlib.error,
+    ) as exc:
         # a truncated or damaged zip: numpy raises whatever its zipfile reader met
         raise CheckpointError(f"{path}: unreadable checkpoint: {exc}") from None
     if recorded is not None and recorded != _entries_sha256(entries):
         raise CheckpointError(f"{path}: damaged: its contents do not match their SHA-256")
     population, latents = entries["population"], entries["latents"]
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{path}: damaged: its meta entry is not an object")
     if meta.get("version") != STATE_VERSION:
         raise CheckpointError(
             f"{path}: checkpoint version {meta.get('version')!r}, this taxons reads {STATE_VERSION}"
         )
     del meta["version"]
+    meta.setdefault("autoencoder_sha256", "")  # absent from checkpoints before the digests
+    _check_fields(path, meta, population, latents)
     return Checkpoint(population=population, latents=latents, **meta)
+
+
+#: each meta field's type and least value (a state written by any version, or crafted, is
+#: checked whole before a resume writes anything)
+_META = {
+    "generation": (int, 0),
+    "evaluations": (int, 0),
+    "elapsed": (float, 0.0),
+    "archive_size": (int, 0),
+    "rng": (dict, None),
+    "trainings": (int, 0),
+    "last_training": (int, -1),
+    "autoencoder_file": (str, None),
+    "faults": (int, 0),
+    "autoencoder_sha256": (str, None),
+}
+_RNG_STREAMS = ("mutation", "metric", "training", "random")
+
+
+def _check_fields(path: Path, meta: dict, population: np.ndarray, latents: np.ndarray) -> None:
+    """Every field of a loaded state: its type, range and shape, and the agreement between
+    them. What depends on the job (the population's and codes' widths) is checked by the
+    resume (:func:`taxons.run.session.resume_run`).
+
+    Raises:
+        CheckpointError: naming the file and the first bad field.
+    """
+
+    def bad(name: str, why: str) -> CheckpointError:
+        return CheckpointError(f"{path}: damaged: {name} {why}")
+
+    unknown = sorted(set(meta) - set(_META))
+    if unknown:
+        raise bad(unknown[0], "is not a checkpoint field")
+    for name, (kind, least) in _META.items():
+        if name not in meta:
+            raise bad(name, "is missing")
+        value = meta[name]
+        ok = isinstance(value, kind) and not isinstance(value, bool)
+        if kind is float:
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+            ok = ok and np.isfinite(value)
+        if not ok:
+            raise bad(
+                name, f"is {value!r}, expected {'a number' if kind is float else kind.__name__}"
+            )
+        if least is not None and value < least:
+            raise bad(name, f"is {value!r}, below {least}")
+    if meta["last_training"] >= meta["generation"] and meta["generation"] > 0:
+        raise bad("last_training", f"{meta['last_training']} is not before the generation")
+    if not re.fullmatch(r"autoencoder-\d+\.pt", meta["autoencoder_file"]):
+        raise bad(
+            "autoencoder_file", f"{meta['autoencoder_file']!r} is not an autoencoder file name"
+        )
+    if not re.fullmatch(r"(|[0-9a-f]{64})", meta["autoencoder_sha256"]):
+        raise bad("autoencoder_sha256", "is not a SHA-256")
+    for name, state in meta["rng"].items():
+        if name not in _RNG_STREAMS:
+            raise bad("rng", f"names an unknown stream {name!r}")
+        try:
+            np.random.default_rng().bit_generator.state = state
+        except (TypeError, ValueError, KeyError) as exc:
+            raise bad("rng", f"{name}: not a generator state ({exc})") from None
+    for name, array in (("population", population), ("latents", latents)):
+        if array.dtype != np.float32 or array.ndim != 2:
+            raise bad(name, f"is {array.dtype} {array.shape}, expected a 2-D float32 array")
+    if not np.isfinite(population).all():
+        raise bad("population", "is not finite")
+    if latents.shape[0] != meta["archive_size"]:
+        raise bad(
+            "latents", f"has {latents.shape[0]} rows, archive_size says {meta['archive_size']}"
+        )
 
 
 def _entries_sha256(entries: dict[str, np.ndarray]) -> str:
@@ -231,7 +316,10 @@ def load_autoencoder(directory: Path, name: str, sha256: str = "") -> dict:
     try:
         return torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many kinds on a damaged file
-        raise CheckpointError(f"{path}: unreadable autoencoder state: {exc}") from None
+        # their first line: torch goes on for lines, suggesting weights_only=False, which
+        # would run whatever pickle the file holds
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise CheckpointError(f"{path}: unreadable autoencoder state: {first}") from None
 
 
 def checkpoint_problem(directory: Path) -> str | None:

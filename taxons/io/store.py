@@ -51,6 +51,7 @@ import hashlib
 import json
 import os
 import re
+import shutil
 import time
 import uuid
 from dataclasses import dataclass
@@ -299,6 +300,12 @@ class Store:
                 f"{path}: a store is already there; use --force to replace it, "
                 f"'taxons resume {path}' to continue it, or 'taxons status {path}' to see it"
             )
+        stranger = _not_of_a_store(path) if path.is_dir() else None
+        if stranger is not None:
+            raise StoreError(
+                f"{path}: holds {stranger}, which is not a taxons store's: a run starts only "
+                "in an empty or new directory, or (with --force) replaces a store"
+            )
         # the empty file, one generation's write at most (two chunks of each dataset), and
         # ``space``, checked where the directory will be, before it is made
         frame = int(np.prod(FRAME_SHAPE))
@@ -329,13 +336,19 @@ class Store:
         checksums: bool,
         provenance: dict | None,
     ) -> Store:
-        # the old checkpoint goes first: it must never sit beside a newer archive
+        # the old checkpoint goes first: it must never sit beside a newer archive; then the
+        # old run's recordings and outputs (only a store's own entries are here, see create)
         checkpoints = path / CHECKPOINT_DIR
         if checkpoints.exists():
             for old in checkpoints.iterdir():
                 old.unlink()
         archive = path / ARCHIVE_FILE
         archive.unlink(missing_ok=True)
+        for old in path.iterdir():
+            if old.is_dir() and old.name in _STORE_OUTPUTS:
+                shutil.rmtree(old)
+            elif re.fullmatch(r"run(-\d+)?\.rrd", old.name):
+                old.unlink()
         # built under another name and renamed whole, so archive.h5 is never half made
         partial = path / (ARCHIVE_FILE + ".partial")
         file = h5py.File(partial, "w", libver="latest")
@@ -417,6 +430,9 @@ class Store:
         archive = path / ARCHIVE_FILE
         if not archive.exists():
             raise StoreError(f"{path}: not a store (no {ARCHIVE_FILE} in it)")
+        if not archive.is_file():
+            # a directory or a FIFO (whose open had blocked for ever), not an HDF5 file
+            raise StoreError(f"{archive}: not a store's archive (not a regular file)")
         try:
             file = _open_retrying(archive, mode)
         except OSError as exc:
@@ -969,6 +985,32 @@ def damaged_attributes(file: h5py.File) -> list[str]:
                 "SHA-256 (it changed on disk)"
             )
     return problems
+
+
+#: the directories that commands reading a run write into its store (replay, reach)
+_STORE_OUTPUTS = ("replays", "reach")
+
+
+def _not_of_a_store(path: Path) -> str | None:
+    """The first entry of directory ``path`` that a taxons store does not hold (a user's
+    file, which a new run must not delete), or None."""
+    for entry in sorted(path.iterdir()):
+        name = entry.name
+        if entry.is_dir() and name == CHECKPOINT_DIR:
+            for inner in sorted(entry.iterdir()):
+                if not re.fullmatch(r"(state\.npz|autoencoder-\d+\.pt)(\.tmp)?", inner.name):
+                    return f"{CHECKPOINT_DIR}/{inner.name}"
+        elif entry.is_dir() and name in _STORE_OUTPUTS:
+            continue
+        elif not (
+            entry.is_file()
+            and (
+                name in (ARCHIVE_FILE, ARCHIVE_FILE + ".partial", LOCK_FILE)
+                or re.fullmatch(r"run(-\d+)?\.rrd", name)
+            )
+        ):
+            return name
+    return None
 
 
 def _store_datasets(file: h5py.File) -> dict[str, h5py.Dataset]:

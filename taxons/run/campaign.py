@@ -44,7 +44,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-from taxons.core.config import BackendName, SearchConfig, check_options, field_types, option
+from taxons.core.config import (
+    MAX_THREADS,
+    BackendName,
+    SearchConfig,
+    check_options,
+    field_types,
+    option,
+)
 from taxons.core.job import Job, JobError, coerce_value, load_job, parse_job, unknown_key_hint
 from taxons.core.methods import METHODS
 
@@ -75,7 +82,10 @@ class CampaignFile:
     workers_per_run: int = option(1, "evaluator processes of each run", min=1)
     parallel: int = option(0, "runs at once; 0: cores // workers_per_run (local)", min=0)
     threads_per_run: int = option(
-        0, "torch threads of each run; 0: cores // parallel (local), workers_per_run (Ray)", min=0
+        0,
+        "torch threads of each run; 0: cores // parallel (local), workers_per_run (Ray)",
+        min=0,
+        max=MAX_THREADS,
     )
     store: str = option("", "where the stores go; empty: store/<name>, from the working directory")
     backend: BackendName = option("local", "local child processes, or Ray actors")
@@ -377,6 +387,13 @@ def _campaign_lists(raw: dict, src: str, seeds) -> tuple[list[str], list[str], l
     for m in methods:
         if m not in METHODS:
             raise JobError(f"{src}: methods: unknown method {m!r} (known: {', '.join(METHODS)})")
+    # twice in a list, two runs would share one store
+    for key, values in (("jobs", jobs), ("methods", methods)):
+        twice = sorted({v for v in values if values.count(v) > 1})
+        if twice:
+            raise JobError(
+                f"{src}: {key}: {twice[0]!r} is listed twice (its runs would share stores)"
+            )
     seeds = seeds if seeds is not None else raw.get("seeds", 20)
     if isinstance(seeds, int) and not isinstance(seeds, bool) and seeds >= 1:
         seeds = list(range(seeds))
@@ -399,10 +416,26 @@ def check_campaign(campaign: Campaign) -> None:
         RayMissingError: the Ray backend without Ray installed.
     """
     from taxons.run.ray_pool import require_ray
+    from taxons.run.resources import check_resources
     from taxons.run.session import check_environment
 
-    for job_file in dict.fromkeys(r.job_file for r in campaign.runs):
-        check_environment(load_job(job_file), str(job_file))
+    if campaign.store.exists() and not campaign.store.is_dir():
+        raise JobError(f"{campaign.source}: store: {campaign.store} exists and is not a directory")
+    budgets: dict[Path, set[int]] = {}
+    for run in campaign.runs:
+        budgets.setdefault(run.job_file, set()).add(run.generations)
+    for job_file, generations in budgets.items():
+        job = load_job(job_file)
+        environment = check_environment(job, str(job_file))
+        # each budget's memory before any run starts: a run that cannot fit is refused here,
+        # not given up after max_failures attempts
+        for budget in sorted(generations):
+            check_resources(
+                job.with_overrides(generations=budget),
+                environment.spec,
+                f"{campaign.source} ({job_file}, {budget} generations)",
+                workers=campaign.workers_per_run,
+            )
     if campaign.backend == "ray":
         require_ray()
 

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from taxons.envs.environment import Environment, Outcome, make_environment
-from taxons.util.clock import AwakeDeadline
+from taxons.util.clock import AwakeDeadline, RunQueueWait
 
 __all__ = ["EvaluatorPool", "InProcessPool", "PoolError", "gather", "split", "worker_environment"]
 
@@ -237,8 +237,9 @@ class EvaluatorPool:
         for _ in range(self.max_retries + 1):
             pending = [i for i in range(len(slices)) if i not in results]
             futures = {}
-            # awake time only: a run stopped (Ctrl-Z) past the timeout has hung nothing
-            deadline = AwakeDeadline(self.timeout)
+            # awake time only: a run stopped (Ctrl-Z) past the timeout has hung nothing, and
+            # workers waiting for a CPU on a loaded machine are slow, not hung
+            deadline = AwakeDeadline(self.timeout, starved=RunQueueWait(self.worker_pids()))
             try:
                 # inside the try: a worker that died while idle (between populations) has
                 # already marked the executor broken, and submit itself raises

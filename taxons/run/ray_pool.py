@@ -25,7 +25,7 @@ import numpy as np
 
 from taxons.envs.environment import Environment, Outcome
 from taxons.run.pool import PoolError, gather, split, worker_environment
-from taxons.util.clock import AwakeDeadline
+from taxons.util.clock import AwakeDeadline, RunQueueWait
 
 __all__ = ["RayEvaluatorPool", "RayMissingError", "require_ray"]
 
@@ -124,7 +124,9 @@ class RayEvaluatorPool:
         """Waits until every actor has built its environment (its constructor has run)."""
         ray = self._ray
         try:
-            ray.get([a.pid.remote() for a in self._actors], timeout=self.startup_timeout)
+            self._pids = ray.get(
+                [a.pid.remote() for a in self._actors], timeout=self.startup_timeout
+            )
         except (ray.exceptions.GetTimeoutError, ray.exceptions.RayActorError) as exc:
             reason = "timed out" if isinstance(exc, ray.exceptions.GetTimeoutError) else "died"
             raise PoolError(
@@ -172,8 +174,10 @@ class RayEvaluatorPool:
         todo = [i for i in range(len(slices)) if i not in results]
         running: dict[Any, tuple[int, int]] = {}  # ref -> (chunk, actor slot)
         failed: set[int] = set()
-        # awake time only: a driver stopped (Ctrl-Z) past the timeout has hung nothing
-        deadline = AwakeDeadline(self.timeout)
+        # awake time only: a driver stopped (Ctrl-Z) past the timeout has hung nothing, and
+        # actors waiting for a CPU here (a loaded machine) are slow, not hung; an actor on
+        # another node has no schedstat here and counts wall time
+        deadline = AwakeDeadline(self.timeout, starved=RunQueueWait(self._pids))
 
         def give(slot: int) -> None:
             if todo:

@@ -34,6 +34,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
+from taxons.core.config import MAX_STEPS
 from taxons.core.job import Job, JobError, parse_job
 from taxons.envs.environment import (
     Environment,
@@ -59,6 +62,7 @@ from taxons.io.store import ARCHIVE_FILE, Store, StoreError, StoreLock, StoreSch
 from taxons.run.pool import EvaluatorPool, PoolError
 from taxons.run.ray_pool import RayEvaluatorPool, RayMissingError, require_ray
 from taxons.run.resources import check_resources
+from taxons.util.allowed import allow_module
 from taxons.util.faults import fault_point
 from taxons.util.provenance import session_provenance
 
@@ -117,15 +121,25 @@ class RunComplete(Exception):
         self.generations = generations
 
 
-def check_environment(job: Job, source: str) -> Environment:
+def check_environment(job: Job, source: str, *, stored: bool = False) -> Environment:
     """Builds the job's environment in this process to validate its options.
 
+    ``stored``: the job was read from a store or a digest, whose ``module:Class`` environment
+    is imported only where the user allowed its module (:func:`resolve_environment`). A job
+    the caller gave (a job file, a script's job) allows its own module.
+
     Raises:
-        JobError: the environment is unknown or rejects its options.
+        JobError: the environment is unknown, not allowed, or rejects its options.
     """
     env = job.environment
+    steps = env.options.get("steps")
+    if isinstance(steps, int) and not isinstance(steps, bool) and steps > MAX_STEPS:
+        raise JobError(
+            f"{source}: environment.steps: {steps} is more than the most an episode may have, "
+            f"{MAX_STEPS}"
+        )
     try:
-        cls = resolve_environment(env.name)
+        cls = resolve_environment(env.name, stored=stored)
     except UnknownEnvironmentError as exc:
         raise JobError(f"{source}: environment.name: {exc}") from None
     # a module:Class can name anything importable: say so in one line when it is no class an
@@ -145,6 +159,9 @@ def check_environment(job: Job, source: str) -> Environment:
             f"{source}: environment.{unknown[0]}: unknown option for {env.name!r} "
             f"(known: {', '.join(known)})"
         )
+    if not stored and ":" in env.name:
+        # named by the caller: its workers, recordings and figures may import it too
+        allow_module(env.name.partition(":")[0])
     try:
         environment = make_environment(env.name, env.options)
     except (TypeError, ValueError) as exc:
@@ -164,7 +181,12 @@ def check_environment(job: Job, source: str) -> Environment:
 
 
 def validate(
-    job: Job, source: str, *, workers: int | None = None, address: str | None = None
+    job: Job,
+    source: str,
+    *,
+    workers: int | None = None,
+    address: str | None = None,
+    stored: bool = False,
 ) -> Environment:
     """Everything checked before a run writes anything: the environment and its options, the
     backend, and the memory the run will need.
@@ -174,6 +196,7 @@ def validate(
         source: names the job in messages (its file, or the store it is read from).
         workers: the evaluator processes asked for (None: the default).
         address: the Ray address asked for on the command line, if any.
+        stored: the job was read from a store or a digest (see :func:`check_environment`).
 
     Returns:
         The job's environment, built in this process.
@@ -182,7 +205,7 @@ def validate(
         RunError: the first problem found (exit code 2).
     """
     try:
-        environment = check_environment(job, source)
+        environment = check_environment(job, source, stored=stored)
         if address and job.backend != "ray":
             raise JobError("--address: a Ray cluster's address, only with --backend ray")
         if job.backend == "ray":
@@ -463,7 +486,9 @@ def resume_run(
     except (StoreError, CheckpointError, JobError) as exc:
         raise RunError(str(exc)) from None
     job = job.with_overrides(generations=generations)
-    environment = validate(job, str(path), workers=workers, address=address)
+    environment = validate(job, str(path), workers=workers, address=address, stored=True)
+    if checkpoint is not None:
+        _check_against_job(path / CHECKPOINT_DIR, checkpoint, job, environment.spec)
     if checkpoint is None:
         # stopped before its first checkpoint: nothing to keep, so begin it again
         run = start_run(job, environment, path, force=True)
@@ -517,6 +542,39 @@ def resume_run(
     )
     run._checkpointed = checkpoint.generation
     return run
+
+
+def _check_against_job(directory: Path, checkpoint, job: Job, spec: EnvironmentSpec) -> None:
+    """The checkpoint's arrays against the job they will run: the population's shape, the
+    codes' width and values. Before anything is written (a NaN code had overwritten the
+    archive's and then failed the run).
+
+    Raises:
+        RunError: naming the state file and the field.
+    """
+    from taxons.core.methods import descriptor_dim
+    from taxons.io.checkpoint import STATE_FILE
+
+    where = directory / STATE_FILE
+    want = (job.search.population, spec.param_count)
+    if checkpoint.population.shape != want:
+        raise RunError(
+            f"{where}: damaged: population is {checkpoint.population.shape}, the job's is {want}"
+        )
+    width = descriptor_dim(job.method, latent_dim=job.autoencoder.latent_dim, param_count=want[1])
+    if checkpoint.latents.shape[1] != width:
+        raise RunError(
+            f"{where}: damaged: latents are {checkpoint.latents.shape[1]} wide, "
+            f"{job.method}'s descriptors {width}"
+        )
+    # rs archives at random, with no descriptor: its codes are NaN by design
+    if job.method != "rs" and not np.isfinite(checkpoint.latents).all():
+        raise RunError(f"{where}: damaged: latents are not finite")
+    if checkpoint.generation > job.generations:
+        raise RunError(
+            f"{where}: generation {checkpoint.generation} is past the job's budget "
+            f"({job.generations})"
+        )
 
 
 def make_pool(job: Job, *, workers: int | None = None, timeout: float = WORKER_TIMEOUT):

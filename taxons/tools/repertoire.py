@@ -109,8 +109,9 @@ class Repertoire:
     @property
     def environment(self):
         if self._environment is None:
+            # read from the store: its module:Class is imported only where the user allowed it
             self._environment = make_environment(
-                self.job.environment.name, self.job.environment.options
+                self.job.environment.name, self.job.environment.options, stored=True
             )
         return self._environment
 
@@ -296,8 +297,6 @@ class Repertoire:
                 raise ValueError(f"an empty range {lo}:{hi} (A:B takes A <= g < B)")
             if lo >= done:
                 raise ValueError(f"the store has generations 0-{done - 1} only")
-        clear_export(out, replace=replace)
-        out.mkdir(parents=True, exist_ok=True)
         chosen = np.arange(len(self))
         if generations is not None:
             lo, hi = generations
@@ -307,6 +306,23 @@ class Repertoire:
             for i in wanted:
                 self.check_index(int(i))
             chosen = np.intersect1d(chosen, wanted)
+        # what the README needs, before the first file: a failure after would leave a part
+        self.environment  # noqa: B018
+        clear_export(out, replace=replace)
+        made = [p for p in (out, *out.parents) if not p.exists()]
+        out.mkdir(parents=True, exist_ok=True)
+        try:
+            self._write_export(out, arc, chosen)
+        except BaseException:
+            # a failed export leaves nothing: not the directories it made, nor a part of it
+            if made:
+                shutil.rmtree(made[-1], ignore_errors=True)
+            else:
+                clear_export(out, replace=True)
+            raise
+        return {"policies": len(chosen)}
+
+    def _write_export(self, out: Path, arc: dict, chosen: np.ndarray) -> None:
         latents = arc["latents"][chosen]
         with open(out / "archive.csv", "w", newline="") as f:
             writer = csv.writer(f)
@@ -358,7 +374,6 @@ class Repertoire:
             )
             wrote_heatmap = True
         (out / "README").write_text(_export_readme(self, chosen, latents.shape[1], wrote_heatmap))
-        return {"policies": len(chosen)}
 
 
 #: every name :meth:`Repertoire.export` writes into its directory

@@ -40,6 +40,7 @@ import json
 import math
 import shlex
 import zipfile
+import zlib
 from collections import defaultdict
 from dataclasses import dataclass, replace
 from itertools import combinations
@@ -48,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from taxons.core.coverage import uniformity
+from taxons.core.job import JobError, parse_job
 from taxons.core.methods import METHODS
 from taxons.io.figures import (
     coverage_figure,
@@ -270,32 +272,139 @@ def load_digest(path: Path) -> RunResult:
             raise ValueError("one array, not a digest's fields")
         with loaded as d:
             fields = {name: d[name] for name in d.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+    except (
+        OSError, ValueError, EOFError, NotImplementedError, zipfile.BadZipFile, zlib.error
+    ) as exc:
+        # a damaged zip: numpy and zipfile raise whatever they met
         raise DigestError(f"{path}: not a readable run digest ({exc})") from None
-    version = int(fields.get("version", -1))
-    if version != DIGEST_VERSION:
+    return _digest_result(path, fields)
+
+
+#: the most coverage-grid cells a side a digest may claim (the jobs' own bound)
+MAX_GRID = 1000
+
+
+def _digest_result(path: Path, fields: dict[str, np.ndarray]) -> RunResult:
+    """A digest's fields checked one by one (type, shape, range) and against each other (the
+    lengths, the job text's own name, method, seed and environment), as a :class:`RunResult`.
+
+    A digest is input like a job file: a damaged or crafted one is refused here, in one line
+    naming the file and the field, never passed on to fail later in a figure or a run.
+    """
+
+    def bad(name: str, why: str) -> DigestError:
+        return DigestError(f"{path}: run digest field {name!r}: {why}")
+
+    def get(name: str) -> np.ndarray:
+        if name not in fields:
+            raise DigestError(f"{path}: run digest without its {name!r} field")
+        return fields[name]
+
+    def integer(name: str, low: int, high: int | None = None) -> int:
+        value = get(name)
+        if value.shape != () or value.dtype.kind not in "iu":
+            raise bad(name, f"expected an integer, found {value.dtype} of shape {value.shape}")
+        number = int(value)
+        if number < low or (high is not None and number > high):
+            raise bad(name, f"{number} is out of range ({low} to {high if high else 'any'})")
+        return number
+
+    def text(name: str, default: str | None = None) -> str:
+        if name not in fields and default is not None:
+            return default
+        value = get(name)
+        if value.shape != () or value.dtype.kind != "U":
+            raise bad(name, f"expected a string, found {value.dtype} of shape {value.shape}")
+        return str(value)
+
+    def array(name: str, kinds: str, ndim: int) -> np.ndarray:
+        value = get(name)
+        if value.dtype.kind not in kinds or value.ndim != ndim:
+            raise bad(name, f"expected a {ndim}-D numeric array, found {value.dtype} {value.shape}")
+        return value
+
+    version = get("version")
+    if version.shape != () or version.dtype.kind not in "iu" or int(version) != DIGEST_VERSION:
+        shown = int(version) if version.shape == () and version.dtype.kind in "iu" else "?"
         raise DigestError(
-            f"{path}: run digest version {version}, this taxons reads version {DIGEST_VERSION}"
+            f"{path}: run digest version {shown}, this taxons reads version {DIGEST_VERSION}"
         )
+    group, environment, method = text("group"), text("environment"), text("method")
+    for name, value in (("group", group), ("environment", environment), ("method", method)):
+        if not value or "\n" in value or len(value) > 200:
+            raise bad(name, "expected a short non-empty name")
+    if method not in METHODS:
+        raise bad("method", f"{method!r} is not one of {', '.join(METHODS)}")
+    seed = integer("seed", 0, 2**32 - 1)
+    grid = integer("grid", 1, MAX_GRID)
+    archive_size = array("archive_size", "iu", 1)
+    coverage = array("coverage", "f", 1)
+    positions = array("positions", "f", 2)
+    archive_generation = array("archive_generation", "iu", 1)
+    bounds = array("bounds", "f", 2)
+    g = len(coverage)
+    if g == 0:
+        raise bad("coverage", "no generation")
+    if len(archive_size) != g:
+        raise bad("archive_size", f"{len(archive_size)} generations, the coverage has {g}")
+    if (archive_size < 0).any() or (np.diff(archive_size) < 0).any():
+        raise bad("archive_size", "not a non-decreasing count")
+    if not np.isfinite(coverage).all() or (coverage < 0).any() or (coverage > 100).any():
+        raise bad("coverage", "values outside 0-100 %")
+    n = int(archive_size[-1])
+    if positions.shape != (n, 2):
+        raise bad("positions", f"shape {positions.shape}, the archive holds ({n}, 2)")
+    if archive_generation.shape != (n,):
+        raise bad("archive_generation", f"{archive_generation.shape[0]} rows, the archive {n}")
+    if n and (
+        archive_generation.min() < 0
+        or archive_generation.max() >= g
+        or (np.diff(archive_generation) < 0).any()
+    ):
+        raise bad("archive_generation", f"not generations 0 to {g - 1} in archiving order")
+    if bounds.shape != (2, 2):
+        raise bad("bounds", f"shape {bounds.shape}, expected (2, 2)")
+    if np.isfinite(bounds).all():
+        if not (bounds[:, 0] < bounds[:, 1]).all():
+            raise bad("bounds", "each lower bound must be below its upper one")
+        if not np.isfinite(positions).all():
+            raise bad("positions", "not finite")
+    elif not np.isnan(bounds).all():
+        raise bad("bounds", "partly NaN (an environment without ground truth has all NaN)")
+    job_toml, provenance = text("job"), text("provenance", "[]")
     try:
-        return RunResult(
-            store=path,
-            group=str(fields["group"]),
-            environment=str(fields["environment"]),
-            method=str(fields["method"]),
-            seed=int(fields["seed"]),
-            archive_size=fields["archive_size"],
-            coverage=fields["coverage"],
-            positions=fields["positions"],
-            archive_generation=fields["archive_generation"],
-            bounds=fields["bounds"],
-            grid=int(fields["grid"]),
-            job_toml=str(fields["job"]),
-            # optional: digests written before it was kept have none
-            provenance=str(fields.get("provenance", "[]")),
-        )
-    except KeyError as exc:
-        raise DigestError(f"{path}: run digest without its {exc.args[0]!r} field") from None
+        sessions = json.loads(provenance)
+    except ValueError as exc:
+        raise bad("provenance", f"not JSON ({exc})") from None
+    if not isinstance(sessions, list) or not all(isinstance(x, dict) for x in sessions):
+        raise bad("provenance", "expected a list of session records")
+    try:
+        job = parse_job(job_toml, f"{path} (job field)")
+    except JobError as exc:
+        raise bad("job", str(exc)) from None
+    for name, theirs, ours in (
+        ("group", job.name, group),
+        ("method", job.method, method),
+        ("seed", job.seed, seed),
+        ("environment", job.environment.name, environment),
+    ):
+        if theirs != ours:
+            raise bad(name, f"{ours!r}, its job text says {theirs!r}")
+    return RunResult(
+        store=path,
+        group=group,
+        environment=environment,
+        method=method,
+        seed=seed,
+        archive_size=archive_size,
+        coverage=coverage,
+        positions=positions,
+        archive_generation=archive_generation,
+        bounds=bounds,
+        grid=grid,
+        job_toml=job_toml,
+        provenance=provenance,
+    )
 
 
 def holm(pvalues: list[float]) -> list[float]:

@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from taxons.core.config import MAX_THREADS
 from taxons.core.job import Job, parse_job
-from taxons.tools.report import RunResult, load_digest
+from taxons.tools.report import DigestError, RunResult, load_digest
 
 __all__ = ["Comparison", "Reproduction", "compare_runs", "recorded_threads", "reproduction"]
 
@@ -82,9 +83,22 @@ class Comparison:
 
 
 def recorded_threads(run: RunResult) -> int | None:
-    """The torch thread count of the digest's first session, if it recorded one."""
+    """The torch thread count of the digest's first session, if it recorded one.
+
+    Raises:
+        DigestError: the count is not a whole number from 1 to :data:`MAX_THREADS` (a digest
+            is input: 100000 had started as many threads and crashed the machine's forks).
+    """
     sessions = json.loads(run.provenance or "[]")
-    return int(sessions[0]["torch_threads"]) if sessions else None
+    if not sessions or "torch_threads" not in sessions[0]:
+        return None
+    threads = sessions[0]["torch_threads"]
+    if not isinstance(threads, int) or isinstance(threads, bool) or not 1 <= threads <= MAX_THREADS:
+        raise DigestError(
+            f"{run.store}: run digest field 'provenance': torch_threads {threads!r} is not a "
+            f"thread count from 1 to {MAX_THREADS}"
+        )
+    return threads
 
 
 def compare_runs(again: RunResult, digest: RunResult) -> Comparison:

@@ -205,7 +205,7 @@ def verify_store(path: str | Path, *, replay: int = 0, seed: int = 0) -> Verdict
 def _environment(job):
     from taxons.envs.environment import make_environment
 
-    return make_environment(job.environment.name, job.environment.options)
+    return make_environment(job.environment.name, job.environment.options, stored=True)
 
 
 def _replay(path: Path, archive: dict, count: int, seed: int, problems: list[str]) -> int:

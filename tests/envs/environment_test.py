@@ -162,6 +162,9 @@ def test_the_arena_picture_is_drawn_with_the_jobs_options(monkeypatch):
     from taxons.io import recording
 
     name = "tests.envs.environment_test:ShadedArena"
+    # the figures read names from stores: a module is imported where its user allowed it
+    assert arena_picture(name, 4, {"shade": 7}) is None
+    monkeypatch.setenv("TAXONS_ALLOW_MODULES", "tests.envs.environment_test")
     assert (arena_picture(name, 4, {"shade": 7}) == 7).all()
     with pytest.raises(TypeError, match="shade"):
         arena_picture(name, 4)

@@ -103,7 +103,6 @@ def test_holm_floor_over_a_large_family_is_stated():
 
 
 def test_against_tests_one_method_against_the_others(tmp_path):
-    from dataclasses import replace
 
     from taxons.tools.report import ReportError, holm, save_digest, write_report
 
@@ -111,7 +110,7 @@ def test_against_tests_one_method_against_the_others(tmp_path):
     digests.mkdir()
     for k, m in enumerate(("taxons", "nt", "ns")):
         for s in (0, 1, 2):
-            r = replace(_run(tmp_path, m, 10 * k + s), seed=s)  # each method its own data
+            r = _run(tmp_path, m, s, data_seed=10 * k + s)  # each method its own data
             save_digest(r, digests / r.digest_name)
     every = tmp_path / "every"
     write_report(sorted(digests.iterdir()), every)
@@ -141,14 +140,14 @@ def test_against_tests_one_method_against_the_others(tmp_path):
     assert not (tmp_path / "new").exists()
 
 
-def _run(tmp_path, method="taxons", seed=0, generations=6):
+def _run(tmp_path, method="taxons", seed=0, generations=6, *, data_seed=None, group="maze"):
     from taxons.tools.report import RunResult
 
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(seed if data_seed is None else data_seed)
     positions = rng.uniform(0, 600, size=(5 * generations, 2))
     return RunResult(
         store=tmp_path / f"{method}-{seed}",
-        group="maze",
+        group=group,
         environment="maze",
         method=method,
         seed=seed,
@@ -158,7 +157,8 @@ def _run(tmp_path, method="taxons", seed=0, generations=6):
         archive_generation=np.repeat(np.arange(generations), 5),
         bounds=np.array([[0.0, 600.0], [0.0, 600.0]]),
         grid=50,
-        job_toml='name = "maze"\n',
+        # a digest's job text names its run (the report checks that they agree)
+        job_toml=f'name = "{group}"\nseed = {seed}\nmethod = "{method}"\n',
     )
 
 
@@ -247,14 +247,13 @@ def test_the_table_names_the_ceiling_a_small_archive_sets(tmp_path):
 
 
 def test_a_comparison_of_two_budgets_is_made_at_the_shorter_one(tmp_path, monkeypatch):
-    from dataclasses import replace
 
     import taxons.tools.report as report
 
     drawn = {}
     monkeypatch.setattr(report, "heatmap_figure", lambda **kwargs: drawn.update(kwargs))
     screen = [
-        replace(_run(tmp_path, m, s, generations=4), group="screen")
+        _run(tmp_path, m, s, generations=4, group="screen")
         for m in ("nt", "taxons")
         for s in (0, 1, 2)
     ]
@@ -347,7 +346,6 @@ def test_a_report_at_a_generation_some_run_lacks_is_refused(tmp_path):
 def test_a_report_names_the_command_that_makes_it_again(tmp_path, monkeypatch):
     import re
     import shlex
-    from dataclasses import replace
     from pathlib import Path
 
     from click.testing import CliRunner
@@ -359,7 +357,7 @@ def test_a_report_names_the_command_that_makes_it_again(tmp_path, monkeypatch):
     src.mkdir()
     for k, m in enumerate(("taxons", "nt", "ns")):
         for s in (0, 1, 2):
-            r = replace(_run(tmp_path, m, 10 * k + s), seed=s)
+            r = _run(tmp_path, m, s, data_seed=10 * k + s)
             save_digest(r, src / r.digest_name)
     monkeypatch.chdir(tmp_path)
     heat = src / "maze-nt-seed-1.run.npz"

@@ -49,3 +49,30 @@ def test_without_a_budget_waits_block_and_nothing_expires(now):
 def test_a_negative_budget_is_refused():
     with pytest.raises(ValueError, match="seconds must be >= 0"):
         AwakeDeadline(-1.0)
+
+
+def test_time_the_workers_waited_for_a_cpu_is_not_spent(now):
+    waited = [0.0]
+    deadline = clock.AwakeDeadline(5.0, starved=lambda: waited[0])
+    for _ in range(8):  # 8 s awake, of which the workers were starved 0.75 s a second
+        now[0] += 1.0
+        waited[0] += 0.75
+        assert not deadline.expired
+    assert deadline.spent == pytest.approx(2.0)
+    for second in range(3):  # then a hang: asleep, waiting for nothing
+        now[0] += 1.0
+        assert deadline.expired == (second == 2)
+
+
+def test_run_queue_wait_reads_the_slowest_live_process(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    gone = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    ).stdout
+    wait = clock.RunQueueWait([os.getpid(), int(gone)])
+    first = wait()
+    sum(range(10**6))  # this process runs (and may wait); the one that is gone counts nothing
+    assert wait() >= first >= 0.0
