@@ -64,6 +64,7 @@ from taxons.util.provenance import describe as describe_provenance
 __all__ = [
     "DIGEST_SUFFIX",
     "DigestError",
+    "PAPER_COMPARISONS",
     "PAPER_FINAL_COVERAGE",
     "ReportError",
     "RunResult",
@@ -87,6 +88,21 @@ PAPER_FINAL_COVERAGE = {
     "maze": {"taxons": 66.02, "ns": 72.99},
     "ant": {"taxons": 41.55, "ns": 55.88},
     "kuka": {"taxons": 39.2, "ns": 63.9},
+}
+
+#: Every comparison the paper's Section V states, per environment: (a, direction, b, p), where
+#: the direction says how a's final coverage stands to b's (">" above, "<" below, "~" no
+#: significant difference, p then None). The paper gives one p for TAXONS against all of its
+#: baselines (PNS, RNS, RS and NT: "significantly higher ... in the three experiments").
+PAPER_COMPARISONS = {
+    env: [("taxons", ">", b, base) for b in ("nt", "pns", "rns", "rs")]
+    + [("ns", ">", "taxons", ns)]
+    + [("taxo-s", s_dir, "taxons", s_p), ("taxo-n", n_dir, "taxons", n_p)]
+    for env, base, ns, s_dir, s_p, n_dir, n_p in (
+        ("maze", 3.38e-8, 3.69e-5, "<", 1.53e-6, "~", None),
+        ("ant", 1.6e-7, 7.65e-8, ">", 7.69e-8, "<", 7.67e-8),
+        ("kuka", 3.94e-8, 3.39e-8, "<", 1.34e-6, "~", None),
+    )
 }
 
 #: The budgets (generations of 100 policies) those figures are at (the paper's code; the
@@ -273,7 +289,12 @@ def load_digest(path: Path) -> RunResult:
         with loaded as d:
             fields = {name: d[name] for name in d.files}
     except (
-        OSError, ValueError, EOFError, NotImplementedError, zipfile.BadZipFile, zlib.error
+        OSError,
+        ValueError,
+        EOFError,
+        NotImplementedError,
+        zipfile.BadZipFile,
+        zlib.error,
     ) as exc:
         # a damaged zip: numpy and zipfile raise whatever they met
         raise DigestError(f"{path}: not a readable run digest ({exc})") from None
@@ -626,6 +647,75 @@ def _markdown_tables(
     return coverage_table, out.getvalue()
 
 
+def _paper_comparisons(environment: str, finals: dict) -> list[dict]:
+    """The paper's stated comparisons for ``environment`` (:data:`PAPER_COMPARISONS`) against
+    this report's runs: each side's mean, a two-sided Mann-Whitney U test, Holm's adjustment
+    over the rows tested here, and whether the paper's finding reproduces (``yes``: the same
+    direction, significant after Holm, or for "~" no significant difference; ``direction``:
+    the same direction, not significant; ``no``: the other way, or a difference where the
+    paper found none; ``n/a``: a method without two seeds here)."""
+    from scipy.stats import mannwhitneyu
+
+    rows = []
+    for a, direction, b, paper_p in PAPER_COMPARISONS.get(environment, []):
+        x = [c for c, _ in finals.get(a, [])]
+        y = [c for c, _ in finals.get(b, [])]
+        row = {
+            "a": a,
+            "paper": direction,
+            "b": b,
+            "paper_p": float("nan") if paper_p is None else paper_p,
+            "mean_a": float(np.mean(x)) if x else float("nan"),
+            "mean_b": float(np.mean(y)) if y else float("nan"),
+            "seeds": f"{len(x)}/{len(y)}",
+            "U": float("nan"),
+            "p": float("nan"),
+        }
+        if len(x) >= 2 and len(y) >= 2:
+            test = mannwhitneyu(x, y, alternative="two-sided")
+            row["U"], row["p"] = float(test.statistic), float(test.pvalue)
+        rows.append(row)
+    for row, adjusted in zip(rows, holm([r["p"] for r in rows]), strict=True):
+        row["p_holm"] = adjusted
+        if math.isnan(row["p"]):
+            row["reproduced"] = "n/a"
+            continue
+        a_mean, b_mean = row["mean_a"], row["mean_b"]
+        ours = ">" if a_mean > b_mean else "<" if a_mean < b_mean else "~"
+        significant = adjusted < 0.05
+        if row["paper"] == "~":
+            row["reproduced"] = "no" if significant else "yes"
+        elif ours == row["paper"]:
+            row["reproduced"] = "yes" if significant else "direction"
+        else:
+            row["reproduced"] = "no"
+    return rows
+
+
+def _paper_markdown(group: str, rows: list[dict], note: str) -> str:
+    out = io.StringIO()
+    out.write(
+        f"### {group}: the paper's comparisons\n\nEvery comparison the paper's Section V "
+        f"states, against these runs {note}: the paper's direction and p (one p for TAXONS "
+        "against all its baselines), ours (two-sided Mann-Whitney U, Holm's adjustment over "
+        "this table's tested rows). *yes*: the paper's finding holds (the same direction and "
+        "Holm p < 0.05; for ~, no significant difference); *direction*: the same direction, "
+        "not significant; *no*: the other way, or a difference the paper did not find.\n\n"
+    )
+    out.write(
+        "| comparison | paper | paper p | means | seeds | U | p | p (Holm) | reproduced |\n"
+        "| --- | :---: | ---: | --- | ---: | ---: | ---: | ---: | --- |\n"
+    )
+    for r in rows:
+        names = f"{display_name(r['a'])} vs {display_name(r['b'])}"
+        means = f"{_fmt(r['mean_a'])} vs {_fmt(r['mean_b'])}"
+        out.write(
+            f"| {names} | {r['paper']} | {_pfmt(r['paper_p'])} | {means} | {r['seeds']} | "
+            f"{_fmt(r['U'], 1)} | {_pfmt(r['p'])} | {_pfmt(r['p_holm'])} | {r['reproduced']} |\n"
+        )
+    return out.getvalue()
+
+
 def _platforms_markdown(runs: list[RunResult]) -> str:
     """What the runs ran on, one row per distinct platform, with the runs on it: torch's
     kernels differ between CPUs and thread counts, so runs of one seed on two rows may differ."""
@@ -776,6 +866,12 @@ def write_report(
         )
         (out / f"{group}-table.md").write_text(table_md)
         (out / f"{group}-tests.md").write_text(tests_md)
+        paper_md = ""
+        if compare is None and with_truth[0].environment in PAPER_COMPARISONS:
+            paper_rows = _paper_comparisons(with_truth[0].environment, finals)
+            _write_csv(out / f"{group}-paper.csv", paper_rows, list(paper_rows[0]))
+            paper_md = _paper_markdown(group, paper_rows, note)
+            (out / f"{group}-paper.md").write_text(paper_md)
         seed_rows = _seed_rows(methods, by_method, finals)
         _write_csv(out / f"{group}-seeds.csv", seed_rows, ["seed", *methods])
         seeds_md = _seeds_markdown(group, methods, seed_rows, note)
@@ -811,7 +907,9 @@ def write_report(
         )
         sections.append(
             f"## {group}\n\n![coverage]({group}-coverage.png)\n\n![final]({group}-final.png)\n\n"
-            f"![heatmap]({group}-heatmap.png)\n\n{table_md}\n\n{tests_md}\n\n{seeds_md}"
+            f"![heatmap]({group}-heatmap.png)\n\n{table_md}\n\n{tests_md}\n\n"
+            + (f"{paper_md}\n\n" if paper_md else "")
+            + seeds_md
         )
     report = out / "report.md"
     listing = "\n".join(f"- `{s}`" for s in stores)

@@ -394,3 +394,33 @@ def test_a_report_does_not_depend_on_the_order_its_runs_are_given_in(tmp_path):
     assert a.split("\nRuns read")[0] == b.split("\nRuns read")[0]
     # seeds in their numeric order, 10 last
     assert "maze nt seed 2, maze nt seed 10, maze taxons seed 0" in a
+
+
+def test_the_paper_comparisons_say_which_findings_reproduce(tmp_path):
+    from taxons.tools.report import save_digest, write_report
+
+    digests = tmp_path / "digests"
+    digests.mkdir()
+    # on the maze the paper finds TAXONS above NT and RS, NS above TAXONS, TAXO-N alike
+    level = {"taxons": 50.0, "nt": 60.0, "ns": 70.0, "rs": 10.0, "taxo-n": 50.0}
+    for m, cov in level.items():
+        for s in range(5):
+            r = _run(tmp_path, m, s)
+            r.coverage[-1] = cov + s * 0.1 + (0.05 if m == "taxo-n" else 0.0)
+            save_digest(r, digests / r.digest_name)
+    write_report(sorted(digests.iterdir()), tmp_path / "out")
+    rows = {
+        (line.split(",")[0], line.split(",")[2]): line.split(",")
+        for line in (tmp_path / "out" / "maze-paper.csv").read_text().splitlines()[1:]
+    }
+    verdict = {pair: row[-1] for pair, row in rows.items()}
+    assert verdict == {
+        ("taxons", "nt"): "no",
+        ("taxons", "pns"): "n/a",
+        ("taxons", "rns"): "n/a",
+        ("taxons", "rs"): "yes",
+        ("ns", "taxons"): "yes",
+        ("taxo-s", "taxons"): "n/a",
+        ("taxo-n", "taxons"): "yes",
+    }
+    assert "the paper's comparisons" in (tmp_path / "out" / "report.md").read_text()
