@@ -13,7 +13,10 @@ reference), then
 
 and then tries a list of bad inputs (damaged stores, impossible job values and options) and
 checks that each gives one ``taxons: error:`` line, a non-zero exit, and leaves the store (or
-the absence of one) as it was. Prints one line per trial and a tally per environment. The
+the absence of one) as it was; then issue 59's (a full disk on a small tmpfs, root only;
+flipped stored attributes; crafted checkpoints without their digest; damaged and crafted run
+digests; unbounded job values, arguments and campaign files; a stored ``module:Class``; a
+start into a user's directory; a FIFO for an archive), tallied per category. Prints one line per trial and a tally per environment. The
 tests cover each of these cases once; this runs them many times, at moments no test picks.
 """
 
@@ -219,6 +222,286 @@ def bad_inputs(reference: Path, job: Path, tmp: Path) -> list[tuple[str, bool, s
     return results
 
 
+def _one_line(r: subprocess.CompletedProcess) -> bool:
+    lines = [line for line in r.stderr.strip().splitlines() if line.strip()]
+    return (
+        r.returncode != 0
+        and "Traceback" not in r.stderr
+        and len(lines) >= 1
+        and all(
+            line.startswith(
+                ("taxons: error:", "taxons: problem:", "taxons 0", "Usage:", "Try ", "Error:")
+            )
+            for line in lines
+        )
+    )
+
+
+def more_inputs(reference: Path, tmp: Path) -> list[tuple[str, str, bool, str]]:
+    """(category, case, held, detail) for the cases of issue 59: a full disk, the stored
+    attributes, damaged checkpoints of any format, digests, job files, command-line arguments,
+    campaign files, stored module names, and a start into a user's directory."""
+    from taxons.io.store import seal_attributes
+    from taxons.tools.report import load_run, save_digest
+
+    results = []
+
+    def record(category, case, ok, r=None):
+        detail = (r.stderr.strip().splitlines() or [""])[-1][:160] if r is not None else ""
+        results.append((category, case, bool(ok), detail))
+
+    def copy(name):
+        store = tmp / name
+        shutil.copytree(reference, store)
+        return store
+
+    # a full disk: a start that fills a small tmpfs, then two resumes on it while still full
+    disk = tmp / "disk"
+    disk.mkdir()
+    if (
+        subprocess.run(["mount", "-t", "tmpfs", "-o", "size=40m", "tmpfs", str(disk)]).returncode
+        == 0
+    ):
+        try:
+            store = disk / "s"
+            r = finish(
+                "start",
+                ROOT / "jobs" / "maze-smoke.toml",
+                "--store",
+                store,
+                "--quiet",
+                "--workers",
+                1,
+                "--generations",
+                200,
+            )
+            record("disk", "start fills the disk", r.returncode == 1 and _one_line(r), r)
+            before = snapshot(store)
+            for k in range(2):
+                r = finish("resume", store, "--quiet")
+                record(
+                    "disk",
+                    f"resume on a full disk ({k + 1})",
+                    _one_line(r) and snapshot(store) == before,
+                    r,
+                )
+            subprocess.run(["mount", "-o", "remount,size=400m", str(disk)], check=True)
+            r = finish("resume", store, "--quiet")
+            record("disk", "resume once space is free", r.returncode == 0, r)
+            r = finish("verify", store)
+            record("disk", "verify after it", r.returncode == 0, r)
+        finally:
+            subprocess.run(["umount", "-l", str(disk)])
+    # the stored attributes: a flipped byte in the job text and in the environment's name
+    for case, old, new in (
+        ("job steps 100 -> 500", b"steps = 100", b"steps = 500"),
+        ("environment name", b"\x00maze\x00", b"\x00mazf\x00"),
+    ):
+        store = copy(f"attr-{len(results)}")
+        data = (store / "archive.h5").read_bytes()
+        if old not in data:
+            old = b"steps = 400" if b"steps" in old else old
+            new = b"steps = 500" if b"steps" in new else new
+        (store / "archive.h5").write_bytes(data.replace(old, new))
+        before = snapshot(store)
+        for command in (
+            ["verify", store],
+            ["status", store],
+            ["resume", store, "--quiet"],
+            ["export", store, "--to", tmp / f"x-{len(results)}"],
+        ):
+            r = finish(*command)
+            record(
+                "damaged archive",
+                f"{case}: {command[0]}",
+                _one_line(r) and snapshot(store) == before,
+                r,
+            )
+    # checkpoints of any format (no digest entry), crafted
+    import io
+    import json
+
+    def state(store, **change):
+        path = store / "checkpoint" / "state.npz"
+        with np.load(path) as d:
+            entries = {k: d[k] for k in d.files if k != "sha256"}
+        meta = json.loads(str(entries["meta"]))
+        for key, value in change.pop("meta", {}).items():
+            if value is None:
+                meta.pop(key, None)
+            else:
+                meta[key] = value
+        entries["meta"] = np.array(json.dumps(meta))
+        entries.update(change)
+        buf = io.BytesIO()
+        np.savez(buf, **entries)
+        path.write_bytes(buf.getvalue())
+
+    with np.load(reference / "checkpoint" / "state.npz") as d:
+        latents, population = d["latents"], d["population"]
+    crafted = {
+        "NaN latents": {"latents": np.full_like(latents, np.nan)},
+        "population of the wrong shape": {"population": population[:3]},
+        "garbage rng state": {"meta": {"rng": {"mutation": {"state": 1}}}},
+        "an extra meta key": {"meta": {"extra": 1}},
+        "a missing meta key": {"meta": {"faults": None}},
+        "a string generation": {"meta": {"generation": "5"}},
+    }
+    for case, change in crafted.items():
+        store = copy(f"state-{len(results)}")
+        state(store, **change)
+        before = snapshot(store)
+        for command in (["resume", store, "--quiet", "--generations", 20], ["verify", store]):
+            r = finish(*command)
+            record(
+                "damaged checkpoints",
+                f"{case}: {command[0]}",
+                _one_line(r) and snapshot(store) == before,
+                r,
+            )
+    # digests: a flipped byte, crafted fields
+    run = load_run(reference)
+    digest = tmp / "d" / run.digest_name
+    digest.parent.mkdir()
+    save_digest(run, digest)
+    good = digest.read_bytes()
+
+    def craft(**fields):
+        with np.load(digest) as d:
+            entries = dict(d)
+        entries.update(fields)
+        with open(digest, "wb") as f:
+            np.savez(f, **entries)
+
+    digest_cases = {
+        "flipped byte 203": lambda: digest.write_bytes(
+            good[:203] + bytes([good[203] ^ 1]) + good[204:]
+        ),
+        "seed a string": lambda: craft(seed=np.str_("zero")),
+        "version a string": lambda: craft(version=np.str_("1")),
+        "provenance not a list": lambda: craft(provenance=np.str_("{}")),
+        "bounds of the wrong shape": lambda: craft(bounds=np.zeros(3)),
+        "grid of the wrong shape": lambda: craft(grid=np.array([1, 2])),
+        "positions of the wrong shape": lambda: craft(positions=np.zeros((3, 3))),
+        "coverage over 100": lambda: craft(coverage=np.full(len(run.coverage), 500.0)),
+        "method not its job's": lambda: craft(method=np.str_("nt")),
+        "torch_threads 100000": lambda: craft(provenance=np.str_('[{"torch_threads": 100000}]')),
+        "torch_threads -1": lambda: craft(provenance=np.str_('[{"torch_threads": -1}]')),
+        "environment this:X": lambda: craft(environment=np.str_("this:X")),
+    }
+    for case, damage in digest_cases.items():
+        digest.write_bytes(good)
+        damage()
+        for command in (
+            ["report", digest, "--out", tmp / "rep"],
+            ["reproduce", digest, "--store", tmp / "rp"],
+        ):
+            r = finish(*command)
+            record(
+                "digests", f"{case}: {command[0]}", _one_line(r) and not (tmp / "rp").exists(), r
+            )
+    # job files and command-line arguments
+    text = (ROOT / "jobs" / "maze-smoke.toml").read_text()
+    jobs = {
+        "steps = 10**12": text.replace("steps = 400", "steps = 1000000000000"),
+        'environment name ":"': text.replace('name = "maze"', 'name = ":"'),
+        "environment this:X": text.replace('name = "maze"', 'name = "no_such_module_x:X"'),
+    }
+    for case, body in jobs.items():
+        bad = tmp / "bad.toml"
+        bad.write_text(body)
+        r = finish("start", bad, "--store", tmp / "never", "--quiet")
+        record("job files", case, _one_line(r) and not (tmp / "never").exists(), r)
+    for case, args in {
+        "--viewer-address garbage": (
+            "start",
+            ROOT / "jobs" / "maze-smoke.toml",
+            "--store",
+            tmp / "never",
+            "--viewer-address",
+            "garbage",
+        ),
+        "--store ''": ("start", ROOT / "jobs" / "maze-smoke.toml", "--store", ""),
+        "reproduce --threads 100000": ("reproduce", digest, "--threads", 100000),
+    }.items():
+        r = finish(*args)
+        record(
+            "CLI arguments",
+            case,
+            r.returncode == 2 and "Traceback" not in r.stderr and not (tmp / "never").exists(),
+            r,
+        )
+    # campaign files
+    (tmp / "c").mkdir()
+    (tmp / "c" / "job.toml").write_text(text)
+    (tmp / "c" / "afile").write_text("x")
+    campaigns = {
+        "store is a file": f'jobs = ["job.toml"]\nstore = "{tmp / "c" / "afile"}"\n',
+        "a job twice": 'jobs = ["job.toml", "job.toml"]\n',
+        "a method twice": 'jobs = ["job.toml"]\nmethods = ["nt", "nt"]\n',
+        "generations 10**10": 'jobs = ["job.toml"]\ngenerations = 10000000000\n',
+        "threads_per_run 100000": 'jobs = ["job.toml"]\nthreads_per_run = 100000\n',
+    }
+    for case, body in campaigns.items():
+        path = tmp / "c" / "camp.toml"
+        path.write_text(f'name = "c"\nseeds = 1\n{body}')
+        r = finish("campaign", path)
+        record("campaign files", case, _one_line(r) and not (ROOT / "store" / "c").exists(), r)
+    # stored module names, a start into a user's directory, a FIFO for an archive
+    store = copy("module")
+    marker = tmp / "imported"
+    (tmp / "mods").mkdir()
+    (tmp / "mods" / "evilmod.py").write_text(
+        f"open({str(marker)!r}, 'w').write('x')\nclass X: pass\n"
+    )
+    with h5py.File(store / "archive.h5", "r+", libver="latest") as f:
+        f.attrs["job"] = str(f.attrs["job"]).replace('name = "maze"', 'name = "evilmod:X"')
+        seal_attributes(f)
+    env = {**os.environ, "PYTHONPATH": f"{tmp / 'mods'}:{ROOT}"}
+    for command in (
+        ["resume", store],
+        ["export", store, "--to", tmp / "ex"],
+        ["replay", store, "0"],
+    ):
+        proc = taxons(*command, env=env)
+        _, err = proc.communicate(timeout=600)
+        r = subprocess.CompletedProcess(proc.args, proc.returncode, "", err)
+        record(
+            "stored data",
+            f"module:Class in a store: {command[0]}",
+            _one_line(r) and not marker.exists(),
+            r,
+        )
+    user = tmp / "user"
+    (user / "checkpoint").mkdir(parents=True)
+    (user / "checkpoint" / "notes.txt").write_text("mine")
+    for force in ([], ["--force"]):
+        r = finish("start", ROOT / "jobs" / "maze-smoke.toml", "--store", user, "--quiet", *force)
+        record(
+            "stored data",
+            f"start into a user's directory {force}",
+            _one_line(r) and (user / "checkpoint" / "notes.txt").exists(),
+            r,
+        )
+    fifo = tmp / "fifo"
+    fifo.mkdir()
+    os.mkfifo(fifo / "archive.h5")
+    for command in ("status", "export", "resume"):
+        try:
+            r = subprocess.run(
+                [sys.executable, "-m", "taxons.cli", command, str(fifo)]
+                + (["--to", str(tmp / "fx")] if command == "export" else []),
+                capture_output=True,
+                text=True,
+                timeout=60,
+                cwd=ROOT,
+            )
+            record("view and files", f"FIFO archive.h5: {command}", _one_line(r), r)
+        except subprocess.TimeoutExpired:
+            record("view and files", f"FIFO archive.h5: {command}", False)
+    return results
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--kills", type=int, default=4)
@@ -257,6 +540,9 @@ def main() -> None:
         )
         for case, ok, detail in results:
             print(f"bad input {case}: {'clear, untouched' if ok else 'FAILED'} {detail}")
+        more = more_inputs(tmp / f"{args.envs.split(',')[0]}-ref", tmp)
+        for category, case, ok, detail in more:
+            print(f"{category}: {case}: {'held' if ok else 'FAILED'} {detail}")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     for env, (s, k, ws, wk) in tally.items():
@@ -265,6 +551,11 @@ def main() -> None:
         )
     good = sum(ok for _, ok, _ in results)
     print(f"bad inputs: {good}/{len(results)} gave a clear error and left everything as it was")
+    categories: dict[str, list[bool]] = {}
+    for category, _, ok, _ in more:
+        categories.setdefault(category, []).append(ok)
+    for category, oks in categories.items():
+        print(f"{category}: {sum(oks)}/{len(oks)} held")
 
 
 if __name__ == "__main__":

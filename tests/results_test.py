@@ -116,3 +116,39 @@ def test_the_results_page_summary_is_its_reports():
         }
         pair = tests[("taxons", "nt")]
         assert test == f"{float(pair['p']):.3g} ({float(pair['p_holm']):.3g})", env
+
+
+def test_the_first_screen_setups_are_their_reports():
+    """The first screen's table of the paper's set-up beside the default: every figure is a
+    report's (the report and the row each cell reads are named here)."""
+    import csv
+
+    text = PAGE.read_text()
+    table = next(
+        t for t in _tables(text) if t.startswith("| set-up, per environment and budget |")
+    )
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()[2:]]
+    # environment -> (paper set-up report, its row), default report
+    cells = {
+        "hard maze, 1000": (("maze-paper-1000", "taxons"), "maze-default-1000"),
+        "ant, 500": (("ant-500-setups", "ant-paper:taxons"), "ant-500"),
+        "kuka, 1000": (None, "kuka-full-episode-1000"),
+    }
+
+    def read(name):
+        (path,) = (RESULTS / name).glob("*-table.csv")
+        return {r["method"]: r for r in csv.DictReader(path.open())}
+
+    def shown(row):
+        return f"{float(row['mean']):.2f} ({row['seeds']})"
+
+    assert [r[0] for r in rows] == list(cells)
+    for env, paper_setup, default, nt, paper, _ in rows:
+        setup, default_report = cells[env]
+        if setup is None:
+            assert paper_setup == "not run"
+        else:
+            assert paper_setup == shown(read(setup[0])[setup[1]]), env
+        ours = read(default_report)
+        assert default == shown(ours["taxons"]) and nt == shown(ours["nt"]), env
+        assert paper == f"{float(ours['taxons']['paper']):.2f}", env
