@@ -30,43 +30,49 @@ from taxons.run.session import store_schema
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def maze_records(job, spec, generations: int, seed: int = 0):
+    """The maze job's generation records with random contents (the store does not compress,
+    so contents do not change the cost), a re-encoding of the archive every interval."""
+    rng = np.random.default_rng(seed)
+    m, q = job.search.population, job.search.archive_per_generation
+    interval = job.autoencoder.train_interval
+    for g in range(generations):
+        relabel = None
+        if g and g % interval == 0:
+            relabel = rng.normal(size=(g * q, 10)).astype(np.float32)
+        yield GenerationRecord(
+            params=rng.normal(size=(q, spec.param_count)).astype(np.float32),
+            frames=rng.integers(0, 256, (q, *FRAME_SHAPE), dtype=np.uint8),
+            latents=rng.normal(size=(q, 10)).astype(np.float32),
+            positions=rng.uniform(0, 600, (q, 2)).astype(np.float32),
+            score=rng.random(q).astype(np.float32),
+            metric=0,
+            history=GenerationHistory(
+                generation=g,
+                coverage=0.0,
+                archive_size=(g + 1) * q,
+                metric=0,
+                evaluations=(g + 1) * m,
+                ae_loss=float("nan"),
+                wall_time=0.0,
+                time_evaluate=0.0,
+                time_autoencoder=0.0,
+                time_novelty=0.0,
+                faults=0,
+            ),
+            relabelled=relabel,
+            buffer_frames=rng.integers(0, 256, (m, *FRAME_SHAPE), dtype=np.uint8),
+        )
+
+
 def write_run(path: Path, generations: int, checksums: bool) -> tuple[float, float]:
     """Seconds per generation of store writes, and seconds to read every chunk back."""
     job = load_job(ROOT / "jobs" / "maze.toml")
     spec = HardMaze().spec
-    rng = np.random.default_rng(0)
-    m, q = job.search.population, job.search.archive_per_generation
-    interval = job.autoencoder.train_interval
     seconds = 0.0
     schema = store_schema(job, spec)
     with Store.create(path, schema=schema, checksums=checksums, force=True) as store:
-        for g in range(generations):
-            relabel = None
-            if g and g % interval == 0:
-                relabel = rng.normal(size=(g * q, 10)).astype(np.float32)
-            record = GenerationRecord(
-                params=rng.normal(size=(q, spec.param_count)).astype(np.float32),
-                frames=rng.integers(0, 256, (q, *FRAME_SHAPE), dtype=np.uint8),
-                latents=rng.normal(size=(q, 10)).astype(np.float32),
-                positions=rng.uniform(0, 600, (q, 2)).astype(np.float32),
-                score=rng.random(q).astype(np.float32),
-                metric=0,
-                history=GenerationHistory(
-                    generation=g,
-                    coverage=0.0,
-                    archive_size=(g + 1) * q,
-                    metric=0,
-                    evaluations=(g + 1) * m,
-                    ae_loss=float("nan"),
-                    wall_time=0.0,
-                    time_evaluate=0.0,
-                    time_autoencoder=0.0,
-                    time_novelty=0.0,
-                    faults=0,
-                ),
-                relabelled=relabel,
-                buffer_frames=rng.integers(0, 256, (m, *FRAME_SHAPE), dtype=np.uint8),
-            )
+        for record in maze_records(job, spec, generations):
             start = time.perf_counter()
             store.append(record)
             seconds += time.perf_counter() - start

@@ -257,6 +257,7 @@ class Store:
         # generation's store write
         self._writing: dict[str, h5py.Dataset] | None = None
         self._bound: int | None = None
+        self._latent_row: int | None = None
         #: a write failed: the file must not be flushed or closed again (see append)
         self.broken = False
 
@@ -752,11 +753,18 @@ class Store:
         that its rows can touch written anew (a chunk with a checksum is rewritten whole, and
         may move), all the latent codes (rewritten after a training), and room for HDF5's
         metadata. What :meth:`append` reserves before it writes."""
+        ds_ = self._datasets()
         if self._bound is None:  # the chunks' part, fixed for the store's life
-            ds_ = self._datasets()
-            self._bound = _write_bound(d for n, d in ds_.items() if n != "archive/latents")
+            self._bound = _write_bound(ds_.values()) - self._latents_bytes()
+        return self._bound + self._latents_bytes()
+
+    def _latents_bytes(self) -> int:
+        # the archive's rows times the codes' width: read from the store's own count, not
+        # from h5py's shape (a few hundred microseconds a look)
         latents = self._datasets()["archive/latents"]
-        return self._bound + _write_bound([latents]) - METADATA_BOUND
+        if self._latent_row is None:
+            self._latent_row = int(np.prod(latents.shape[1:])) * latents.dtype.itemsize
+        return int(latents.shape[0]) * self._latent_row
 
     def _reserve(self, length: int, what: str) -> None:
         """Reserves ``length`` bytes past what HDF5 has allocated (see :mod:`taxons.io.space`),
@@ -960,7 +968,9 @@ def damaged_attributes(file: h5py.File) -> list[str]:
     """One line per sealed attribute that no longer matches its recorded SHA-256, or whose
     record is missing; empty for a whole file and for one written before the seals (taxons
     0.2.0 before issue 59), which has no record to check."""
-    recorded = file.attrs.get(ATTRIBUTES_DIGEST)
+    # read once: each of h5py's attribute reads costs a few hundred microseconds
+    attrs = dict(file.attrs.items())
+    recorded = attrs.get(ATTRIBUTES_DIGEST)
     if recorded is None:
         return []
     where = file.filename
@@ -972,14 +982,15 @@ def damaged_attributes(file: h5py.File) -> list[str]:
             raise ValueError("not an object of names and digests")
     except ValueError as exc:
         return [f"{where}: the attribute {ATTRIBUTES_DIGEST} is damaged ({exc})"]
-    problems = []
-    for name in SEALED_ATTRIBUTES:
-        if name in file.attrs and name not in digests:
-            problems.append(f"{where}: the attribute {name} has no recorded SHA-256")
+    problems = [
+        f"{where}: the attribute {name} has no recorded SHA-256"
+        for name in SEALED_ATTRIBUTES
+        if name in attrs and name not in digests
+    ]
     for name, digest in digests.items():
-        if name not in file.attrs:
+        if name not in attrs:
             problems.append(f"{where}: the attribute {name} is missing")
-        elif _attribute_sha256(file.attrs[name]) != digest:
+        elif _attribute_sha256(attrs[name]) != digest:
             problems.append(
                 f"{where}: the attribute {name} is damaged: it does not match its recorded "
                 "SHA-256 (it changed on disk)"

@@ -242,6 +242,9 @@ class Run:
     _saved_autoencoder: str | None = field(default=None, init=False)
     _autoencoder_sha256: str = field(default="", init=False)
     _checkpointed: int = field(default=-1, init=False)
+    #: bytes the next checkpoint may write (checkpoint_bytes: the state grows by a
+    #: generation's codes within its margin), measured again after a new autoencoder file
+    _autoencoder_bytes: int | None = field(default=None, init=False)
 
     @property
     def path(self) -> Path:
@@ -297,9 +300,11 @@ class Run:
             while self.state.generation < budget and not should_stop():
                 # before the generation runs: a disk that cannot take its write and the
                 # checkpoint after it stops the run here, with every generation so far kept
+                if self._autoencoder_bytes is None:  # measured once, and at each new file
+                    self._autoencoder_bytes = checkpoint_bytes(self.checkpoint_dir)
                 require_free(
                     self.path,
-                    self.store.write_bound() + checkpoint_bytes(self.checkpoint_dir),
+                    self.store.write_bound() + self._autoencoder_bytes,
                     f"generation {self.state.generation} (its write and checkpoint)",
                 )
                 record, report = search.step()
@@ -347,6 +352,7 @@ class Run:
                 self.checkpoint_dir, a.trainings, a.state_dict()
             )
             self._saved_autoencoder = keep
+            self._autoencoder_bytes = None  # a new file: its size is measured again
         checkpoint = (
             self.search.checkpoint()
             if self.search is not None
