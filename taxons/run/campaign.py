@@ -66,6 +66,10 @@ __all__ = [
 ]
 
 
+#: the most seeds one campaign plans (the paper's comparison has 20)
+MAX_SEEDS = 1000
+
+
 @dataclass(frozen=True)
 class CampaignFile:
     """A campaign file's keys beside ``jobs``, ``methods`` and ``seeds`` (lists, checked in
@@ -395,8 +399,13 @@ def _campaign_lists(raw: dict, src: str, seeds) -> tuple[list[str], list[str], l
                 f"{src}: {key}: {twice[0]!r} is listed twice (its runs would share stores)"
             )
     seeds = seeds if seeds is not None else raw.get("seeds", 20)
+    if isinstance(seeds, int) and not isinstance(seeds, bool) and seeds > MAX_SEEDS:
+        # 100000 had planned for a minute in silence: a campaign is runs on one machine
+        raise JobError(f"{src}: seeds: {seeds} is more than a campaign runs, {MAX_SEEDS} at most")
     if isinstance(seeds, int) and not isinstance(seeds, bool) and seeds >= 1:
         seeds = list(range(seeds))
+    if isinstance(seeds, list) and len(seeds) > MAX_SEEDS:
+        raise JobError(f"{src}: seeds: {len(seeds)} seeds, more than a campaign runs ({MAX_SEEDS})")
     elif not (
         isinstance(seeds, list)
         and seeds

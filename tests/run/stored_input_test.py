@@ -146,6 +146,9 @@ def test_values_read_from_files_are_bounded(tmp_path):
     campaign.write_text('name = "c"\njobs = ["job.toml"]\nthreads_per_run = 100000\n')
     with pytest.raises(JobError, match="threads_per_run"):
         load_campaign(campaign)
+    campaign.write_text('name = "c"\njobs = ["job.toml"]\nseeds = 100000\n')
+    with pytest.raises(JobError, match="seeds: 100000 is more than a campaign runs"):
+        load_campaign(campaign)
     campaign.write_text(f'name = "c"\njobs = ["job.toml"]\ngenerations = {10**10}\n')
     with pytest.raises(JobError, match="memory"):
         check_campaign(load_campaign(campaign))
