@@ -857,6 +857,11 @@ def show(
         if screenshot is not None:
             _settled_screenshot(viewer, Path(screenshot).resolve(), deadline)
         return viewer.url
+    except TimeoutError as exc:
+        raise ViewerError(
+            f"{store}: the rerun viewer did not answer within {timeout:.0f} s ({exc}); on a "
+            "busy machine, try again"
+        ) from None
     finally:
         if screenshot is not None:
             viewer.quit()
@@ -871,7 +876,14 @@ def _settled_screenshot(viewer, path: Path, deadline: float) -> None:
 
     previous = None
     while True:
-        viewer.save_screenshot(str(path))
+        try:
+            viewer.save_screenshot(str(path))
+        except TimeoutError:
+            # a viewer on a loaded machine misses the call's own deadline: ask again, within
+            # this one
+            if time.monotonic() > deadline:
+                raise
+            continue
         with Image.open(path) as image:
             pixels = np.asarray(image.convert("RGB"))
         if previous is not None and np.array_equal(pixels, previous):
