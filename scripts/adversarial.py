@@ -273,7 +273,7 @@ def more_inputs(reference: Path, tmp: Path) -> list[tuple[str, str, bool, str]]:
                 "--workers",
                 1,
                 "--generations",
-                200,
+                40,
             )
             record("disk", "start fills the disk", r.returncode == 1 and _one_line(r), r)
             before = snapshot(store)

@@ -48,6 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
+from taxons.core.config import MAX_THREADS
 from taxons.core.coverage import uniformity
 from taxons.core.job import JobError, parse_job
 from taxons.core.methods import METHODS
@@ -399,6 +400,16 @@ def _digest_result(path: Path, fields: dict[str, np.ndarray]) -> RunResult:
         raise bad("provenance", f"not JSON ({exc})") from None
     if not isinstance(sessions, list) or not all(isinstance(x, dict) for x in sessions):
         raise bad("provenance", "expected a list of session records")
+    for session in sessions:
+        threads = session.get("torch_threads", 1)
+        if not isinstance(threads, int) or isinstance(threads, bool):
+            raise bad("provenance", f"torch_threads {threads!r} is not a thread count")
+        if not 1 <= threads <= MAX_THREADS:
+            # reproduce pins the count it records: 100000 had started as many threads
+            raise bad(
+                "provenance",
+                f"torch_threads {threads} is not a thread count from 1 to {MAX_THREADS}",
+            )
     try:
         job = parse_job(job_toml, f"{path} (job field)")
     except JobError as exc:
