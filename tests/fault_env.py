@@ -87,3 +87,13 @@ class SlowEvaluate(HardMaze):
     def evaluate(self, params):
         time.sleep(self.delay)
         return super().evaluate(params)
+
+
+class DieAtStart(HardMaze):
+    """Its worker dies (SIGKILL) while building the environment: once, in the worker that
+    claims ``marker``, or in every worker but ``main_pid`` (the test's) without one."""
+
+    def __init__(self, *, marker: str = "", main_pid: int = 0, **options):
+        super().__init__(**options)
+        if os.getpid() != main_pid and (not marker or _claim(marker)):
+            os.kill(os.getpid(), signal.SIGKILL)

@@ -198,7 +198,22 @@ class EvaluatorPool:
         self._executor = self._start()
 
     def _start(self) -> ProcessPoolExecutor:
-        """A new executor whose ``workers`` processes have all built their environment."""
+        """A new executor whose ``workers`` processes have all built their environment. A
+        worker that dies while it builds (killed from outside, say) is started again, up to
+        ``max_retries`` times in a row; one whose environment cannot be built dies every time,
+        and that is the error."""
+        for attempt in range(self.max_retries + 1):
+            try:
+                return self._start_once()
+            except BrokenProcessPool:
+                if attempt == self.max_retries:
+                    raise PoolError(
+                        f"the {self.workers} workers did not start: a worker died while "
+                        f"building the environment, {attempt + 1} times in a row"
+                    ) from None
+        raise AssertionError  # unreachable
+
+    def _start_once(self) -> ProcessPoolExecutor:
         executor = ProcessPoolExecutor(
             max_workers=self.workers,
             mp_context=multiprocessing.get_context("spawn"),
@@ -213,12 +228,14 @@ class EvaluatorPool:
                 futures = [executor.submit(_report_ready) for _ in range(self.workers)]
                 for future in futures:
                     ready.add(_result(future, deadline))
-        except (BrokenProcessPool, FutureTimeout) as exc:
+        except BrokenProcessPool:
             _kill(executor)
-            reason = "a worker died" if isinstance(exc, BrokenProcessPool) else "timed out"
+            raise
+        except FutureTimeout:
+            _kill(executor)
             raise PoolError(
                 f"the {self.workers} workers did not start within {self.startup_timeout:g} s "
-                f"({reason} while building the environment)"
+                "(timed out while building the environment)"
             ) from None
         return executor
 

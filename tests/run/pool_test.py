@@ -219,3 +219,22 @@ def test_a_worker_killed_while_sending_its_result_does_not_hang_the_pool(populat
     assert not marker.exists()
     assert faults == 1
     assert digest == _digest(expected)
+
+
+def test_a_worker_killed_while_it_starts_is_started_again(population, tmp_path):
+    params, expected = population
+    marker = tmp_path / "die"
+    marker.touch()
+    options = {"steps": 300, "marker": str(marker), "main_pid": os.getpid()}
+    with EvaluatorPool(environment="tests.fault_env:DieAtStart", options=options, workers=2) as p:
+        got = p.evaluate(params)
+    assert not marker.exists()
+    assert np.array_equal(got.positions, expected.positions)
+
+
+def test_workers_that_die_at_every_start_are_one_clear_error():
+    options = {"steps": 300, "main_pid": os.getpid()}
+    with pytest.raises(PoolError, match="died while building the environment, 2 times in a row"):
+        EvaluatorPool(
+            environment="tests.fault_env:DieAtStart", options=options, workers=2, max_retries=1
+        )
