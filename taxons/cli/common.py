@@ -46,7 +46,11 @@ def fail_now(message: str, code: int = 1) -> None:
 def workers_text(job: Job, workers: int | None) -> str:
     if job.backend == "ray":
         where = job.ray_address or "a Ray instance on this machine"
-        return f"Ray actors ({workers or 'one per CPU'}) on {where}"
+        # Ray retries an address it cannot reach for a minute or more before it says so
+        wait = "; connecting (Ray tries an unreachable address for a minute or more)"
+        return f"Ray actors ({workers or 'one per CPU'}) on {where}" + (
+            wait if job.ray_address else ""
+        )
     return f"{workers or os.cpu_count() or 1} workers"
 
 
@@ -76,6 +80,8 @@ viewer_option = click.option(
     is_flag=True,
     help="Also stream the recording to a rerun viewer spawned for it.",
 )
+
+
 def _viewer_url(ctx, param, value: str | None) -> str | None:
     """Refuses, before anything starts, an address rerun cannot connect to (it had failed with
     a traceback once the run was under way, leaving a store behind)."""
