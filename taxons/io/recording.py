@@ -116,6 +116,10 @@ def recording_path(store: Path) -> Path:
 # `rrd verify` rejects ("Missing RRD footer")
 RRD_FOOTER_MAGIC = b"RRF2FOOT"
 
+#: seconds a viewer's loading may stand still short of the generation asked before the
+#: recordings are taken as cut short
+STALLED_LOAD = 15.0
+
 
 def finalise_recordings(store: Path) -> list[Path]:
     """Gives every ``run*.rrd`` of ``store`` that has no footer one, in place.
@@ -830,13 +834,29 @@ def show(
             raise ViewerError(f"the rerun viewer did not start: {exc}") from None
         recording = None
         deadline = time.monotonic() + timeout
+        # the furthest generation loaded so far, and since when: a recording cut short (a
+        # truncated file) stops short of the store, and waiting on would wait the whole timeout
+        furthest, since = -1, None
         while recording is None:
             for r in viewer.get_state().recordings:
+                if not r.location.endswith(f"recording_id={run_id}"):
+                    continue
+                since = since if since is not None else time.monotonic()
                 ends = [t.end for t in r.timelines if t.name == "generation" and t.end is not None]
-                if r.location.endswith(f"recording_id={run_id}") and ends and ends[0] >= generation:
+                if ends and ends[0] > furthest:
+                    furthest, since = ends[0], time.monotonic()
+                if ends and ends[0] >= generation:
                     recording = r
             if recording is None:
-                if time.monotonic() > deadline:
+                now = time.monotonic()
+                if since is not None and now - since > STALLED_LOAD:
+                    held = f"generations up to {furthest + 1}" if furthest >= 0 else "no generation"
+                    at = f"; --at {furthest + 1} shows what they hold" if furthest >= 0 else ""
+                    raise ViewerError(
+                        f"{store}: its recordings hold {held} of the {generation + 1} asked "
+                        f"(a recording cut short?){at}"
+                    )
+                if now > deadline:
                     raise ViewerError(
                         f"{store}: the recordings did not reach generation {generation} "
                         f"within {timeout:.0f} s"

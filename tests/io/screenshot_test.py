@@ -89,3 +89,20 @@ def test_view_opens_at_the_generation_asked_for(tiny_store, tmp_path):
         return near(image[:, 2 * width // 3 :], (153, 199, 156), 16).sum()
 
     assert 0 < 1.5 * reached(first) < reached(last)
+
+
+def test_a_recording_cut_short_is_named_without_waiting_the_whole_timeout(tiny_store, tmp_path):
+    import shutil
+    import time
+
+    store = tmp_path / "cut"
+    shutil.copytree(tiny_store, store)
+    rrd = store / "run.rrd"
+    rrd.write_bytes(rrd.read_bytes()[: rrd.stat().st_size // 3])  # a file cut short
+    start = time.monotonic()
+    result = run_taxons("view", store, "--screenshot", tmp_path / "shot.png")
+    if result.returncode and "adapter" in result.stderr:
+        pytest.skip(f"the viewer cannot draw here: {result.stderr.strip().splitlines()[-1]}")
+    assert result.returncode != 0
+    assert "cut short" in result.stderr, result.stderr[-2000:]
+    assert time.monotonic() - start < 100  # the stall is seen, not the 120 s timeout
