@@ -67,7 +67,7 @@ def test_smoke_run_store_layout(smoke_stores):
         assert np.all(np.diff(hist["wall_time"][()]) > 0)
         assert parse_job(f.attrs["job"]) == job
         assert (f.attrs["seed"], f.attrs["environment"], f.attrs["method"]) == (0, "maze", "taxons")
-        assert f.attrs["version"] and f.attrs["format_version"] == 1
+        assert f.attrs["version"] and f.attrs["format_version"] == 2
         # the archived frames are the frames of the archived policies
         from taxons.envs.maze import HardMaze
 

@@ -1,7 +1,7 @@
 """The ``taxons`` command line (click): one group, its commands in the modules beside this
 one, each holding click and printing only: :mod:`~taxons.cli.runs` (``start``, ``resume``,
 ``campaign``, ``reproduce``), :mod:`~taxons.cli.stores` (``status``, ``verify``, ``report``,
-``view``) and :mod:`~taxons.cli.repertoire` (``export``, ``replay``, ``reach``)."""
+``view``, ``upgrade``) and :mod:`~taxons.cli.repertoire` (``export``, ``replay``, ``reach``)."""
 
 import click
 
@@ -36,6 +36,7 @@ for command in (
     stores.status,
     stores.view,
     stores.verify,
+    stores.upgrade,
     repertoire.export,
     repertoire.replay,
     repertoire.reach,

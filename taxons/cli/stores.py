@@ -1,4 +1,5 @@
-"""The commands that read stores: ``status``, ``verify``, ``report``, ``view``."""
+"""The commands that read stores: ``status``, ``verify``, ``report``, ``view``; and
+``upgrade``, which rewrites one in today's format."""
 
 from __future__ import annotations
 
@@ -168,6 +169,28 @@ def verify(store_dir: Path, replay: int, seed: int) -> None:
         f"{store_dir}: ok: {verdict.generations} generations, {verdict.policies} archived "
         f"policies, every chunk read{replayed}"
     )
+
+
+@click.command(epilog="Example: taxons upgrade store/maze")
+@click.argument("store_dir", type=click.Path(path_type=Path))
+def upgrade(store_dir: Path) -> None:
+    """Rewrite a store of an older format in today's: format 1 (HDF5 2.0 alone reads it) becomes
+    2, which HDF5 1.10 and later read (h5ls, h5dump, older h5py, other languages). The same
+    datasets, values and attributes; the run resumes as before. A store already in today's
+    format is left as it is; a failed upgrade leaves the store as it was."""
+    from taxons.io.store import FORMAT_VERSION, Store
+
+    try:
+        old = Store.upgrade(store_dir)
+    except StoreError as exc:
+        fail(str(exc))
+    if old == FORMAT_VERSION:
+        click.echo(f"{store_dir}: already format {FORMAT_VERSION}; nothing to do")
+    else:
+        click.echo(
+            f"{store_dir}: format {old} rewritten as format {FORMAT_VERSION}, which HDF5 1.10 "
+            "and later read"
+        )
 
 
 @click.command(epilog="Example: taxons report store/paper-maze --out docs/results/paper-maze")

@@ -73,6 +73,7 @@ __all__ = [
     "ARCHIVE_FIELDS",
     "ARCHIVE_FILE",
     "FORMAT_VERSION",
+    "LIBVER_BOUNDS",
     "HISTORY_FIELDS",
     "GenerationRecord",
     "Store",
@@ -84,7 +85,13 @@ __all__ = [
 ]
 
 ARCHIVE_FILE = "archive.h5"
-FORMAT_VERSION = 1
+#: the store's format: 2 holds the datasets of 1 within HDF5 1.10's file format, so that HDF5
+#: 1.10 and later (its tools, and the languages built on it) read it; 1 was written with
+#: h5py's ``libver="latest"``, whose formats under HDF5 2.0 no earlier library reads
+FORMAT_VERSION = 2
+#: the formats this taxons reads, resumes and verifies, each with the HDF5 format bounds its
+#: writers use (SWMR needs 1.10's at least), so that a resumed store keeps its own
+LIBVER_BOUNDS = {1: "latest", 2: ("v110", "v110")}
 #: bytes a write may add to HDF5's metadata (object headers, chunk indices), at most
 METADATA_BOUND = 1 << 20
 
@@ -352,7 +359,7 @@ class Store:
                 old.unlink()
         # built under another name and renamed whole, so archive.h5 is never half made
         partial = path / (ARCHIVE_FILE + ".partial")
-        file = h5py.File(partial, "w", libver="latest")
+        file = h5py.File(partial, "w", libver=LIBVER_BOUNDS[FORMAT_VERSION])
         attrs = file.attrs
         attrs["job"] = schema.job_text
         attrs["version"] = __version__
@@ -423,7 +430,9 @@ class Store:
         return cls(path, file, lock)
 
     @staticmethod
-    def _open_file(path: Path, mode: str, *, attributes: bool = True) -> h5py.File:
+    def _open_file(
+        path: Path, mode: str, *, attributes: bool = True, libver="latest"
+    ) -> h5py.File:
         if not path.exists():
             raise StoreError(f"{path}: no such store (the directory does not exist)")
         if not path.is_dir():
@@ -435,7 +444,7 @@ class Store:
             # a directory or a FIFO (whose open had blocked for ever), not an HDF5 file
             raise StoreError(f"{archive}: not a store's archive (not a regular file)")
         try:
-            file = _open_retrying(archive, mode)
+            file = _open_retrying(archive, mode, libver=libver)
         except OSError as exc:
             if mode != "r" or "already open for write" not in str(exc):
                 raise StoreError(
@@ -452,11 +461,13 @@ class Store:
                 ) from None
         try:
             version = file.attrs.get("format_version")
-            if version != FORMAT_VERSION:
+            known = isinstance(version, (int, np.integer)) and int(version) in LIBVER_BOUNDS
+            if not known:
                 written = file.attrs.get("version", "an unknown version")
+                readable = " and ".join(str(v) for v in LIBVER_BOUNDS)
                 raise StoreError(
                     f"{archive}: store format version {version}, written by taxons {written}; "
-                    f"this taxons ({__version__}) reads format {FORMAT_VERSION}"
+                    f"this taxons ({__version__}) reads formats {readable}"
                 )
             for group, names in (
                 ("archive", ARCHIVE_FIELDS),
@@ -530,6 +541,7 @@ class Store:
             need += len(json.dumps(provenance or {}).encode())
             need += len(str(reader.attrs.get("provenance", "")))
             first = _write_bound(_store_datasets(reader).values())
+            libver = LIBVER_BOUNDS[int(reader.attrs["format_version"])]
         finally:
             reader.close()
 
@@ -542,7 +554,7 @@ class Store:
 
         lock = cls._take_over(path, before=room)
         try:
-            file = cls._open_file(path, "r+")
+            file = cls._open_file(path, "r+", libver=libver)
             try:
                 reserve(
                     file.id.get_vfd_handle(),
@@ -577,6 +589,64 @@ class Store:
             StoreError: the store is in use or read-only.
         """
         cls._take_over(Path(path)).release()
+
+    @classmethod
+    def upgrade(cls, path: str | Path) -> int:
+        """Rewrites a store of an older format in today's (:data:`FORMAT_VERSION`), dataset by
+        dataset: the same values, shapes, chunks, checksums and attributes, within today's
+        HDF5 bounds (an HDF5 copy would keep the old layout messages). Returns the format the
+        store had; one already in today's format is left untouched.
+
+        The new file is built beside ``archive.h5`` and renamed over it, so a failure or a
+        kill part way leaves the store as it was; every chunk is read, so a damaged one
+        stops the upgrade (with its checksum error) before anything is replaced.
+
+        Raises:
+            StoreError: not a store, another format than those readable, in use, read-only,
+                damaged, or too little free space for the copy.
+        """
+        path = Path(path)
+        with cls._open_file(path, "r") as reader:  # format, datasets and attributes checked
+            version = int(reader.attrs["format_version"])
+        if version == FORMAT_VERSION:
+            return version
+        archive = path / ARCHIVE_FILE
+        partial = path / (ARCHIVE_FILE + ".partial")
+
+        def room() -> None:
+            need = archive.stat().st_size + METADATA_BOUND
+            require_free(path, need, "upgrading the store's format (a copy of archive.h5)")
+
+        try:
+            lock = cls._take_over(path, before=room)
+        except DiskFullError as exc:
+            raise StoreError(str(exc)) from None
+        try:
+            with h5py.File(archive, "r") as old, h5py.File(
+                partial, "w", libver=LIBVER_BOUNDS[FORMAT_VERSION]
+            ) as new:
+                for key, value in old.attrs.items():
+                    new.attrs[key] = value
+                new.attrs["format_version"] = FORMAT_VERSION
+                for name in cls.DATASETS:
+                    _copy_dataset(old[name], new, name)
+                seal_attributes(new)
+                new.flush()
+                new.swmr_mode = True  # as a new store leaves it
+                _fsync(new)
+            os.replace(partial, archive)
+            fd = os.open(path, os.O_RDONLY)
+            os.fsync(fd)
+            os.close(fd)
+        except (OSError, RuntimeError) as exc:
+            partial.unlink(missing_ok=True)
+            raise StoreError(f"{archive}: not upgraded, the store is as it was: {exc}") from None
+        except BaseException:
+            partial.unlink(missing_ok=True)
+            raise
+        finally:
+            lock.release()
+        return version
 
     @staticmethod
     def _take_over(path: Path, *, before=None) -> StoreLock:
@@ -912,8 +982,11 @@ class Store:
                 self.lock.release()
             return
         if self.file.id.valid:
+            writing = self.file.mode != "r"
             self.file.flush()
             self.file.close()
+            if writing:
+                _trim_reservation(self.path / ARCHIVE_FILE)
         if self.lock is not None:
             self.lock.release()
 
@@ -1068,7 +1141,9 @@ def _damage(exc: Exception) -> str:
     return text
 
 
-def _open_retrying(archive: Path, mode: str, seconds: float = 5.0) -> h5py.File:
+def _open_retrying(
+    archive: Path, mode: str, seconds: float = 5.0, *, libver="latest"
+) -> h5py.File:
     """Opens ``archive``, waiting while HDF5's own file lock is held: a writer switching to
     SWMR mode, or a reader that opened it just then, holds it for a moment only.
 
@@ -1082,11 +1157,47 @@ def _open_retrying(archive: Path, mode: str, seconds: float = 5.0) -> h5py.File:
     locking = {} if mode == "r" else {"locking": False}
     while True:
         try:
-            return h5py.File(archive, mode, libver="latest", **locking)
+            return h5py.File(archive, mode, libver=libver, **locking)
         except OSError as exc:
             if "unable to lock file" not in str(exc) or time.monotonic() > deadline:
                 raise
             time.sleep(0.05)
+
+
+def _copy_dataset(source: h5py.Dataset, file: h5py.File, name: str) -> None:
+    """Makes ``name`` in ``file`` as ``source`` was made (see :meth:`Store._create_file`) and
+    copies its values a chunk's rows at a time."""
+    copy = file.create_dataset(
+        name,
+        shape=source.shape,
+        maxshape=source.maxshape,
+        dtype=source.dtype,
+        chunks=source.chunks,
+        fletcher32=source.fletcher32,
+    )
+    for key, value in source.attrs.items():
+        copy.attrs[key] = value
+    step = source.chunks[0] if source.chunks else max(1, len(source))
+    for start in range(0, len(source), step):
+        copy[start : start + step] = source[start : start + step]
+
+
+def _stored_eof(archive: Path) -> int | None:
+    """The end of file a (version 2 or 3) superblock records, or None for another."""
+    with open(archive, "rb") as f:
+        head = f.read(48)
+    if head[:8] != b"\x89HDF\r\n\x1a\n" or head[8] not in (2, 3) or head[9] != 8:
+        return None
+    return int.from_bytes(head[28:36], "little")
+
+
+def _trim_reservation(archive: Path) -> None:
+    """Cuts a closed ``archive.h5`` back to the end HDF5 recorded, dropping what the last
+    write reserved and did not use (see :mod:`taxons.io.space`), so a store at rest holds its
+    data only."""
+    end = _stored_eof(archive)
+    if end is not None and archive.stat().st_size > end:
+        os.truncate(archive, end)
 
 
 def _check_not_truncated(archive: Path) -> None:
@@ -1123,7 +1234,8 @@ def clear_status_flags(archive: Path) -> None:
     lib = _loaded_libhdf5()
     lib.H5Pset.argtypes = [ctypes.c_int64, ctypes.c_char_p, ctypes.c_void_p]
     fapl = h5py.h5p.create(h5py.h5p.FILE_ACCESS)
-    fapl.set_libver_bounds(h5py.h5f.LIBVER_LATEST, h5py.h5f.LIBVER_LATEST)
+    # the lowest bound any store uses, so that rewriting the superblock upgrades nothing
+    fapl.set_libver_bounds(h5py.h5f.LIBVER_V110, h5py.h5f.LIBVER_LATEST)
     # the writer's side: the store's own lock is held, and a reader's shared HDF5 lock must
     # not stop it (see _open_retrying)
     fapl.set_file_locking(False, True)
