@@ -1,6 +1,8 @@
 """End to end: the CLI as a user runs it, on the smoke job, with real worker processes."""
 
 import json
+import os
+import re
 import shutil
 import subprocess
 import sys
@@ -394,3 +396,29 @@ def test_a_training_the_divergence_guard_undoes_is_said_and_the_run_goes_on(tmp_
     said = [line for line in result.output.splitlines() if "undone" in line]
     assert [line.split(":")[0] for line in said] == ["generation 2", "generation 4"], result.output
     assert "autoencoder.divergence_guard" in said[0]
+
+
+def test_a_ctrl_c_during_a_training_says_it_waits_for_the_training(tmp_path):
+    # a Ctrl-C that lands in the second training (int@training:1, after generation 3 of
+    # the tiny job, which trains every 2): the stop waits for it and says so, with the time
+    # the first training took
+    from tests.conftest import run_taxons
+
+    job = tmp_path / "job.toml"
+    job.write_text(TINY_JOB.replace("generations = 4", "generations = 6"))
+    store = tmp_path / "s"
+    env = {**os.environ, "TAXONS_FAULT": "int@training:1"}
+    done = run_taxons("start", job, "--store", store, "--workers", "1", env=env)
+    assert done.returncode == 130, done.stderr
+    line = next(x for x in done.stderr.splitlines() if x.startswith("SIGINT: "))
+    assert re.fullmatch(
+        r"SIGINT: stopping after this generation and its training \(about \d+ s\) "
+        r"\(again to stop at once\)",
+        line,
+    ), line
+    assert "stopped after generation 4; continue with: taxons resume" in done.stderr
+    # a Ctrl-C in a generation without a training says nothing more
+    env["TAXONS_FAULT"] = "int@checkpoint:0"
+    again = run_taxons("start", job, "--store", tmp_path / "t", "--workers", "1", env=env)
+    assert again.returncode == 130
+    assert "SIGINT: stopping after this generation (again to stop at once)" in again.stderr

@@ -151,3 +151,25 @@ def viewer_target(spawn: bool, address: str | None) -> str | None:
 
 def percent(value: float) -> str:
     return "n/a" if math.isnan(value) else f"{value:.2f}%"
+
+
+def to_go_line(to_go) -> str:
+    """``status``'s line on a :class:`~taxons.tools.status.ToGo`."""
+    left = f"{to_go.generations} generations"
+    pace = f"{to_go.generation_seconds:.1f} s a generation"
+    if to_go.trainings:
+        left += f" and {to_go.trainings} training{'s' if to_go.trainings > 1 else ''}"
+        if to_go.training_seconds is not None:
+            pace += f", the next training about {duration(to_go.training_seconds)} more"
+    if to_go.seconds is None:
+        return f"to go: {left}; the time is known after the first training ({pace})"
+    return f"to go: {left}, about {duration(to_go.seconds)} of search at the recent pace ({pace})"
+
+
+def duration(seconds: float) -> str:
+    """A time to go, in the unit that reads best: seconds, minutes, then hours."""
+    if seconds < 60:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"

@@ -8,11 +8,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import click
+import numpy as np
 from tqdm import tqdm
 
 from taxons import __version__
 from taxons.core.config import MAX_THREADS
 from taxons.core.job import METHODS, JobError, load_job
+from taxons.core.methods import METHODS as METHOD_SPECS
 from taxons.core.methods import METRIC_NAMES
 from taxons.run.ray_pool import RayMissingError
 from taxons.run.session import (
@@ -35,6 +37,7 @@ from taxons.cli.common import (
     DEFAULT_STORE_ROOT,
     address_option,
     backend_option,
+    duration,
     fail,
     fail_now,
     percent,
@@ -218,34 +221,77 @@ def _execute(
     lines = not quiet and not sys.stderr.isatty()
     bar = tqdm(disable=True)
     progress_lines = None  # from the first generation on, as the bar
-    started = 0.0
+    started = last = 0.0
     first = run.state.evaluations
+    # the run's history as status reads it (taxons.tools.status.time_to_go), carried on here
+    # so that the time to go counts the trainings left apart from the generations
+    from taxons.tools.status import time_to_go
+
+    walls: list[float] = []
+    trained: list[bool] = []
+    trains = METHOD_SPECS[job.method].trains
+    interval = job.autoencoder.train_interval
+    to_go = None
+
+    def stopping_note() -> str:
+        # a stop waits for the generation in flight, and a training can take a minute
+        if trains and (len(walls) + 1) % interval == 0:
+            known = to_go and to_go.training_seconds is not None
+            return " and its training" + (
+                f" (about {duration(to_go.generation_seconds + to_go.training_seconds)})"
+                if known
+                else ""
+            )
+        return ""
+
+    stop.note = stopping_note
 
     def on_start(pool) -> None:
-        nonlocal bar, started, progress_lines
+        nonlocal bar, started, progress_lines, last
         if job.backend == "ray":
             click.echo(f"taxons: Ray: {pool.workers} actors", err=True)
         # after the pool: ray.init installs signal handlers of its own, which ours replace;
         # restored only once the pool and the store are closed, so that a second Ctrl-C
         # during their shutdown still stops at once with 130, not "Aborted!"
         stop.install()
+        history = run.store.history()
+        walls[:] = history["wall_time"].tolist()
+        trained[:] = np.isfinite(history["ae_loss"]).tolist()
         bar = tqdm(
             total=job.generations,
             initial=run.started_at,
             disable=quiet or lines,
             unit="gen",
             dynamic_ncols=True,
+            # tqdm's own time left is one pace over generations and trainings alike, which
+            # jumped at every training: the postfix gives time_to_go's instead
+            bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]",
         )
         started, progress_lines = time.perf_counter(), ProgressLines(job.generations)
+        last = started
 
     def show(report: GenerationReport) -> None:
+        nonlocal to_go, last
         bar.update(1)
         now = time.perf_counter()
+        walls.append((walls[-1] if walls else 0.0) + now - last)
+        last = now
+        trained.append(bool(np.isfinite(report.ae_loss)))
+        to_go = time_to_go(
+            np.array(walls),
+            np.array(trained),
+            target=job.generations,
+            interval=interval,
+            trains=trains,
+            session_start=run.started_at,
+        )
         rate = (report.evaluations - first) / (now - started)
         progress = (
             f"{rate:.0f} eval/s, archive {report.archive_size}, "
             f"coverage {percent(report.coverage)}, metric {METRIC_NAMES[report.metric]}"
         )
+        if to_go and to_go.seconds:
+            progress += f", about {duration(to_go.seconds)} to go"
         bar.set_postfix_str(progress)
         done = report.generation + 1
         if report.ae_undone:

@@ -18,9 +18,11 @@ if TYPE_CHECKING:  # torch comes with them: imported by the commands that run a 
     pass
 
 from taxons.cli.common import (
+    duration,
     fail,
     fail_now,
     percent,
+    to_go_line,
 )
 
 
@@ -76,12 +78,8 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
                 if s.time[part] > 0
             )
             click.echo(f"search time {seconds:.1f} s: {shares}")
-        if s.to_go:
-            left = s.generations - summary["generation"]
-            click.echo(
-                f"to go: {left} generations, about {_duration(s.to_go)} of search at its "
-                f"recent pace ({s.to_go / left:.1f} s a generation)"
-            )
+        if s.to_go and s.to_go.generations:
+            click.echo(to_go_line(s.to_go))
         for line in provenance_lines(s.provenance):
             click.echo(line)
         if s.checkpoint_problem:
@@ -96,15 +94,6 @@ def status(store_dir: Path, as_json: bool, at: tuple[int, ...]) -> None:
         sys.exit(2)
     if s.checkpoint_problem:
         sys.exit(1)
-
-
-def _duration(seconds: float) -> str:
-    """A time to go, in the unit that reads best: seconds, minutes, then hours."""
-    if seconds < 60:
-        return f"{seconds:.0f} s"
-    if seconds < 5400:
-        return f"{seconds / 60:.0f} min"
-    return f"{seconds / 3600:.1f} h"
 
 
 def _status_of_many(root: Path, many: dict, as_json: bool) -> None:
@@ -125,7 +114,7 @@ def _status_of_many(root: Path, many: dict, as_json: bool) -> None:
         click.echo(
             f"{row['store']}: generation {row['generation']} of {row['generations']} "
             f"({row['state']}), coverage {cov}, {row['seconds'] / 60:.1f} min of search"
-            + (f", about {_duration(row['seconds_to_go'])} to go" if row["seconds_to_go"] else "")
+            + (f", about {duration(row['seconds_to_go'])} to go" if row["seconds_to_go"] else "")
         )
     finished = sum(1 for r in rows if r.get("generation", -1) >= r.get("generations", 0))
     done, todo = many["generations_done"], many["generations"]

@@ -689,6 +689,9 @@ class StopRequest:
     def __init__(self) -> None:
         self.signal: int | None = None
         self._saved: dict = {}
+        #: what the generation in flight has still to do, said with the stop ("and its
+        #: training (about 40 s)"), or nothing
+        self.note: Callable[[], str] = lambda: ""
 
     def __call__(self) -> bool:
         return self.signal is not None
@@ -698,7 +701,7 @@ class StopRequest:
             os._exit(128 + signum)
         self.signal = signum
         print(
-            f"\n{signal.Signals(signum).name}: stopping after this generation "
+            f"\n{signal.Signals(signum).name}: stopping after this generation{self.note()} "
             "(again to stop at once)",
             file=sys.stderr,
             flush=True,

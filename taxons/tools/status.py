@@ -7,6 +7,7 @@ Only reads: a live run's store is read as it is written (HDF5 SWMR).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +25,8 @@ __all__ = [
     "checkpoint_damage",
     "provenance_lines",
     "run_state",
-    "seconds_to_go",
+    "ToGo",
+    "time_to_go",
     "status_of_many",
     "store_status",
 ]
@@ -45,36 +47,106 @@ def run_state(store_dir: Path, generation: int, target: int) -> str:
     return "stopped"
 
 
-def seconds_to_go(
-    wall_time: np.ndarray, target: int, window: int, session_start: int = 0
-) -> float | None:
-    """The search seconds a run still needs to reach ``target`` generations, at the pace of
-    its last ``window`` generations: 0 once done, None before it has two generations to time.
-    ``wall_time`` is the history's (search seconds since the run started, over every session,
-    so a stop's idle hours count nothing). The pace is taken within the session that started
-    at generation ``session_start`` once it has timed a generation after its first (which
-    carries the workers' start), since a resume on another worker count or machine changes
-    it; before that, over the whole history.
+@dataclass(frozen=True)
+class ToGo:
+    """What a run still needs at its recent pace, with its generations and its trainings
+    counted apart (both are known from the budget), since one training costs tens of
+    generations and grows with the archive: a single pace over both jumped at every training.
 
-    A pace, not a promise: TAXONS's trainings grow with its archive, so its later generations
-    cost more. A window of one training interval counts one training.
+    Attributes:
+        seconds: search seconds to the budget; None while a training is due and none has been
+            timed yet.
+        generations: generations left.
+        trainings: trainings among them (every ``train_interval``, for the methods that
+            train).
+        generation_seconds: a generation without a training, at the recent pace.
+        training_seconds: what the next training adds to its generation (None before one
+            was timed; 0 for a method that does not train).
+    """
+
+    seconds: float | None
+    generations: int
+    trainings: int
+    generation_seconds: float
+    training_seconds: float | None
+
+
+#: the latest trainings whose growth is extrapolated to the ones left
+TRAININGS_SEEN = 5
+
+
+def time_to_go(
+    wall_time: np.ndarray,
+    trained: np.ndarray,
+    *,
+    target: int,
+    interval: int,
+    trains: bool,
+    session_start: int = 0,
+    window: int = 30,
+) -> ToGo | None:
+    """:class:`ToGo` of a run whose history holds ``wall_time`` (search seconds since the run
+    started, every session's) and ``trained`` (whether each generation ended in a training);
+    None before it has timed a generation without a training after its first.
+
+    A generation's time is its ``wall_time`` step. The pace of a plain generation is the mean
+    over the latest ``window`` generations without a training; a training's cost is its
+    generation's time above that pace, and the cost of those left grows as it grew over the
+    latest :data:`TRAININGS_SEEN` (trainings on the archive grow with it; never shrinking).
+    Both are taken within the session that started at generation ``session_start`` once it
+    has timed them (a resume on another machine or worker count changes the pace), else over
+    the whole history. The first generation of a session, which carries the workers' start,
+    is never counted.
     """
     done = len(wall_time)
+    left_training = [g for g in range(done, target) if trains and (g + 1) % interval == 0]
     if done >= target:
-        return 0.0
-    since = session_start if done - session_start >= 2 else 0
-    span = min(window, done - 1 - since)
-    if span < 1:
+        return ToGo(0.0, 0, 0, 0.0, 0.0)
+    steps = np.diff(np.asarray(wall_time, dtype=float))  # steps[i - 1]: generation i's time
+    gens = np.arange(1, done)
+    trained = np.asarray(trained, dtype=bool)[1:done]
+    counted = gens != session_start
+
+    def within(mask: np.ndarray) -> np.ndarray:
+        mask = mask & counted
+        session = mask & (gens > session_start)
+        return session if session.any() else mask
+
+    plain = within(~trained)
+    if not plain.any():
         return None
-    pace = (float(wall_time[-1]) - float(wall_time[-1 - span])) / span
-    return pace * (target - done)
+    pace = float(np.mean(steps[plain][-window:]))
+    training = None if left_training else 0.0
+    extra_total = 0.0
+    timed = within(trained)
+    if trains and timed.any():
+        at = gens[timed][-TRAININGS_SEEN:]
+        extra = np.maximum(steps[timed][-TRAININGS_SEEN:] - pace, 0.0)
+        slope = 0.0
+        if len(at) >= 2 and at[-1] > at[0]:
+            slope = max(0.0, float(extra[-1] - extra[0]) / float(at[-1] - at[0]))
+        expected = [float(extra[-1]) + slope * (g - int(at[-1])) for g in left_training]
+        training = expected[0] if expected else float(extra[-1])
+        extra_total = float(np.sum(expected))
+    left = target - done
+    seconds = None if training is None else pace * left + extra_total
+    return ToGo(seconds, left, len(left_training), pace, training)
 
 
-def _time_to_go(job, wall_time: np.ndarray, sessions: list[dict]) -> float | None:
-    """:func:`seconds_to_go` of a store's history: over one training interval, within the
-    latest session (from generation 0 for a store without session records)."""
+def _time_to_go(job, history: dict, sessions: list[dict]) -> ToGo | None:
+    """:func:`time_to_go` of a store's history, within the latest session (from generation 0
+    for a store without session records)."""
+    from taxons.core.methods import METHODS
+
     start = int(sessions[-1]["generation"]) if sessions else 0
-    return seconds_to_go(wall_time, job.generations, job.autoencoder.train_interval, start)
+    return time_to_go(
+        history["wall_time"],
+        np.isfinite(history["ae_loss"]),
+        target=job.generations,
+        interval=job.autoencoder.train_interval,
+        trains=METHODS[job.method].trains,
+        session_start=start,
+    )
 
 
 def checkpoint_damage(store_dir: Path) -> str | None:
@@ -113,7 +185,7 @@ class StoreStatus:
         generations: the run's budget.
         state: :func:`run_state`.
         time: the search's seconds in all (``seconds``) and per part (:data:`TIME_PARTS`).
-        to_go: :func:`seconds_to_go` over one training interval of the latest session.
+        to_go: :func:`time_to_go` in the latest session.
         at: the figures after each generation asked for that the store holds.
         beyond: the generations asked for that it does not hold yet.
         provenance: one record per session.
@@ -125,7 +197,7 @@ class StoreStatus:
     generations: int
     state: str
     time: dict
-    to_go: float | None = None
+    to_go: ToGo | None = None
     at: list[dict] = field(default_factory=list)
     beyond: list[int] = field(default_factory=list)
     provenance: list[dict] = field(default_factory=list)
@@ -144,7 +216,8 @@ class StoreStatus:
             "state": self.state,
             **self.identity,
             "time": self.time,
-            "seconds_to_go": self.to_go,
+            "seconds_to_go": self.to_go.seconds if self.to_go else None,
+            "to_go": dataclasses.asdict(self.to_go) if self.to_go else None,
             "provenance": self.provenance,
             **({"at": points} if points else {}),
             "checkpoint_problem": self.checkpoint_problem,
@@ -185,7 +258,7 @@ def store_status(store_dir: Path, at: tuple[int, ...] = ()) -> StoreStatus:
         generations=target,
         state=run_state(store_dir, done, target),
         time=timing,
-        to_go=_time_to_go(job, history["wall_time"], sessions),
+        to_go=_time_to_go(job, history, sessions),
         at=points,
         beyond=[g for g in at if g > done],
         provenance=sessions,
@@ -194,8 +267,8 @@ def store_status(store_dir: Path, at: tuple[int, ...] = ()) -> StoreStatus:
 
 
 def status_of_many(stores: list[Path]) -> dict:
-    """One row per store (or its error), with :func:`seconds_to_go` over one training
-    interval, and the generations done of all the budgets."""
+    """One row per store (or its error), with its :func:`time_to_go` seconds, and the
+    generations done of all the budgets."""
     rows, done, todo = [], 0, 0
     for path in stores:
         try:
@@ -203,8 +276,9 @@ def status_of_many(stores: list[Path]) -> dict:
                 summary = store.summary()
                 job = store.job
                 target = job.generations
-                wall = store.history()["wall_time"]
-                to_go = _time_to_go(job, wall, store.provenance)
+                history = store.history()
+                wall = history["wall_time"]
+                to_go = _time_to_go(job, history, store.provenance)
         except (StoreError, JobError) as exc:
             rows.append({"store": str(path), "error": str(exc)})
             continue
@@ -218,7 +292,7 @@ def status_of_many(stores: list[Path]) -> dict:
                 "state": run_state(path, g, target),
                 "coverage": None if math.isnan(summary["coverage"]) else summary["coverage"],
                 "seconds": float(wall[-1]) if len(wall) else 0.0,
-                "seconds_to_go": to_go,
+                "seconds_to_go": to_go.seconds if to_go else None,
             }
         )
     return {"stores": rows, "generations_done": done, "generations": todo}

@@ -11,6 +11,8 @@ import signal
 
 __all__ = ["fault_point", "fill_disk"]
 
+_SENT: set[str] = set()
+
 
 def fault_point(name: str, index: int) -> None:
     """Kills this process (SIGKILL) at a named point when TAXONS_FAULT is "name:index".
@@ -19,13 +21,17 @@ def fault_point(name: str, index: int) -> None:
     training, moments a kill at a random time hits only rarely. Points: ``store-latents``,
     ``store-rows`` and ``checkpoint`` (index: the generation), ``training`` (index: the number
     of trainings before this one). ``fill@POINT:INDEX`` fills the disk there instead of
-    killing (:func:`fill_disk`).
+    killing (:func:`fill_disk`); ``int@POINT:INDEX`` sends the process a SIGINT there, a
+    Ctrl-C that lands at that moment.
     """
     fault = os.environ.get("TAXONS_FAULT")
     if fault == f"{name}:{index}":
         os.kill(os.getpid(), signal.SIGKILL)
     elif fault == f"fill@{name}:{index}":
         fill_disk(os.environ["TAXONS_FILL"])
+    elif fault == f"int@{name}:{index}" and fault not in _SENT:
+        _SENT.add(fault)  # once: a point met again (a training's next epoch) sends no more
+        os.kill(os.getpid(), signal.SIGINT)
 
 
 def fill_disk(path: str) -> None:
