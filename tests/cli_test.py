@@ -21,9 +21,13 @@ from tests.conftest import SMOKE_JOB, TINY_JOB
 pytestmark = pytest.mark.slow
 
 
-def run(*args: str) -> subprocess.CompletedProcess:
+def run(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "taxons.cli", *args], capture_output=True, text=True, timeout=600
+        [sys.executable, "-m", "taxons.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
     )
 
 
@@ -379,6 +383,19 @@ def test_view_names_what_it_cannot_show(smoke_stores, tmp_path):
     unrecorded = run("view", str(bare))
     assert unrecorded.returncode == 2 and "no recording (run*.rrd)" in unrecorded.stderr
     assert not (tmp_path / "x.png").exists()
+
+
+def test_view_without_a_display_says_so_and_how_to_see_the_run(smoke_stores):
+    store = smoke_stores[1]
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    done = run("view", str(store), env=env)
+    assert done.returncode == 1, done.stderr  # as every viewer failure
+    (line,) = done.stderr.strip().splitlines()
+    assert line == (
+        "taxons: error: no display to open the viewer's window on (DISPLAY and WAYLAND_DISPLAY "
+        f"are unset): 'taxons view {store} --screenshot FILE.png' draws it headless, or copy "
+        f"{store}/run*.rrd to a machine with a display and open them with 'rerun'"
+    )
 
 
 def test_a_training_the_divergence_guard_undoes_is_said_and_the_run_goes_on(tmp_path):

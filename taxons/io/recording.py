@@ -42,6 +42,7 @@ import errno
 import os
 import re
 import shutil
+import sys
 import uuid
 from collections.abc import Callable
 from pathlib import Path
@@ -770,6 +771,14 @@ def show_store(
     return address, generations
 
 
+def _has_display() -> bool:
+    """Whether a window can open here: always on macOS and Windows, with an X or Wayland
+    display elsewhere."""
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
 def show(
     store: Path,
     *,
@@ -811,6 +820,13 @@ def show(
     files = recordings_of(store)
     if not files:
         raise ViewerError(f"{store}: no recording (run*.rrd) to show")
+    if screenshot is None and not _has_display():
+        # the viewer's own failure here is "transport error", which names no cause
+        raise ViewerError(
+            "no display to open the viewer's window on (DISPLAY and WAYLAND_DISPLAY are "
+            f"unset): 'taxons view {store} --screenshot FILE.png' draws it headless, or copy "
+            f"{store}/run*.rrd to a machine with a display and open them with 'rerun'"
+        )
     rr = import_rerun()
     executable = _viewer_executable()
     port = _free_port()
