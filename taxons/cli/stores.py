@@ -289,10 +289,12 @@ def view(store_dir: Path, at: int | None, screenshot: Path | None, window) -> No
     """Open a run's recordings in the rerun viewer at its last generation (or --at), paused,
     with this version's layout; a recording opened with plain `rerun` starts at generation 0
     and plays."""
-    from taxons.io.recording import ViewerError, show_store
+    from taxons.io.recording import SNAPSHOT_EVERY, ViewerError, show_store
 
     try:
-        address, generations = show_store(store_dir, at=at, screenshot=screenshot, window=window)
+        address, generations, snapshot = show_store(
+            store_dir, at=at, screenshot=screenshot, window=window
+        )
     except (StoreError, ValueError) as exc:
         fail(str(exc))
     except ViewerError as exc:
@@ -303,4 +305,11 @@ def view(store_dir: Path, at: int | None, screenshot: Path | None, window) -> No
         click.echo(
             f"{store_dir}: open in the rerun viewer at {address}, after {generations} "
             "generations, paused (press play, or drag the time cursor at the bottom)"
+        )
+    if snapshot != generations - 1:
+        click.echo(
+            f"note: the repertoire, outcome space, code spread, frames and coverage grid are "
+            f"logged every {SNAPSHOT_EVERY} generations: they show generation #{snapshot} "
+            f"(--at {snapshot + 1}), the time series #{generations - 1}",
+            err=True,
         )

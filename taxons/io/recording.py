@@ -78,6 +78,8 @@ __all__ = [
 
 APPLICATION_ID = "taxons"
 FRAMES_SHOWN = 4
+#: generations between two snapshots of the world panels (:class:`Recorder`'s default)
+SNAPSHOT_EVERY = 10
 # rerun's file writer reports a failed write (a full disk) from its own thread, in two or
 # three log lines of its own, and then stops; the Recorder finds that out at its next flush
 # and raises it as one OSError, which the CLI reports in one line with what to do
@@ -194,14 +196,28 @@ def _world_view(layer: str, name: str, bounds: np.ndarray | None, y_down: bool):
     )
 
 
-def _blueprint(bounds: np.ndarray | None = None, y_down: bool = False):
+def _blueprint(
+    bounds: np.ndarray | None = None, y_down: bool = False, generations: int | None = None
+):
     import rerun.blueprint as rrb
+
+    # every time series from generation 0 to the budget, whatever its first point: each had
+    # fitted its own data (the loss from the first training, surprise from its first use), so
+    # events at one generation stood at different places in each panel
+    axis = None
+    if generations:
+        axis = rrb.TimeAxis(
+            view_range=rrb.TimeRange(
+                start=rrb.TimeRangeBoundary.absolute(seq=0),
+                end=rrb.TimeRangeBoundary.absolute(seq=generations - 1),
+            ),
+        )
 
     # one quantity per plot: evaluations (hundreds of thousands), coverage (%) and the loss
     # (1e-3) on one axis made all but the first flat lines at 0; the evaluations (the
     # generation times the population) are logged but not shown
     progress = [
-        rrb.TimeSeriesView(origin=f"metrics/{name}", name=title)
+        rrb.TimeSeriesView(origin=f"metrics/{name}", name=title, axis_x=axis)
         for name, title in (
             ("coverage", "coverage (%)"),
             ("archive_size", "archive size"),
@@ -209,11 +225,16 @@ def _blueprint(bounds: np.ndarray | None = None, y_down: bool = False):
         )
     ]
     selection = [
-        rrb.TimeSeriesView(origin="selection/novelty", name="novelty (population mean, max)"),
-        rrb.TimeSeriesView(origin="selection/surprise", name="surprise (population mean, max)"),
+        rrb.TimeSeriesView(
+            origin="selection/novelty", name="novelty (population mean, max)", axis_x=axis
+        ),
+        rrb.TimeSeriesView(
+            origin="selection/surprise", name="surprise (population mean, max)", axis_x=axis
+        ),
         rrb.TimeSeriesView(
             origin="selection/metric",
             name="metric chosen (0 novelty, 1 surprise, 2 random)",
+            axis_x=axis,
             axis_y=rrb.ScalarAxis(range=(-0.2, 2.2), zoom_lock=True),
         ),
     ]
@@ -293,6 +314,8 @@ class Recorder:
             them; None for methods without an autoencoder.
         method: the run's method, for the note on what its panels show.
         options: the job's environment options, with which the arena's picture is drawn.
+        generations: the run's budget: every time series panel spans generation 0 to it.
+        trained: whether the run's autoencoder has trained yet (a resumed run's may have).
     """
 
     def __init__(
@@ -304,13 +327,16 @@ class Recorder:
         bounds: np.ndarray | None,
         grid: int,
         viewer: str | None = None,
-        every: int = 10,
+        every: int = SNAPSHOT_EVERY,
         reconstruct: Callable[[np.ndarray], np.ndarray] | None = None,
         method: str = "",
         options: dict | None = None,
+        generations: int | None = None,
+        trained: bool = False,
     ):
         rr = import_rerun()
         self.reconstruct = reconstruct
+        self.trained = trained
         self.last_loss = float("nan")
 
         self.rr = rr
@@ -324,7 +350,9 @@ class Recorder:
             sinks.append(rr.GrpcSink(viewer))
         self.bounds = _known_bounds(bounds)
         _, y_down = ground_truth_axes(environment)
-        self.stream.set_sinks(*sinks, default_blueprint=_blueprint(self.bounds, y_down))
+        self.stream.set_sinks(
+            *sinks, default_blueprint=_blueprint(self.bounds, y_down, generations)
+        )
         start = start_position(environment)
         self.grid = grid
         self.every = every
@@ -374,7 +402,11 @@ class Recorder:
             rr.SeriesPoints(markers=["circle"], marker_sizes=[6.0], colors=[[255, 160, 0]]),
             static=True,
         )
-        self.stream.log("notes", rr.TextDocument(_run_note(method, reconstruct)), static=True)
+        # logged with each snapshot (not static, which would hide the snapshot's line): the
+        # world panels are logged every `every` generations, and a cursor between two shows
+        # the earlier one; the note says which
+        self.note = _run_note(method, reconstruct)
+        self.method = method
 
     @classmethod
     def for_run(cls, run, *, viewer: str | None = None) -> Recorder:
@@ -398,6 +430,8 @@ class Recorder:
             ),
             method=job.method,
             options=job.environment.options,
+            generations=job.generations,
+            trained=run.state.last_training >= 0,
         )
 
     def log_run(self, run, report: GenerationReport) -> None:
@@ -412,6 +446,7 @@ class Recorder:
         log("metrics/archive_size", rr.Scalars(report.archive_size))
         log("metrics/evaluations", rr.Scalars(report.evaluations))
         if not np.isnan(report.ae_loss):
+            self.trained = True
             log("metrics/ae_loss", rr.Scalars(report.ae_loss))
             # a training that throws the network off (docs/notebook): marked where it lands
             if report.ae_loss > 3 * self.last_loss:
@@ -467,6 +502,14 @@ class Recorder:
             if self.reconstruct is not None:
                 rows.append(np.concatenate(list(self.reconstruct(shown)), axis=1))
             log("frames/comparison", rr.Image(np.concatenate(rows, axis=0)))
+        snapshot = (
+            f"The repertoire, the outcome space, the code spread, the frames and the coverage "
+            f"grid show generation {report.generation} (#{report.generation}): they are logged "
+            f"every {self.every} generations and at the last."
+        )
+        if self.reconstruct is not None and not self.trained and self.method != "nt":
+            snapshot += " No training yet: the reconstructions are an untrained decoder's."
+        log("notes", rr.TextDocument(f"{self.note}\n\n{snapshot}"))
         # the file writer runs on its own thread and a failed write only shows here: at every
         # archive log (a few kB queued, so waiting for it costs little), not at the end of the run
         self.flush()
@@ -735,7 +778,8 @@ def show_store(
     has), with the environment, bounds and run id its store records.
 
     Returns:
-        The viewer's address and the generations shown.
+        The viewer's address, the generations shown (the time series') and the generation
+        whose snapshot the world panels show (:func:`snapshot_shown`).
 
     Raises:
         StoreError: not a readable store.
@@ -752,6 +796,7 @@ def show_store(
         bounds = store.bounds
         run_id = store.run_id
         done = len(store.history()["generation"])
+        budget = store.job.generations
     if not recordings_of(store_dir):
         raise ValueError(f"{store_dir}: no recording (run*.rrd) to show")
     if done == 0:
@@ -767,8 +812,16 @@ def show_store(
         generation=generations - 1,
         screenshot=screenshot,
         window=window,
+        budget=budget,
     )
-    return address, generations
+    return address, generations, snapshot_shown(generations - 1, budget)
+
+
+def snapshot_shown(generation: int, budget: int, every: int = SNAPSHOT_EVERY) -> int:
+    """The generation whose snapshot the world panels show with the cursor at ``generation``
+    (0-based) of a run of ``budget`` generations: the latest one logged at or before it
+    (every ``every``, and the budget's last)."""
+    return generation if generation == budget - 1 else generation - generation % every
 
 
 def _has_display() -> bool:
@@ -789,6 +842,7 @@ def show(
     screenshot: Path | None = None,
     window: tuple[int, int] = (2400, 1300),
     timeout: float = 120.0,
+    budget: int | None = None,
 ) -> str:
     """Opens every recording of ``store`` as one recording in a rerun viewer, laid out by this
     version's blueprint (a recording keeps the blueprint of the version that wrote it), with the
@@ -807,6 +861,7 @@ def show(
             quits; otherwise a viewer window opens and outlives this call.
         window: the window's size in logical points.
         timeout: seconds to wait for the recordings to load up to ``generation``.
+        budget: the run's generations: the time series panels span 0 to it (None: their data).
 
     Returns:
         The viewer's address (``rerun+http://127.0.0.1:PORT/proxy``).
@@ -884,7 +939,7 @@ def show(
         _, y_down = ground_truth_axes(environment)
         stream = rr.RecordingStream(application, recording_id=run_id)
         stream.set_sinks(rr.GrpcSink(viewer.url))
-        blueprint = _blueprint(_known_bounds(bounds), y_down)
+        blueprint = _blueprint(_known_bounds(bounds), y_down, budget)
         stream.send_blueprint(blueprint, make_active=True, make_default=True)
         stream.flush()
         stream.disconnect()

@@ -229,3 +229,37 @@ def test_a_full_disk_under_the_recording_is_one_oserror_and_no_rerun_lines(tmp_p
     assert errno == 28 and 0 < generation < 200
     # rerun's own writer logged nothing: the one line is the CLI's, from the OSError
     assert result.stderr == ""
+
+
+def test_each_snapshot_says_which_generation_the_world_panels_show(tmp_path, monkeypatch):
+    from taxons.core.job import parse_job
+    from taxons.envs.maze import HardMaze
+    from taxons.io.recording import Recorder, snapshot_shown
+
+    job = parse_job(TINY_JOB)
+    env = HardMaze(steps=100)
+    with make_run(job, env, tmp_path / "s") as run:
+        recorder = Recorder.for_run(run)
+        recorder.every = 2
+        notes = {}
+        log = recorder.stream.log
+
+        def logged(entity, value, *args, **kwargs):
+            if entity == "notes":
+                notes[len(reports)] = value.as_component_batches()[0].as_arrow_array()[0]
+            return log(entity, value, *args, **kwargs)
+
+        monkeypatch.setattr(recorder.stream, "log", logged)
+        reports = []
+
+        def on(report):
+            recorder.log_run(run, report)
+            reports.append(report)
+
+        run.execute(InProcessPool(env), generations=4, on_generation=on)
+        recorder.close()
+    # generations 0 and 2 (every 2) and 3 (the budget's last); the first training is in 1
+    assert sorted(notes) == [0, 2, 3]
+    assert "show generation 0 (#0)" in str(notes[0]) and "No training yet" in str(notes[0])
+    assert "show generation 2 (#2)" in str(notes[2]) and "No training yet" not in str(notes[2])
+    assert [snapshot_shown(g, 40) for g in (0, 9, 10, 24, 39)] == [0, 0, 10, 20, 39]

@@ -42,7 +42,9 @@ def screenshot(store: Path, out: Path, *args) -> np.ndarray:
         # the machine's graphics, not the recording
         pytest.skip(f"the viewer cannot draw here: {result.stderr.strip().splitlines()[-1]}")
     assert result.returncode == 0 and out.exists(), result.stderr[-2000:]
-    assert result.stderr == "", result.stderr  # the viewer's own log lines stay out
+    # the viewer's own log lines stay out; only taxons' note of the snapshot shown may be there
+    lines = result.stderr.splitlines()
+    assert all(line.startswith("note: ") for line in lines), result.stderr
     return np.asarray(Image.open(out).convert("RGB")).astype(int)
 
 
@@ -106,3 +108,57 @@ def test_a_recording_cut_short_is_named_without_waiting_the_whole_timeout(tiny_s
     assert result.returncode != 0
     assert "cut short" in result.stderr, result.stderr[-2000:]
     assert time.monotonic() - start < 100  # the stall is seen, not the 120 s timeout
+
+
+def cursors(image: np.ndarray, width: int) -> dict[int, float]:
+    """The time cursor of each time series panel (the left-hand column): a light grey vertical
+    line, the column of each run of over 80 such pixels, by the row the run starts at."""
+    left = image[:, : int(width * 0.29)]
+    light = (left.min(axis=2) > 150) & ((left.max(axis=2) - left.min(axis=2)) < 30)
+    found: dict[int, list[int]] = {}
+    for x in range(left.shape[1]):
+        column = np.r_[0, light[:, x].astype(int), 0]
+        edges = np.flatnonzero(np.diff(column))
+        for y0, y1 in zip(edges[::2], edges[1::2], strict=True):
+            if y1 - y0 > 80:
+                # one panel's cursor is a line two pixels wide; the runs' tops differ by the
+                # cursor's head, so runs are matched by the panel band they lie in
+                band = next((b for b in found if abs(b - y1) < 30), y1)
+                found.setdefault(band, []).append(x)
+    return {band: float(np.mean(xs)) for band, xs in sorted(found.items())}
+
+
+def test_every_time_series_panel_spans_the_run_s_budget_with_the_cursor_at_one_x(tmp_path):
+    # the loss starts at the first training (generation 1) and surprise at its first use:
+    # each panel had fitted its own data, so the cursor stood at a different x in each
+    if not vulkan_available():
+        pytest.skip("no Vulkan driver here (apt install mesa-vulkan-drivers)")
+    job = tmp_path / "job.toml"
+    job.write_text(TINY_JOB.replace("generations = 4", "generations = 16"))
+    store = tmp_path / "store"
+    done = run_taxons("start", job, "--store", store, "--quiet", "--workers", 1)
+    assert done.returncode == 0, done.stderr
+    image = screenshot(store, tmp_path / "shot.png", "--at", 9)
+    found = cursors(image, image.shape[1])
+    assert len(found) == 6, found  # coverage, archive, loss, novelty, surprise, metric
+    xs = list(found.values())
+    # the panels' plots begin after their y labels, whose widths differ (the loss's "0.033"
+    # against the coverage's "1": 13 pixels here); before, surprise's panel began at its
+    # first use (generation 4) and put the cursor some 100 pixels to the left
+    assert max(xs) - min(xs) <= 16, found
+    # generation 8 of 0-15: a little past the middle of the column's plots
+    assert 0.45 < np.mean(xs) / (0.29 * image.shape[1]) < 0.65, found
+
+
+def test_view_at_a_generation_between_snapshots_says_what_the_world_panels_show(
+    tiny_store, tmp_path
+):
+    out = tmp_path / "at.png"
+    result = run_taxons("view", tiny_store, "--at", 3, "--screenshot", out)
+    if result.returncode and "adapter" in result.stderr:
+        pytest.skip(f"the viewer cannot draw here: {result.stderr.strip().splitlines()[-1]}")
+    assert result.returncode == 0 and out.exists(), result.stderr[-2000:]
+    assert result.stderr.strip() == (
+        "note: the repertoire, outcome space, code spread, frames and coverage grid are logged "
+        "every 10 generations: they show generation #0 (--at 1), the time series #2"
+    )
