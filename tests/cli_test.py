@@ -354,13 +354,57 @@ def test_a_novelty_k_beyond_the_first_generation_is_said_at_start(tmp_path):
     assert plain.returncode == 0 and "search.novelty_k" not in plain.stderr
 
 
+def run_in_terminal(*args: str, rows: int, columns: int) -> str:
+    """``taxons ARGS`` with stdout and stderr on a pseudo-terminal of ``rows`` x ``columns``
+    (as it reports them); what it wrote there."""
+    import fcntl
+    import pty
+    import select
+    import struct
+    import termios
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, columns, 0, 0))
+    process = subprocess.Popen(
+        [sys.executable, "-m", "taxons.cli", *args], stdout=slave, stderr=slave, close_fds=True
+    )
+    os.close(slave)
+    out = b""
+    while True:
+        ready, _, _ = select.select([master], [], [], 1.0)
+        if ready:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:  # the other side closed: the process has ended
+                break
+            if not chunk:
+                break
+            out += chunk
+        elif process.poll() is not None:
+            break
+    assert process.wait(timeout=600) == 0, out.decode(errors="replace")[-2000:]
+    os.close(master)
+    return out.decode(errors="replace")
+
+
+def test_a_terminal_that_reports_no_size_still_gets_the_progress_bar(tmp_path):
+    # tqdm's dynamic width read 0 columns there and drew nothing, for the whole run
+    job = tmp_path / "tiny.toml"
+    job.write_text(TINY_JOB)
+    shown = run_in_terminal(
+        "start", str(job), "--store", str(tmp_path / "s"), "--workers", "1", rows=0, columns=0
+    )
+    assert "4/4 [" in shown, shown[-2000:]
+    assert "generation " not in shown  # the bar, not the plain lines of a pipe
+
+
 def test_progress_without_a_terminal_is_plain_lines(tmp_path):
     job = tmp_path / "tiny.toml"
     job.write_text(TINY_JOB)
     result = run("start", str(job), "--store", str(tmp_path / "s"), "--workers", "1")
     assert result.returncode == 0, result.stderr
     # stderr is a pipe here, as in a campaign's log: what starts is said, then whole lines
-    assert "starting the evaluators (maze, 1 process(es))" in result.stderr
+    assert "starting the evaluators (maze, 1 process)" in result.stderr
     assert "\r" not in result.stderr
     lines = [line for line in result.stderr.splitlines() if line.startswith("generation ")]
     assert [line.split(":")[0] for line in lines] == [f"generation {g} of 4" for g in (1, 2, 3, 4)]

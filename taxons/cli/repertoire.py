@@ -204,7 +204,8 @@ def reach(
         for note in notes:
             click.echo(f"taxons: note: {note}", err=True)
         result = rep.reach(frame, goal_position)
-        saved, goal_saved = rep.save_reached(result, frame, out)
+        name = goal.stem if goal is not None else "{:g}_{:g}".format(*goal_position)
+        saved, goal_saved = rep.save_reached(result, frame, out, name=name)
     except (ValueError, OSError, CheckpointError) as exc:
         fail(str(exc))
     x, y = result.reached

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -204,6 +205,20 @@ def resume(
     _execute(run, workers, quiet, worker_timeout, viewer=viewer_target(viewer, viewer_address))
 
 
+def _terminal_width() -> int:
+    """stderr's width as its terminal reports it (0 where it reports none)."""
+    try:
+        return os.get_terminal_size(sys.stderr.fileno()).columns
+    except (OSError, ValueError):
+        return 0
+
+
+def _processes(workers: int | None) -> str:
+    if workers is None:
+        return "one process a core"
+    return f"{workers} process" + ("" if workers == 1 else "es")
+
+
 def _execute(
     run: Run, workers: int | None, quiet: bool, worker_timeout: float, viewer: str | None
 ) -> None:
@@ -213,7 +228,7 @@ def _execute(
         # spawning the workers and importing their simulators takes seconds to tens of seconds
         click.echo(
             f"taxons: starting the evaluators ({job.environment.name}, "
-            f"{'one per core' if workers is None else workers} process(es)) and the recording",
+            f"{_processes(workers)}) and the recording",
             err=True,
         )
     # a bar redrawn with \r where someone watches; where stderr is a file or a pipe (a log,
@@ -262,7 +277,9 @@ def _execute(
             initial=run.started_at,
             disable=quiet or lines,
             unit="gen",
-            dynamic_ncols=True,
+            # a terminal that reports no size (0x0: some containers' and serial consoles')
+            # got no bar at all from tqdm (its width and height read 0): it gets 80 x 24
+            **({"dynamic_ncols": True} if _terminal_width() else {"ncols": 80, "nrows": 24}),
             # tqdm's own time left is one pace over generations and trainings alike, which
             # jumped at every training: the postfix gives time_to_go's instead
             bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]",
@@ -543,7 +560,7 @@ def reproduce(
     import torch
 
     from taxons.tools.report import ReportError, load_run
-    from taxons.tools.reproduce import compare_runs, reproduction
+    from taxons.tools.reproduce import compare_runs, platform_difference, reproduction
 
     try:
         plan = reproduction(digest, generations=generations, threads=threads)
@@ -564,7 +581,9 @@ def reproduce(
         err=True,
     )
     _execute(run, workers, quiet, WORKER_TIMEOUT, viewer=None)
-    result = compare_runs(load_run(store_dir), recorded)
+    again = load_run(store_dir)
+    result = compare_runs(again, recorded)
     click.echo(f"{digest.name}: {result.describe()}")
     if not result.identical:
+        click.echo(f"taxons: note: {platform_difference(again, recorded)}", err=True)
         sys.exit(1)

@@ -430,9 +430,7 @@ class Store:
         return cls(path, file, lock)
 
     @staticmethod
-    def _open_file(
-        path: Path, mode: str, *, attributes: bool = True, libver="latest"
-    ) -> h5py.File:
+    def _open_file(path: Path, mode: str, *, attributes: bool = True, libver="latest") -> h5py.File:
         if not path.exists():
             raise StoreError(f"{path}: no such store (the directory does not exist)")
         if not path.is_dir():
@@ -622,9 +620,10 @@ class Store:
         except DiskFullError as exc:
             raise StoreError(str(exc)) from None
         try:
-            with h5py.File(archive, "r") as old, h5py.File(
-                partial, "w", libver=LIBVER_BOUNDS[FORMAT_VERSION]
-            ) as new:
+            with (
+                h5py.File(archive, "r") as old,
+                h5py.File(partial, "w", libver=LIBVER_BOUNDS[FORMAT_VERSION]) as new,
+            ):
                 for key, value in old.attrs.items():
                     new.attrs[key] = value
                 new.attrs["format_version"] = FORMAT_VERSION
@@ -761,9 +760,13 @@ class Store:
                     self._read_chunks(ds, chunk)
                 except (OSError, RuntimeError, ValueError) as exc:
                     rows = chunk[0]
+                    which = (
+                        f"row {rows.start} is"
+                        if rows.stop - rows.start == 1
+                        else f"rows {rows.start}-{rows.stop - 1} are"
+                    )
                     problems.append(
-                        f"{self.file.filename}: /{name} rows {rows.start}-{rows.stop - 1} are "
-                        f"damaged: {_damage(exc)}"
+                        f"{self.file.filename}: /{name} {which} damaged: {_damage(exc)}"
                     )
         return problems
 
@@ -1141,9 +1144,7 @@ def _damage(exc: Exception) -> str:
     return text
 
 
-def _open_retrying(
-    archive: Path, mode: str, seconds: float = 5.0, *, libver="latest"
-) -> h5py.File:
+def _open_retrying(archive: Path, mode: str, seconds: float = 5.0, *, libver="latest") -> h5py.File:
     """Opens ``archive``, waiting while HDF5's own file lock is held: a writer switching to
     SWMR mode, or a reader that opened it just then, holds it for a moment only.
 

@@ -14,6 +14,7 @@ positions from the archive instead of re-running every pick.
 from __future__ import annotations
 
 import csv
+import re
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -241,13 +242,18 @@ class Repertoire:
         errors = np.linalg.norm(reached - goals, axis=1)
         return {"goals": goals, "indices": indices, "reached": reached, "errors": errors}
 
-    def save_reached(self, result: ReachResult, goal: np.ndarray, out: Path) -> tuple[Path, Path]:
-        """Writes the reached final frame and the goal frame into ``out``, named by the policy
-        picked, so that goals reached one after another keep each pair side by side."""
+    def save_reached(
+        self, result: ReachResult, goal: np.ndarray, out: Path, *, name: str
+    ) -> tuple[Path, Path]:
+        """Writes the goal frame and the final frame reached into ``out`` as ``goal-NAME.png``
+        and ``reached-NAME.png``: named after the goal (its image's stem, or its position),
+        so that goals reached one after another keep each pair side by side and a goal's file
+        is found by what the user asked for."""
         out.mkdir(parents=True, exist_ok=True)
-        reached, goal_file = out / f"reached-{result.index}.png", out / f"goal-{result.index}.png"
-        save_png(reached, result.frame)
+        name = re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "goal"
+        goal_file, reached = out / f"goal-{name}.png", out / f"reached-{name}.png"
         save_png(goal_file, goal)
+        save_png(reached, result.frame)
         return reached, goal_file
 
     def reaching_figure(self, cells: int, out: Path) -> tuple[dict, Path]:

@@ -19,8 +19,17 @@ import numpy as np
 from taxons.core.config import MAX_THREADS
 from taxons.core.job import Job, parse_job
 from taxons.tools.report import DigestError, RunResult, load_digest
+from taxons.util.provenance import PACKAGES
+from taxons.util.provenance import describe as describe_provenance
 
-__all__ = ["Comparison", "Reproduction", "compare_runs", "recorded_threads", "reproduction"]
+__all__ = [
+    "Comparison",
+    "Reproduction",
+    "compare_runs",
+    "platform_difference",
+    "recorded_threads",
+    "reproduction",
+]
 
 
 @dataclass(frozen=True)
@@ -135,4 +144,43 @@ def compare_runs(again: RunResult, digest: RunResult) -> Comparison:
     coverage = (float(again.coverage[n - 1]), float(digest.coverage[n - 1]))
     return Comparison(
         generations=n, diverged_at=min(first) if first else None, row=row, coverage=coverage
+    )
+
+
+#: what a session record names that can change a run's bits (taxons' own version aside: a
+#: digest is reproduced by the code that reads it)
+_BIT_KEYS = ("cpu", "cpu_flags", "torch_cpu_capability", "torch_threads", "machine") + tuple(
+    name for name in PACKAGES if name != "taxons"
+)
+
+
+def platform_difference(again: RunResult, digest: RunResult) -> str:
+    """Why ``again`` may differ from ``digest``, in one sentence for a reader: the platform
+    that made the digest against the one that ran ``again`` (their first sessions' records),
+    where anything that can change the bits differs; else that they agree, or that the digest
+    recorded none.
+
+    A divergence on another CPU or with other packages is expected wherever the autoencoder
+    takes part (docs/reproducing.md); on the same platform it is a defect.
+    """
+    theirs = json.loads(digest.provenance or "[]")
+    ours = json.loads(again.provenance or "[]")
+    if not theirs:
+        return (
+            "the digest does not record what it ran on (it was made before taxons recorded "
+            "it), so another CPU's kernels cannot be told from a defect (docs/reproducing.md)"
+        )
+    theirs, ours = theirs[0], (ours[0] if ours else {})
+    differ = [key for key in _BIT_KEYS if theirs.get(key) != ours.get(key)]
+    if not differ:
+        return (
+            "the digest was made on this platform (the same CPU, kernels, torch threads and "
+            "packages): a divergence here is a defect, please report it"
+        )
+    return (
+        f"the digest was made on another platform ({', '.join(differ)} "
+        f"{'differs' if len(differ) == 1 else 'differ'}): "
+        f"{describe_provenance(theirs)}; this run: {describe_provenance(ours)}; torch's "
+        "kernels sum in another order there, so anything the autoencoder touches may drift "
+        "(docs/reproducing.md)"
     )

@@ -63,6 +63,27 @@ def test_a_flipped_bit_fails_the_read_that_meets_it(written):
         assert "/archive/params rows 0-9" in problem
 
 
+def test_a_damaged_one_row_chunk_is_named_as_one_row(written):
+    # the buffer's frames are chunked a slot at a time: "rows 2-2" read as a range
+    path = written.path / "archive.h5"
+    ds = written.file["buffer/frames"]
+    info = next(
+        ds.id.get_chunk_info(i)
+        for i in range(ds.id.get_num_chunks())
+        if ds.id.get_chunk_info(i).size
+    )
+    row = info.chunk_offset[0]
+    written.close()
+    with open(path, "r+b") as f:
+        f.seek(info.byte_offset + 8)
+        byte = f.read(1)
+        f.seek(info.byte_offset + 8)
+        f.write(bytes([byte[0] ^ 0x40]))
+    with Store.open(written.path) as store:
+        (problem,) = store.damaged()
+    assert f"/buffer/frames row {row} is damaged: " in problem, problem
+
+
 def test_damage_checks_only_read(written):
     path = written.path / "archive.h5"
     written.close()
@@ -160,9 +181,7 @@ def _flip_on_disk(archive, old: bytes, new: bytes) -> None:
     "old, new, name",
     [(b"steps = 100", b"steps = 500", "job"), (b"\x00maze\x00", b"\x00mazf\x00", "environment")],
 )
-def test_a_root_attribute_changed_on_disk_is_refused_and_verify_names_it(
-    written, old, new, name
-):
+def test_a_root_attribute_changed_on_disk_is_refused_and_verify_names_it(written, old, new, name):
     from taxons.tools.verify import verify_store
 
     path = written.path

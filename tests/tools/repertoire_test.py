@@ -40,9 +40,14 @@ def test_reaching_an_archived_frame_returns_that_policy(finished, tmp_path):
     assert out.returncode == 0, out.stderr
     picked = int(out.stdout.split()[1].rstrip(":"))
     assert np.array_equal(rep.archive["frames"][picked], rep.archive["frames"][7])
-    assert (tmp_path / "r" / f"reached-{picked}.png").exists()
-    # the goal is kept beside the outcome it picked, not overwritten by the next goal
-    assert (tmp_path / "r" / f"goal-{picked}.png").exists()
+    # named after the goal asked for (the image's stem), not after the policy picked, so
+    # that goals reached one after another keep their pairs side by side
+    r = tmp_path / "r"
+    said = f"final frame {r / 'reached-goal.png'}, goal {r / 'goal-goal.png'}"
+    assert out.stdout.strip().endswith(said), out.stdout
+    assert np.array_equal(
+        np.asarray(Image.open(tmp_path / "r" / "goal-goal.png")), rep.archive["frames"][7]
+    )
 
 
 @pytest.mark.slow
@@ -54,6 +59,9 @@ def test_goal_position_and_evaluation(finished, tmp_path):
     out = taxons("reach", store, "--goal-position", x, y, "--out", tmp_path / "r")
     assert out.returncode == 0, out.stderr
     assert "reached" in out.stdout and "from the goal" in out.stdout
+    name = f"{float(str(x)):g}_{float(str(y)):g}"  # the position as given
+    assert (tmp_path / "r" / f"goal-{name}.png").exists(), sorted((tmp_path / "r").iterdir())
+    assert (tmp_path / "r" / f"reached-{name}.png").exists()
     result = rep.evaluate_reaching(cells=5)
     assert len(result["goals"]) <= 25 and len(result["errors"]) == len(result["goals"])
     assert np.allclose(

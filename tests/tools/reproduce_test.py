@@ -1,11 +1,12 @@
+import json
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from taxons.tools.report import load_digest
-from taxons.tools.reproduce import compare_runs
+from taxons.tools.report import load_digest, save_digest
+from taxons.tools.reproduce import compare_runs, platform_difference
 from tests.conftest import ROOT, run_taxons
 
 NS_DIGEST = ROOT / "docs" / "results" / "maze-default-1000" / "runs" / "maze-ns-seed-0.run.npz"
@@ -53,3 +54,39 @@ def test_the_committed_ns_maze_run_reproduces_bit_for_bit(tmp_path):
     assert result.returncode == 0, result.stderr
     assert "maze-ns-seed-0.run.npz: bit-identical over 150 generations" in result.stdout
     assert Path(store / "archive.h5").exists()
+
+
+def with_session(run, **changes):
+    """``run`` with its first session's record changed (this platform's where it has none)."""
+    from taxons.util.provenance import session_provenance
+
+    first, *rest = json.loads(run.provenance) or [session_provenance(generation=0)]
+    return replace(run, provenance=json.dumps([{**first, **changes}, *rest]))
+
+
+def test_a_divergence_says_whether_the_digest_was_made_on_another_platform():
+    digest = with_session(load_digest(NS_DIGEST))
+    assert "made on this platform" in platform_difference(digest, digest)
+    other = with_session(digest, cpu="Intel(R) Xeon(R) Platinum 8488C", torch_threads=7)
+    said = platform_difference(other, digest)
+    assert said.startswith("the digest was made on another platform (cpu, torch_threads differ)")
+    assert "this run: Intel(R) Xeon(R) Platinum 8488C" in said
+    # taxons' own version is the code reproducing, not the platform
+    assert "this platform" in platform_difference(with_session(digest, taxons="9.9"), digest)
+    unrecorded = replace(digest, provenance="[]")
+    assert "does not record what it ran on" in platform_difference(digest, unrecorded)
+
+
+@pytest.mark.slow
+def test_reproduce_names_the_platform_a_diverging_digest_was_made_on(tmp_path):
+    digest = load_digest(NS_DIGEST).cut(3)
+    moved = digest.positions.copy()
+    moved[-1, 0] = np.nextafter(moved[-1, 0], np.inf)  # the run's last archived policy
+    made = tmp_path / "maze-ns-seed-0.run.npz"
+    save_digest(with_session(replace(digest, positions=moved), cpu="another CPU"), made)
+    result = run_taxons("reproduce", made, "--store", tmp_path / "again", "--quiet")
+    assert result.returncode == 1, result.stderr
+    assert "diverges at generation 2" in result.stdout
+    note = result.stderr.strip().splitlines()[-1]
+    assert note.startswith("taxons: note: the digest was made on another platform (cpu"), note
+    assert note.count("another CPU") == 1 and "docs/reproducing.md" in note
