@@ -124,9 +124,7 @@ def test_the_first_screen_setups_are_their_reports():
     import csv
 
     text = PAGE.read_text()
-    table = next(
-        t for t in _tables(text) if t.startswith("| set-up, per environment and budget |")
-    )
+    table = next(t for t in _tables(text) if t.startswith("| set-up, per environment and budget |"))
     rows = [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()[2:]]
     # environment -> (paper set-up report, its row), default report
     cells = {
@@ -152,3 +150,25 @@ def test_the_first_screen_setups_are_their_reports():
         ours = read(default_report)
         assert default == shown(ours["taxons"]) and nt == shown(ours["nt"]), env
         assert paper == f"{float(ours['taxons']['paper']):.2f}", env
+
+
+def test_the_results_page_commands_are_its_reports_own():
+    # the page once made maze-default-1000 without --heatmap (the median seed's) while its
+    # committed heatmap was seed 0's, the best: a command block that makes a committed report
+    # must be the one its report.md names
+    blocks = re.findall(r"```bash\n(.*?)```", PAGE.read_text(), flags=re.S)
+    code = "\n".join(blocks).replace("\\\n", " ")
+    checked = 0
+    for found in re.finditer(r"taxons report (docs/results/[\w.-]+)/runs[^\n#]*", code):
+        words = shlex.split(found.group(0))
+        if "--out" not in words or words.index("--out") + 1 >= len(words):
+            continue
+        out = words[words.index("--out") + 1]
+        report = ROOT / out / "report.md"
+        remake = REMAKE.search(report.read_text()) if report.is_file() else None
+        assert remake is not None, f"{out}: no report that names its command"
+        want = shlex.split(remake.group(1))
+        want[want.index("--out") + 1] = out
+        assert sorted(words) == sorted(want), (words, want)
+        checked += 1
+    assert checked >= 5

@@ -37,7 +37,16 @@ def _pyplot():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    # an SVG's ids are drawn from a random salt unless one is set: a report made again from
+    # its digests then differed in every id
+    matplotlib.rcParams["svg.hashsalt"] = "taxons"
     return plt
+
+
+def _save(fig, path: Path) -> None:
+    """``fig`` to ``path`` (its type from the suffix), the same bytes for the same figure:
+    without the date an SVG records by default."""
+    fig.savefig(path, dpi=120, metadata={"Date": None} if path.suffix == ".svg" else None)
 
 
 def save_png(path: Path, image: np.ndarray) -> None:
@@ -119,19 +128,25 @@ def method_styles(methods) -> dict[str, tuple[str, str]]:
     return styles
 
 
-def coverage_figure(out: Path, group: str, methods, by_method, *, paper_budget=None) -> None:
+def coverage_figure(
+    out: Path, group: str, methods, by_method, *, paper_budget=None, counted: int | None = None
+) -> None:
     """``out/<group>-coverage.{png,svg}``: each method's mean coverage over its seeds against
-    the repertoire's size, with one standard deviation around it."""
+    the repertoire's size, with one standard deviation around it; each method drawn as far
+    as its shortest seed. Where some methods go on past ``counted`` (the generation the
+    report's tables count at), a dotted line marks it and the title names both."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     styles = method_styles(methods)
     generations = 0
+    sizes = []
     for m in methods:
         runs = by_method[m]
         n = min(r.generations for r in runs)
         generations = max(generations, n)
         curves = np.stack([r.coverage[:n] for r in runs])
         x = runs[0].archive_size[:n]
+        sizes.append(runs[0].archive_size)
         mean = curves.mean(axis=0)
         colour, style = styles[m]
         ax.plot(x, mean, color=colour, linestyle=style, label=f"{display_name(m)} ({len(runs)})")
@@ -141,7 +156,13 @@ def coverage_figure(out: Path, group: str, methods, by_method, *, paper_budget=N
     ax.set_xlabel("policies in the repertoire")
     ax.set_ylabel("coverage (%)")
     budget = f" (the paper's: {paper_budget})" if paper_budget else ""
-    ax.set_title(f"{group}: coverage over {generations} generations{budget}", fontsize=10)
+    span = f"{generations} generations"
+    if counted is not None and counted < generations:
+        # runs of several budgets: the curves run on, the tables stop at the shortest
+        at = int(sizes[0][counted - 1])
+        ax.axvline(at, color="0.3", linestyle=":", linewidth=1)
+        span = f"up to {generations} generations; the tables count at {counted} (dotted)"
+    ax.set_title(f"{group}: coverage over {span}{budget}", fontsize=10)
     ax.text(
         0.99,
         0.02,
@@ -155,7 +176,7 @@ def coverage_figure(out: Path, group: str, methods, by_method, *, paper_budget=N
     ax.grid(alpha=0.3)
     fig.tight_layout()
     for ext in ("png", "svg"):
-        fig.savefig(out / f"{group}-coverage.{ext}", dpi=120)
+        _save(fig, out / f"{group}-coverage.{ext}")
     plt.close(fig)
 
 
@@ -187,6 +208,19 @@ def final_figure(
         x = i + rng.uniform(-0.12, 0.12, len(values))
         ax.scatter(x, values, s=14, alpha=0.8, color=styles[m][0])
     marked = [(i, paper[method_of(m)]) for i, m in enumerate(methods, 1) if method_of(m) in paper]
+    if marked and generations and paper_budget and generations < paper_budget:
+        # the paper's figures are at its full budget: beside short runs they only squash the
+        # boxes, and compare nothing
+        ax.text(
+            0.99,
+            0.02,
+            f"the paper's figures, at {paper_budget} generations, are not marked",
+            transform=ax.transAxes,
+            ha="right",
+            fontsize=7,
+            color="0.4",
+        )
+        marked = []
     if marked:
         at = f" at {paper_budget} generations" if paper_budget else ""
         ax.scatter(
@@ -204,7 +238,7 @@ def final_figure(
     ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     for ext in ("png", "svg"):
-        fig.savefig(out / f"{group}-final.{ext}", dpi=120)
+        _save(fig, out / f"{group}-final.{ext}")
     plt.close(fig)
 
 
@@ -233,7 +267,14 @@ def heatmap_figure(
     ).T
     units, y_down = ground_truth_axes(environment or "")
     walls = obstacle_map(environment or "", 200)
-    image = ax.imshow(shown, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis")
+    norm = None
+    if values is None and np.nanmax(shown, initial=0) > 10:
+        from matplotlib.colors import LogNorm
+
+        # a few cells pile up dozens of policies (the start, a corner) where most hold one to
+        # a few: on a linear scale every cell but the piles read alike
+        norm = LogNorm(vmin=1, vmax=np.nanmax(shown))
+    image = ax.imshow(shown, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis", norm=norm)
     if walls is not None:
         # over the cells (a goal cell that straddles a wall shows the wall), transparent
         # elsewhere; rows along y from y0: drawn with y0 on top, then the axis is set the way
@@ -243,7 +284,14 @@ def heatmap_figure(
     start = start_position(environment or "")
     if start is not None:
         ax.plot(*start, marker="X", markersize=9, color="white", markeredgecolor="black")
-        ax.annotate("start", start, xytext=(6, 6), textcoords="offset points", fontsize=8)
+        ax.annotate(
+            "start",
+            start,
+            xytext=(6, 6),
+            textcoords="offset points",
+            fontsize=8,
+            bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "alpha": 0.8, "lw": 0},
+        )
     if y_down:
         ax.set_ylim(y1, y0)
         units += ", y down"
@@ -252,7 +300,12 @@ def heatmap_figure(
     ax.set_xlabel(f"x ({units})")
     ax.set_ylabel(f"y ({units})")
     bar = fig.colorbar(image, ax=ax, label=label)
-    if values is None:
+    if norm is not None:
+        # plain counts on the log scale, not 10^0 and 10^1
+        ticks = [t for t in (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000) if t <= norm.vmax]
+        bar.set_ticks(ticks, labels=[str(t) for t in ticks])
+        bar.ax.minorticks_off()
+    if values is None and norm is None:
         from matplotlib.ticker import MaxNLocator
 
         bar.locator = MaxNLocator(integer=True)  # counts: no ticks at 1.25
@@ -261,5 +314,5 @@ def heatmap_figure(
     # and drawn over by the colour bar
     ax.set_title(textwrap.fill(title, 48), fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    _save(fig, Path(path))
     plt.close(fig)

@@ -649,6 +649,8 @@ def _markdown_tables(
                 f"{len(tested)}: after it no pair can fall below {min(best, 1.0):.3g}, whatever "
                 f"the data{hint}.\n\n"
             )
+    if len(table) < 2:
+        return coverage_table, f"No tests in `{group}`: one method, nothing to test it against.\n"
     out.write("| methods | U | p | p (Holm) |\n| --- | ---: | ---: | ---: |\n")
     for p in pairs:
         out.write(
@@ -893,7 +895,7 @@ def write_report(
             pick = [r for r in with_truth if method_of(r.method) == "taxons"]
             pick = sorted(pick or by_method[methods[0]], key=lambda r: r.coverage[generations - 1])
             target = pick[(len(pick) - 1) // 2]
-        coverage_figure(out, group, methods, by_method, paper_budget=budget)
+        coverage_figure(out, group, methods, by_method, paper_budget=budget, counted=generations)
         final_figure(
             out,
             group,

@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -424,3 +426,79 @@ def test_the_paper_comparisons_say_which_findings_reproduce(tmp_path):
         ("taxo-n", "taxons"): "yes",
     }
     assert "the paper's comparisons" in (tmp_path / "out" / "report.md").read_text()
+
+
+def _drawn_figures(monkeypatch) -> dict:
+    """The figures a report saves, by file name, as matplotlib left them."""
+    import matplotlib.figure
+
+    drawn = {}
+    save = matplotlib.figure.Figure.savefig
+
+    def keep(fig, path, *args, **kwargs):
+        save(fig, path, *args, **kwargs)
+        drawn[Path(path).name] = fig
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
+    return drawn
+
+
+def test_runs_of_mixed_length_say_in_the_curve_where_the_tables_count(tmp_path, monkeypatch):
+    from taxons.tools.report import save_digest, write_report
+
+    drawn = _drawn_figures(monkeypatch)
+    runs = [_run(tmp_path, "taxons", s, generations=12) for s in (0, 1)]
+    runs += [_run(tmp_path, "nt", s, generations=5) for s in (0, 1)]
+    for r in runs:
+        save_digest(r, tmp_path / r.digest_name)
+    write_report(sorted(tmp_path.glob("*.run.npz")), tmp_path / "out")
+    axes = drawn["maze-coverage.png"].axes[0]
+    # it had said "coverage over 12 generations" over a table "after 5 generations"
+    assert "up to 12 generations; the tables count at 5 (dotted)" in axes.get_title()
+    (marked,) = [line for line in axes.get_lines() if line.get_linestyle() == ":"]
+    assert marked.get_xdata()[0] == 25  # the archive's size after generation 5
+    assert "after 5 generations" in (tmp_path / "out" / "maze-table.md").read_text()
+
+
+def test_the_paper_s_figures_are_marked_only_beside_runs_at_its_budget(tmp_path, monkeypatch):
+    # at 6 generations the paper's stars at 1000 (66 % and 73 %) squashed the boxes flat
+    from dataclasses import replace
+
+    from taxons.tools.report import save_digest, write_report
+
+    drawn = _drawn_figures(monkeypatch)
+    short = [_run(tmp_path, m, s) for m in ("taxons", "ns") for s in (0, 1)]
+    (tmp_path / "short").mkdir()
+    for r in short:
+        save_digest(r, tmp_path / "short" / r.digest_name)
+    write_report(sorted((tmp_path / "short").iterdir()), tmp_path / "out-short")
+    axes = drawn["maze-final.png"].axes[0]
+    assert not [c for c in axes.collections if c.get_label().startswith("the paper's figure")]
+    assert any("are not marked" in t.get_text() for t in axes.texts)
+    full = tmp_path / "full"
+    full.mkdir()
+    for r in short:
+        long = replace(
+            r,
+            archive_size=np.arange(1, 1001, dtype=np.int64) * 5,
+            coverage=np.linspace(0, r.coverage[-1], 1000),
+            positions=np.resize(r.positions, (5000, 2)),
+            archive_generation=np.repeat(np.arange(1000), 5),
+        )
+        save_digest(long, full / r.digest_name)
+    write_report(sorted(full.iterdir()), tmp_path / "out-full")
+    axes = drawn["maze-final.png"].axes[0]
+    (stars,) = [c for c in axes.collections if c.get_label().startswith("the paper's figure")]
+    assert len(stars.get_offsets()) == 2  # TAXONS's and NS's
+
+
+def test_a_one_method_report_says_it_has_no_tests(tmp_path):
+    from taxons.tools.report import save_digest, write_report
+
+    for s in (0, 1, 2):
+        r = _run(tmp_path, "taxons", s)
+        save_digest(r, tmp_path / r.digest_name)
+    report = write_report(sorted(tmp_path.glob("*.run.npz")), tmp_path / "out")
+    tests = (tmp_path / "out" / "maze-tests.md").read_text()
+    assert tests == "No tests in `maze`: one method, nothing to test it against.\n"
+    assert "| methods | U |" not in report.read_text()
