@@ -172,3 +172,9 @@ def test_the_results_page_commands_are_its_reports_own():
         assert sorted(words) == sorted(want), (words, want)
         checked += 1
     assert checked >= 5
+
+
+def test_the_front_page_table_is_the_results_page_s():
+    readme = _tables((ROOT / "README.md").read_text())
+    assert len(readme) == 1, "the README has one table: the results against the paper"
+    assert readme[0] in _tables(PAGE.read_text())

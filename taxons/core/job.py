@@ -91,7 +91,7 @@ class Job:
     )
     method: str = option(
         "taxons",
-        "one of the eight methods (README)",
+        "one of the eight methods (docs/usage.md)",
         choices=METHODS,
         message=f"unknown method (known: {', '.join(METHODS)})",
     )
@@ -99,7 +99,9 @@ class Job:
     checkpoint_interval: int = option(
         1, "generations between checkpoints (at most autoencoder.train_interval)", min=1
     )
-    backend: BackendName = option("local", "this machine's processes, or a Ray cluster (README)")
+    backend: BackendName = option(
+        "local", "this machine's processes, or a Ray cluster (docs/usage.md)"
+    )
     ray_address: str = option(
         "", 'with backend "ray": the cluster (HOST:PORT, "auto"); empty starts Ray here'
     )

@@ -139,15 +139,15 @@ def test_the_cli_the_store_and_a_campaign_import_no_torch():
 
 
 @pytest.mark.slow
-def test_the_readmes_run_session_example_runs_a_recorded_store(tmp_path, monkeypatch, capsys):
+def test_the_manuals_run_session_example_runs_a_recorded_store(tmp_path, monkeypatch, capsys):
     from taxons.io.store import Store
     from tests.conftest import ROOT
 
-    blocks = (ROOT / "README.md").read_text().split("```python\n")
+    blocks = (ROOT / "docs" / "usage.md").read_text().split("```python\n")
     example = next(b.split("```")[0] for b in blocks if "run_session(" in b)
     (tmp_path / "jobs").symlink_to(ROOT / "jobs")
     monkeypatch.chdir(tmp_path)
-    exec(compile(example, "README.md", "exec"), {})
+    exec(compile(example, "docs/usage.md", "exec"), {})
     lines = capsys.readouterr().out.split("\n")
     assert lines[0] == "0" and lines[-2].startswith("True ")
     with Store.open(tmp_path / "store" / "from-script") as store:
