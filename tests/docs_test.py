@@ -71,3 +71,15 @@ def test_a_job_setting_quoted_in_the_docs_is_one_a_job_file_accepts(doc, text, w
         except JobError as exc:
             problems.append(str(exc))
     pytest.fail("; ".join(problems))
+
+
+def test_every_local_link_in_the_docs_is_there():
+    # docs/results/ was split between the results page's reports and the notebook's
+    missing = []
+    for doc in [*DOCS, ROOT / "docs" / "notebook" / "README.md"]:
+        for target in re.findall(r"\]\(([^)\s#]+)(?:#[^)]*)?\)", doc.read_text()):
+            if "://" in target or target.startswith("mailto:"):
+                continue
+            if not (doc.parent / target).exists():
+                missing.append(f"{doc.relative_to(ROOT)}: {target}")
+    assert not missing, missing

@@ -21,10 +21,15 @@ PAGE = ROOT / "docs" / "results.md"
 REMAKE = re.compile(r"`(taxons report [^`]*)` makes this report again without the stores\.")
 
 
+NOTEBOOK_RESULTS = ROOT / "docs" / "notebook" / "results"
+
+
 def _remade_reports() -> list[Path]:
+    """Every committed report that keeps its digests: the results page's and the notebook's."""
     return sorted(
         d
-        for d in RESULTS.iterdir()
+        for root in (RESULTS, NOTEBOOK_RESULTS)
+        for d in root.iterdir()
         if (d / "report.md").is_file() and any((d / "runs").glob("*.run.npz"))
     )
 
@@ -51,7 +56,7 @@ def test_every_report_with_digests_names_the_command_that_remakes_it():
         match = REMAKE.search(last)
         assert match, f"{d}: its report's last line names no remake command"
         args = shlex.split(match.group(1))
-        assert args[2] == f"docs/results/{d.name}/runs", d
+        assert args[2] == f"{d.relative_to(ROOT)}/runs", d
         assert args[args.index("--out") + 1] == "DIR", d
 
 
@@ -67,11 +72,17 @@ def test_a_committed_report_is_what_its_digests_give(report, tmp_path, monkeypat
     out = tmp_path / "again"
     result = CliRunner().invoke(main, [str(out) if a == "DIR" else a for a in args[1:]])
     assert result.exit_code == 0, result.output
-    written = sorted(p.name for p in report.iterdir() if p.suffix in (".md", ".csv"))
-    # the figures are left out: an SVG's bytes change from one write to the next
-    made = sorted(p.name for p in out.iterdir() if p.suffix in (".md", ".csv"))
+    written = sorted(p.name for p in report.iterdir() if p.is_file())
+    made = sorted(p.name for p in out.iterdir() if p.is_file())
     assert set(made) <= set(written), f"{report}: the remake writes files the commit lacks"
+    # the figures too, to the byte: a committed figure is one today's code draws
+    # (scripts/remake-reports makes them all again)
+    figures = [n for n in made if n.endswith((".png", ".svg"))]
+    differ = [n for n in figures if (report / n).read_bytes() != (out / n).read_bytes()]
+    assert not differ, f"{report}: figures that today's code draws otherwise: {differ}"
     for name in made:
+        if name in figures:
+            continue
         committed, again = (report / name).read_text(), (out / name).read_text()
         if name == "report.md":  # from "Runs read" on: the stores read, and its own directory
             committed, again = committed.split("\nRuns read")[0], again.split("\nRuns read")[0]
