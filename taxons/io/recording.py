@@ -21,8 +21,9 @@ Entity paths (and what the default blueprint shows):
 - ``latent/pca``: the archive's outcome descriptors projected on their first two principal
   components (re-fitted each time: after a training the space itself changes), in the
   repertoire's colours, and ``latent/spread``: each descriptor dimension's std / (|mean| +
-  std) across the archive, and a last bar of 1 that fixes the chart's scale (a collapsed code
-  shows as bars near 0, which the projection hides);
+  std) across the archive (``latent/spread/code``), and a grey bar of 1 after them that fixes
+  the chart's scale (``latent/spread/scale``; a collapsed code shows as bars near 0, which the
+  projection hides);
 - ``frames/comparison``: the first few final frames of the generation's population (top row)
   above the autoencoder's reconstructions of them (bottom row; methods with an autoencoder);
 - ``notes``: what the panels mean for this run's method (NT's network never trains).
@@ -197,9 +198,16 @@ def _world_view(layer: str, name: str, bounds: np.ndarray | None, y_down: bool):
 
 
 def _blueprint(
-    bounds: np.ndarray | None = None, y_down: bool = False, generations: int | None = None
+    bounds: np.ndarray | None = None,
+    y_down: bool = False,
+    generations: int | None = None,
+    units: str = "world units",
 ):
     import rerun.blueprint as rrb
+
+    # the units in the world views' titles: as the arrows' labels they were cut at the view's
+    # edge ("(world units)") and hard to read on the arrows' colours
+    axes = f"x, y in {units}" + (", y down" if y_down else "")
 
     # every time series from generation 0 to the budget, whatever its first point: each had
     # fitted its own data (the loss from the first training, surprise from its first use), so
@@ -244,7 +252,7 @@ def _blueprint(
             rrb.Vertical(
                 _world_view(
                     "repertoire",
-                    "repertoire: final positions, coloured by direction from the start",
+                    f"repertoire: final positions ({axes}), coloured by direction from the start",
                     bounds,
                     y_down,
                 ),
@@ -255,7 +263,7 @@ def _blueprint(
                     ),
                     rrb.BarChartView(
                         origin="latent/spread",
-                        name="code spread: std/(|mean|+std) per dimension; last bar 1 (scale)",
+                        name="code spread: std/(|mean|+std) per dimension; grey bar: 1 (scale)",
                     ),
                 ),
                 row_shares=[3, 2],
@@ -266,7 +274,7 @@ def _blueprint(
                     name="first 4 of the population: final frames (top), reconstructions",
                 ),
                 rrb.TextDocumentView(origin="notes", name="about this run"),
-                _world_view("coverage", "coverage grid (cells reached)", bounds, y_down),
+                _world_view("coverage", f"coverage grid: cells reached ({axes})", bounds, y_down),
                 row_shares=[2, 1, 4],
             ),
             column_shares=[2, 3, 2],
@@ -349,9 +357,9 @@ class Recorder:
         elif viewer is not None:
             sinks.append(rr.GrpcSink(viewer))
         self.bounds = _known_bounds(bounds)
-        _, y_down = ground_truth_axes(environment)
+        units, y_down = ground_truth_axes(environment)
         self.stream.set_sinks(
-            *sinks, default_blueprint=_blueprint(self.bounds, y_down, generations)
+            *sinks, default_blueprint=_blueprint(self.bounds, y_down, generations, units)
         )
         start = start_position(environment)
         self.grid = grid
@@ -493,9 +501,15 @@ class Recorder:
             )
             # beside the projection, which magnifies even a collapsed code into a cloud: each
             # dimension's spread relative to where it sits, near 0 everywhere when the code
-            # has collapsed; the last bar, always 1, fixes the chart's scale (rerun scales a
-            # bar chart to its tallest bar, which made a collapsed code look healthy)
-            log("latent/spread", rr.BarChart(np.append(relative_spread(finite), 1.0)))
+            # has collapsed; a grey bar of 1 after them fixes the chart's scale (rerun scales a
+            # bar chart to its tallest bar, which made a collapsed code look healthy), in a
+            # colour of its own so that it is not read as one more dimension
+            spread = relative_spread(finite)
+            log("latent/spread/code", rr.BarChart(spread, color=[150, 90, 200]))
+            log(
+                "latent/spread/scale",
+                rr.BarChart([1.0], abscissa=[len(spread) + 0.5], color=[150, 150, 150]),
+            )
         if report.frames is not None:
             shown = report.frames[:FRAMES_SHOWN]
             rows = [np.concatenate(list(shown), axis=1)]
@@ -646,8 +660,9 @@ def log_world(
             # the corner it would sit on the corner's coordinates
             origins=[[x0 + 0.375 * (x1 - x0), y0], [x0, y0 + 0.375 * (y1 - y0)]],
             vectors=[[0.25 * (x1 - x0), 0], [0, 0.25 * (y1 - y0)]],
-            labels=[f"x ({units})", f"y ({units})"],
-            colors=[[230, 120, 30], [30, 140, 230]],
+            labels=["x", "y"],
+            # dark enough for the label's white text, which rerun draws on the arrow's colour
+            colors=[[170, 70, 10], [20, 90, 180]],
             radii=span / 400,
             show_labels=True,
         ),
@@ -693,9 +708,13 @@ def write_replay(
     stream = rr.RecordingStream("taxons-replay")
     world = []
     if bounds is not None and not np.isnan(bounds).any():
+        units, y_down = ground_truth_axes(environment)
+        axes = f"x, y in {units}" + (", y down" if y_down else "")
         world = [
             rrb.Spatial2DView(
-                origin="/", contents=["/replay/world/**"], name="trajectory (ground truth)"
+                origin="/",
+                contents=["/replay/world/**"],
+                name=f"trajectory (ground truth; {axes})",
             )
         ]
     blueprint = rrb.Blueprint(
@@ -936,10 +955,10 @@ def show(
         # a file opened in the viewer joins a dataset of its own, whose id stands in for the
         # application id; a blueprint sent under that id is the one the recording takes
         application = recording.location.split("app_id=")[1].split("&")[0]
-        _, y_down = ground_truth_axes(environment)
+        units, y_down = ground_truth_axes(environment)
         stream = rr.RecordingStream(application, recording_id=run_id)
         stream.set_sinks(rr.GrpcSink(viewer.url))
-        blueprint = _blueprint(_known_bounds(bounds), y_down, budget)
+        blueprint = _blueprint(_known_bounds(bounds), y_down, budget, units)
         stream.send_blueprint(blueprint, make_active=True, make_default=True)
         stream.flush()
         stream.disconnect()

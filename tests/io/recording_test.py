@@ -26,7 +26,8 @@ EXPECTED = [
     "/world/axes",
     "/world/repertoire",
     "/latent/pca",
-    "/latent/spread",
+    "/latent/spread/code",
+    "/latent/spread/scale",
     "/world/coverage",
     "/frames/comparison",
 ]
