@@ -9,8 +9,4 @@ below it: ``util`` (process plumbing), ``envs`` (the simulators and their regist
 reading a repertoire) and ``cli``.
 """
 
-from taxons.util import moved as _moved
-
 __version__ = "0.2.0"
-
-_moved.install()

@@ -6,13 +6,7 @@ below, never from above, and no imports go round in a circle.
 """
 
 import ast
-import importlib
-import subprocess
-import sys
-import warnings
 from pathlib import Path
-
-import pytest
 
 from tests.conftest import ROOT
 
@@ -28,7 +22,6 @@ LAYERS = {
         "util.clock",
         "util.provenance",
         "util.exports",
-        "util.moved",
         "util.allowed",
     },
     "world": {"envs.environment", "envs.maze", "envs.ant", "envs.kuka", "envs.gym"},
@@ -142,41 +135,3 @@ def test_the_imports_make_no_circle():
 
     for module in sorted(edges):
         visit(module)
-
-
-@pytest.mark.parametrize("old", ["taxons.maze", "taxons.store", "taxons.search", "taxons.report"])
-def test_an_old_module_name_gives_the_moved_module_and_warns(old):
-    from taxons.util.moved import MOVED
-
-    sys.modules.pop(old, None)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        module = importlib.import_module(old)
-    assert module is importlib.import_module(MOVED[old])
-    assert any(
-        issubclass(w.category, DeprecationWarning) and MOVED[old] in str(w.message) for w in caught
-    )
-
-
-def test_every_old_name_is_a_module_that_exists():
-    from taxons.util.moved import MOVED
-
-    modules = {"taxons." + module_name(p) for p in PACKAGE.rglob("*.py")}
-    assert set(MOVED.values()) <= modules
-    assert not set(MOVED) & modules
-
-
-def test_old_imports_and_registry_targets_work_in_a_fresh_interpreter():
-    probe = (
-        "import warnings; warnings.simplefilter('ignore')\n"
-        "from taxons.maze import HardMaze\n"
-        "from taxons.store import Store\n"
-        "from taxons.run import start_run, RunError\n"
-        "import taxons.envs.maze, taxons.io.store, taxons.run.session\n"
-        "from taxons.envs.environment import resolve_environment\n"
-        "assert HardMaze is taxons.envs.maze.HardMaze and Store is taxons.io.store.Store\n"
-        "assert start_run is taxons.run.session.start_run\n"
-        "assert resolve_environment('taxons.maze:HardMaze') is HardMaze\n"
-    )
-    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=ROOT)
-    assert done.returncode == 0, done.stderr
