@@ -199,7 +199,9 @@ def final_figure(
     data = [[c for c, _ in finals[m]] for m in methods]
     ax.boxplot(
         data,
-        tick_labels=[display_name(m) for m in methods],
+        # a comparison's "TAXONS (kuka-full-episode)" beside the next overlapped: the job on
+        # a line of its own
+        tick_labels=[display_name(m).replace(" (", "\n(", 1) for m in methods],
         showfliers=False,
         medianprops={"color": "black"},
     )

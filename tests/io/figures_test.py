@@ -73,3 +73,28 @@ def test_a_long_heatmap_title_stays_inside_the_figure_and_off_the_colour_bar(
     page = fig.bbox
     assert page.x0 <= title.x0 and title.x1 <= page.x1 and title.y1 <= page.y1
     assert title.x1 < bar.get_window_extent(renderer).x0
+
+
+def test_a_comparison_s_box_labels_do_not_overlap(tmp_path, monkeypatch):
+    import matplotlib.figure
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from taxons.io.figures import final_figure
+
+    drawn = []
+    save = matplotlib.figure.Figure.savefig
+
+    def keep(fig, *args, **kwargs):
+        save(fig, *args, **kwargs)
+        drawn.append(fig)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
+    methods = ["kuka-full-episode:nt", "kuka-full-episode:taxons", "kuka:nt", "kuka:taxons"]
+    finals = {m: [(30.0 + i, 0)] for i, m in enumerate(methods)}
+    final_figure(tmp_path, "border-stop", methods, finals, generations=400)
+    fig = drawn[-1]
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    boxes = [t.get_window_extent(renderer) for t in fig.axes[0].get_xticklabels()]
+    assert len(boxes) == 4
+    for left, right in zip(boxes, boxes[1:], strict=False):
+        assert left.x1 < right.x0, (left, right)
