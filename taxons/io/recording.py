@@ -263,7 +263,7 @@ def _blueprint(
                     ),
                     rrb.BarChartView(
                         origin="latent/spread",
-                        name="code spread: std/(|mean|+std) per dimension; grey bar: 1 (scale)",
+                        name="code spread: std/(|mean|+std) per dimension, and a bar of 1 (scale)",
                     ),
                 ),
                 row_shares=[3, 2],
