@@ -622,6 +622,10 @@ def log_world(
         # the arena from above (else its floor's colour) as an image over the bounds, so the
         # points sit on the arena as the frames show it, not on the viewer's black
         picture = arena_picture(environment, 500, options)
+        if picture is not None:
+            # faded towards white: the robot in its start pose (the ant is some 1.5 m across)
+            # is a background here, and at full colour it hid the outcomes near the start
+            picture = (0.35 * picture + 0.65 * 255).astype(np.uint8)
         if picture is None and floor is not None:
             picture = np.full((2, 2, 3), floor, np.uint8)
         if picture is not None:
