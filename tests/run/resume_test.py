@@ -364,7 +364,9 @@ def test_silent_corruption_is_caught(finished, tmp_path, dataset, count, mask, e
     checked = finish("verify", finished)
     assert checked.returncode == 1, checked.stderr
     (line,) = checked.stderr.strip().splitlines()
-    assert line.startswith("taxons: problem:") and f"/{dataset} rows" in line
+    # the buffer is chunked a slot at a time: its damage is one row's ("row 0 is")
+    where = f"/{dataset} row 0 is damaged" if dataset == "buffer/frames" else f"/{dataset} rows "
+    assert line.startswith("taxons: problem:") and where in line
     assert "checksum does not match" in line
     export = finish("export", finished, "--to", tmp_path / "out")
     assert (export.returncode == 0) == exported, export.stderr
@@ -374,7 +376,7 @@ def test_silent_corruption_is_caught(finished, tmp_path, dataset, count, mask, e
     resumed = finish("resume", finished, "--generations", 8, "--quiet")
     assert resumed.returncode == 2, resumed.stderr
     (line,) = resumed.stderr.strip().splitlines()
-    assert f"/{dataset} rows" in line and "taxons verify" in line
+    assert where in line and "taxons verify" in line
     assert snapshot(finished) == before
 
 
