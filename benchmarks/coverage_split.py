@@ -40,8 +40,8 @@ import h5py
 import numpy as np
 
 from taxons.core.coverage import coverage_cells, coverage_grid
+from taxons.io.digest import DIGEST_SUFFIX, load_digest
 from taxons.tools.repertoire import Repertoire
-from taxons.tools.report import DIGEST_SUFFIX, load_digest
 
 
 def on_ring(positions: np.ndarray, bounds: np.ndarray, grid: int) -> np.ndarray:

@@ -241,8 +241,8 @@ def more_inputs(reference: Path, tmp: Path) -> list[tuple[str, str, bool, str]]:
     """(category, case, held, detail) for the cases of issue 59: a full disk, the stored
     attributes, damaged checkpoints of any format, digests, job files, command-line arguments,
     campaign files, stored module names, and a start into a user's directory."""
+    from taxons.io.digest import load_run, save_digest
     from taxons.io.store import seal_attributes
-    from taxons.tools.report import load_run, save_digest
 
     results = []
 

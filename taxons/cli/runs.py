@@ -456,9 +456,9 @@ def campaign(
     run a part of the campaign, into the same stores: running it again without them does the
     rest. --kept counts the runs whose digests a results directory keeps as done.
     """
+    from taxons.io.digest import DigestError, load_digests
     from taxons.run.campaign import check_campaign, load_campaign
     from taxons.run.scheduler import run_campaign
-    from taxons.tools.report import ReportError, load_digests
 
     try:
         digests = load_digests(list(kept)) if kept else []
@@ -476,7 +476,7 @@ def campaign(
             kept=digests,
         )
         check_campaign(plan)
-    except (JobError, RayMissingError, ReportError) as exc:
+    except (JobError, RayMissingError, DigestError) as exc:
         fail(str(exc))
     echo = lambda line: click.echo(line, err=True)  # noqa: E731
     # the same command, so that the hint neither starts the rest of a part run unasked nor
@@ -559,12 +559,12 @@ def reproduce(
     generation that differs)."""
     import torch
 
-    from taxons.tools.report import ReportError, load_run
+    from taxons.io.digest import DigestError, load_run
     from taxons.tools.reproduce import compare_runs, platform_difference, reproduction
 
     try:
         plan = reproduction(digest, generations=generations, threads=threads)
-    except (ReportError, JobError, ValueError) as exc:
+    except (DigestError, JobError, ValueError) as exc:
         fail(str(exc))
     job, threads, recorded = plan.job, plan.threads, plan.digest
     torch.set_num_threads(threads)

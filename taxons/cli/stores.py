@@ -230,6 +230,7 @@ def report(
     """Figures, tables and statistics of the stores, campaign directories or campaign files
     in PATHS, or of run digests (the runs/*.run.npz an earlier report wrote, one per run: a
     report made again, or extended by new seeds, without the stores)."""
+    from taxons.io.digest import DigestError
     from taxons.tools.report import ReportError, find_stores, write_report
 
     if compare is not None and not re.fullmatch(NAME_PATTERN, compare):
@@ -243,7 +244,7 @@ def report(
         written = write_report(
             stores, out, heatmap=heatmap, compare=compare, against=against, at=at
         )
-    except (JobError, ReportError) as exc:
+    except (JobError, ReportError, DigestError) as exc:
         fail(str(exc))
     except (FileNotFoundError, StoreError) as exc:
         fail(str(exc))

@@ -186,7 +186,7 @@ def load_campaign(
     filter skips what is done. A name the campaign does not hold is an error, not an empty
     plan.
 
-    ``kept`` (run digests as :func:`taxons.tools.report.load_digests` reads them: anything
+    ``kept`` (run digests as :func:`taxons.io.digest.load_digests` reads them: anything
     with a ``RunResult``'s ``group``, ``method``, ``seed``, ``job_toml``, ``generations`` and
     ``store``) marks the plan's runs they hold as finished (:attr:`Campaign.kept`): a digest
     stands for a run of the same job name, method and seed when it ran the job the campaign

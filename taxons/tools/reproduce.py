@@ -1,6 +1,6 @@
 """``taxons reproduce``: run a committed run digest's job again and compare bit for bit.
 
-A digest (:mod:`taxons.tools.report`) keeps its run's job, its coverage and archive-size histories
+A digest (:mod:`taxons.io.digest`) keeps its run's job, its coverage and archive-size histories
 and its archive's positions and generations. Running the job again with the seed and torch
 thread count the digest records gives the same bits on a machine like the one that made it.
 On another CPU, the simulators still agree (NS on the maze reproduces across machines), but
@@ -18,7 +18,7 @@ import numpy as np
 
 from taxons.core.config import MAX_THREADS
 from taxons.core.job import Job, parse_job
-from taxons.tools.report import DigestError, RunResult, load_digest
+from taxons.io.digest import DigestError, RunResult, load_digest
 from taxons.util.provenance import PACKAGES
 from taxons.util.provenance import describe as describe_provenance
 
@@ -50,7 +50,7 @@ def reproduction(
     campaigns run).
 
     Raises:
-        ReportError: not a readable digest. JobError: its job does not parse.
+        DigestError: not a readable digest. JobError: its job does not parse.
         ValueError: ``generations`` beyond what it holds.
     """
     recorded = load_digest(path)

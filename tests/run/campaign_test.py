@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from taxons.core.job import JobError
+from taxons.io.digest import DigestError, load_digests
 from taxons.io.store import LOCK_FILE, Store
 from taxons.run.campaign import load_campaign
-from taxons.tools.report import DigestError, load_digests
 from tests.conftest import ROOT, TINY_JOB, run_taxons, wait_for_generation
 from tests.run.resume_test import assert_same_run
 
@@ -153,7 +153,7 @@ def _digest(directory: Path, job_text: str, *, method: str, seed: int, generatio
     """A run digest of ``job_text`` run as ``method`` and ``seed`` for ``generations``, as a
     report writes it (its numbers are made up: only the run's identity and job matter here)."""
     from taxons.core.job import parse_job
-    from taxons.tools.report import RunResult, save_digest
+    from taxons.io.digest import RunResult, save_digest
 
     job = parse_job(job_text).with_overrides(method=method, seed=seed, generations=generations)
     run = RunResult(

@@ -8,7 +8,7 @@ import pytest
 from click.testing import CliRunner
 
 from taxons.cli import main
-from taxons.tools.report import DigestError, load_digest, save_digest
+from taxons.io.digest import DigestError, load_digest, save_digest
 from tests.tools.report_test import _run
 
 

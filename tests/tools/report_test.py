@@ -106,7 +106,8 @@ def test_holm_floor_over_a_large_family_is_stated():
 
 def test_against_tests_one_method_against_the_others(tmp_path):
 
-    from taxons.tools.report import ReportError, holm, save_digest, write_report
+    from taxons.io.digest import save_digest
+    from taxons.tools.report import ReportError, holm, write_report
 
     digests = tmp_path / "digests"
     digests.mkdir()
@@ -143,7 +144,7 @@ def test_against_tests_one_method_against_the_others(tmp_path):
 
 
 def _run(tmp_path, method="taxons", seed=0, generations=6, *, data_seed=None, group="maze"):
-    from taxons.tools.report import RunResult
+    from taxons.io.digest import RunResult
 
     rng = np.random.default_rng(seed if data_seed is None else data_seed)
     positions = rng.uniform(0, 600, size=(5 * generations, 2))
@@ -165,7 +166,7 @@ def _run(tmp_path, method="taxons", seed=0, generations=6, *, data_seed=None, gr
 
 
 def test_digest_keeps_every_field_exactly(tmp_path):
-    from taxons.tools.report import load_digest, save_digest
+    from taxons.io.digest import load_digest, save_digest
 
     run = _run(tmp_path)
     path = tmp_path / run.digest_name
@@ -184,7 +185,7 @@ def test_digest_keeps_every_field_exactly(tmp_path):
     [(b"not a zip", "not a readable run digest"), (None, "version 99")],
 )
 def test_unreadable_digest_is_named(tmp_path, content, message):
-    from taxons.tools.report import DigestError, load_digest, save_digest
+    from taxons.io.digest import DigestError, load_digest, save_digest
 
     path = tmp_path / "x.run.npz"
     if content is None:  # a digest from a newer taxons
@@ -202,7 +203,8 @@ def test_unreadable_digest_is_named(tmp_path, content, message):
 
 
 def test_report_from_digests_alone_keeps_only_its_runs(tmp_path):
-    from taxons.tools.report import ReportError, find_stores, save_digest, write_report
+    from taxons.io.digest import save_digest
+    from taxons.tools.report import ReportError, find_stores, write_report
 
     first = tmp_path / "first"
     first.mkdir()
@@ -231,7 +233,8 @@ def test_report_from_digests_alone_keeps_only_its_runs(tmp_path):
 def test_the_table_names_the_ceiling_a_small_archive_sets(tmp_path):
     from dataclasses import replace
 
-    from taxons.tools.report import save_digest, write_report
+    from taxons.io.digest import save_digest
+    from taxons.tools.report import write_report
 
     runs = [_run(tmp_path, m, s) for m in ("taxons", "nt") for s in (0, 1)]
     small, large = tmp_path / "small", tmp_path / "large"
@@ -249,8 +252,8 @@ def test_the_table_names_the_ceiling_a_small_archive_sets(tmp_path):
 
 
 def test_a_comparison_of_two_budgets_is_made_at_the_shorter_one(tmp_path, monkeypatch):
-
     import taxons.tools.report as report
+    from taxons.io.digest import save_digest
 
     drawn = {}
     monkeypatch.setattr(report, "heatmap_figure", lambda **kwargs: drawn.update(kwargs))
@@ -261,7 +264,7 @@ def test_a_comparison_of_two_budgets_is_made_at_the_shorter_one(tmp_path, monkey
     ]
     full = [_run(tmp_path, m, s, generations=10) for m in ("nt", "taxons") for s in (0, 1, 2)]
     for r in screen + full:
-        report.save_digest(r, tmp_path / r.digest_name)
+        save_digest(r, tmp_path / r.digest_name)
     out = tmp_path / "out"
     report.write_report(sorted(tmp_path.glob("*.run.npz")), out, compare="both")
     table = (out / "both-table.md").read_text()
@@ -284,7 +287,8 @@ def test_a_comparison_of_two_budgets_is_made_at_the_shorter_one(tmp_path, monkey
 
 
 def test_a_report_at_a_chosen_generation_cuts_every_run_and_its_digest(tmp_path):
-    from taxons.tools.report import find_stores, load_digest, save_digest, write_report
+    from taxons.io.digest import load_digest, save_digest
+    from taxons.tools.report import find_stores, write_report
 
     src = tmp_path / "src"
     src.mkdir()
@@ -313,7 +317,8 @@ def test_a_report_at_a_chosen_generation_cuts_every_run_and_its_digest(tmp_path)
 
 
 def test_a_report_at_a_generation_some_run_lacks_is_refused(tmp_path):
-    from taxons.tools.report import ReportError, find_stores, save_digest, write_report
+    from taxons.io.digest import save_digest
+    from taxons.tools.report import ReportError, find_stores, write_report
 
     src = tmp_path / "src"
     src.mkdir()
@@ -353,7 +358,8 @@ def test_a_report_names_the_command_that_makes_it_again(tmp_path, monkeypatch):
     from click.testing import CliRunner
 
     from taxons.cli import main
-    from taxons.tools.report import save_digest, write_report
+    from taxons.io.digest import save_digest
+    from taxons.tools.report import write_report
 
     src = tmp_path / "src"
     src.mkdir()
@@ -381,7 +387,8 @@ def test_a_report_names_the_command_that_makes_it_again(tmp_path, monkeypatch):
 
 
 def test_a_report_does_not_depend_on_the_order_its_runs_are_given_in(tmp_path):
-    from taxons.tools.report import save_digest, write_report
+    from taxons.io.digest import save_digest
+    from taxons.tools.report import write_report
 
     src = tmp_path / "src"
     src.mkdir()
@@ -399,7 +406,8 @@ def test_a_report_does_not_depend_on_the_order_its_runs_are_given_in(tmp_path):
 
 
 def test_the_paper_comparisons_say_which_findings_reproduce(tmp_path):
-    from taxons.tools.report import save_digest, write_report
+    from taxons.io.digest import save_digest
+    from taxons.tools.report import write_report
 
     digests = tmp_path / "digests"
     digests.mkdir()
@@ -444,7 +452,8 @@ def _drawn_figures(monkeypatch) -> dict:
 
 
 def test_runs_of_mixed_length_say_in_the_curve_where_the_tables_count(tmp_path, monkeypatch):
-    from taxons.tools.report import save_digest, write_report
+    from taxons.io.digest import save_digest
+    from taxons.tools.report import write_report
 
     drawn = _drawn_figures(monkeypatch)
     runs = [_run(tmp_path, "taxons", s, generations=12) for s in (0, 1)]
@@ -464,7 +473,8 @@ def test_the_paper_s_figures_are_marked_only_beside_runs_at_its_budget(tmp_path,
     # at 6 generations the paper's stars at 1000 (66 % and 73 %) squashed the boxes flat
     from dataclasses import replace
 
-    from taxons.tools.report import save_digest, write_report
+    from taxons.io.digest import save_digest
+    from taxons.tools.report import write_report
 
     drawn = _drawn_figures(monkeypatch)
     short = [_run(tmp_path, m, s) for m in ("taxons", "ns") for s in (0, 1)]
@@ -493,7 +503,8 @@ def test_the_paper_s_figures_are_marked_only_beside_runs_at_its_budget(tmp_path,
 
 
 def test_a_one_method_report_says_it_has_no_tests(tmp_path):
-    from taxons.tools.report import save_digest, write_report
+    from taxons.io.digest import save_digest
+    from taxons.tools.report import write_report
 
     for s in (0, 1, 2):
         r = _run(tmp_path, "taxons", s)

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from taxons.tools.report import load_digest, save_digest
+from taxons.io.digest import load_digest, save_digest
 from taxons.tools.reproduce import compare_runs, platform_difference
 from tests.conftest import ROOT, run_taxons
 
