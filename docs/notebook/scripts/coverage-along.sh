@@ -1,4 +1,6 @@
 #!/usr/bin/env bash
+# A notebook script: the stores it names are issue 13's, on the machine that ran them; run it from the
+# repository root where those stores are.
 # The "coverage along the way" rows of docs/notebook/README.md (issue 13, archive-1000 and
 # default-1000): each run's coverage at the generations given, from taxons status --json --at:
 # archive-trained, the default (seed 0 is store/maze), NT and NS on the same seed.
