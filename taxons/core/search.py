@@ -13,8 +13,10 @@ One generation, read top to bottom in :meth:`Search.step`:
 5. **select**: the Q best by that metric enter the archive (the repertoire) and replace the Q
    worst in the population (with ``search.archive_parents`` R, a departure from the paper,
    the R next worst are then replaced by the archive's R most novel policies);
-6. every I generations the autoencoder trains J epochs on the buffer, the buffer is emptied and
-   every archived frame is re-encoded, so archived descriptors always match the autoencoder.
+6. every I generations the autoencoder trains J epochs on its training set (``autoencoder.
+   training_set``: the archive's frames by default, the paper's buffer of the last I
+   generations' frames, or both), the buffer is emptied and every archived frame is re-encoded,
+   so archived descriptors always match the autoencoder.
 
 Before the first training the autoencoder is random and its reconstruction error says nothing
 about how often an outcome was seen, so selection uses novelty only (as the paper's code did);
