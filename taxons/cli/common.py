@@ -60,20 +60,35 @@ workers_option = click.option(
     default=None,
     help="Evaluator processes [default: all cores].",
 )
-backend_option = click.option(
-    "--backend",
-    type=click.Choice(BACKENDS),
-    default=None,
-    help="Where evaluations run: this machine's processes, or the actors of a Ray cluster "
-    "(pip install 'taxons[ray]') [default: the job's backend, local].",
-)
-address_option = click.option(
-    "--address",
-    default=None,
-    metavar="ADDR",
-    help="With --backend ray, the Ray cluster to join: auto, HOST:PORT or ray://HOST:10001 "
-    "[default: the job's ray_address; none starts Ray on this machine].",
-)
+
+
+def backend_options(*, what: str, default_from: str):
+    """``--backend`` and ``--address``, one pair for every command that can run on Ray:
+    ``what`` says what goes to the cluster ("evaluations", "runs") and ``default_from`` whose
+    settings stand when they are not given ("job", "campaign")."""
+    places = {
+        "evaluations": "Where evaluations run: this machine's processes, or the actors of a "
+        "Ray cluster",
+        "runs": "Where runs go: this machine's processes, or one Ray actor per run on a cluster",
+    }[what]
+    backend = click.option(
+        "--backend",
+        type=click.Choice(BACKENDS),
+        default=None,
+        help=f"{places} (pip install 'taxons[ray]') [default: the "
+        f"{default_from}'s backend, local].",
+    )
+    address = click.option(
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="With --backend ray, the Ray cluster to join: auto, HOST:PORT or "
+        f"ray://HOST:10001 [default: the {default_from}'s ray_address; none starts Ray on "
+        "this machine].",
+    )
+    return lambda command: backend(address(command))
+
+
 quiet_option = click.option("--quiet", is_flag=True, help="No progress bar.")
 viewer_option = click.option(
     "--viewer",

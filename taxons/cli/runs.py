@@ -36,8 +36,7 @@ if TYPE_CHECKING:  # torch comes with them: imported by the commands that run a 
 
 from taxons.cli.common import (
     DEFAULT_STORE_ROOT,
-    address_option,
-    backend_option,
+    backend_options,
     duration,
     fail,
     fail_now,
@@ -87,8 +86,7 @@ from taxons.cli.common import (
     help="Override the job's search method.",
 )
 @click.option("--force", is_flag=True, help="Replace an existing store.")
-@backend_option
-@address_option
+@backend_options(what="evaluations", default_from="job")
 @quiet_option
 @worker_timeout_option
 @viewer_option
@@ -164,8 +162,7 @@ def _announce(run: Run, workers: int | None) -> None:
 )
 @click.argument("store_dir", type=click.Path(path_type=Path))
 @workers_option
-@backend_option
-@address_option
+@backend_options(what="evaluations", default_from="job")
 @click.option(
     "--generations",
     type=click.IntRange(min=1),
@@ -389,20 +386,7 @@ def _execute(
     help="Evaluator processes of each run [default: the file's workers_per_run] (the same "
     "stores where the file pins threads_per_run, as the shipped campaigns do).",
 )
-@click.option(
-    "--backend",
-    type=click.Choice(("local", "ray")),
-    default=None,
-    help="Where runs go: this machine's processes, or one Ray actor per run on a cluster "
-    "(pip install 'taxons[ray]') [default: the campaign's backend, local].",
-)
-@click.option(
-    "--address",
-    default=None,
-    metavar="ADDR",
-    help="With --backend ray, the cluster: auto, HOST:PORT or ray://HOST:10001 [default: the "
-    "campaign's ray_address; none starts Ray on this machine].",
-)
+@backend_options(what="runs", default_from="campaign")
 @click.option(
     "--job",
     "only_jobs",
