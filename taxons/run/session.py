@@ -110,6 +110,26 @@ class RunError(Exception):
         self.message, self.code, self.abrupt = message, code, abrupt
 
 
+def _stopped_by(exc: PoolError | OSError, path: Path) -> RunError:
+    """The one-line error of a run stopped by ``exc`` (its evaluators lost, its disk full, a
+    write failed), saying that the store keeps every checkpointed generation and how to go on.
+
+    A full disk found before writing leaves the store whole; any other failed write may have
+    left it mid-write (``abrupt``: closed without its last flush).
+    """
+    kept = "the store keeps every checkpointed generation"
+    if isinstance(exc, PoolError):
+        return RunError(f"{exc}; {kept}: 'taxons resume {path}' continues", code=1)
+    if isinstance(exc, DiskFullError):
+        return RunError(f"{exc}; {kept}: free space, then 'taxons resume {path}'", code=1)
+    return RunError(
+        f"writing {path} failed: {exc}; {kept}: free space or fix the cause, then "
+        f"'taxons resume {path}'",
+        code=1,
+        abrupt=True,
+    )
+
+
 class RunComplete(Exception):
     """:func:`resume_run` on a run that has already done its budget."""
 
@@ -318,26 +338,8 @@ class Run:
                 self._checkpoint()
             # the time of this call carried over, so that a later one's wall times go on
             self.state.elapsed = search.elapsed()
-        except PoolError as exc:
-            raise RunError(
-                f"{exc}; the store keeps every checkpointed generation: "
-                f"'taxons resume {self.path}' continues",
-                code=1,
-            ) from None
-        except DiskFullError as exc:
-            # found before writing: the store is whole and closes as usual
-            raise RunError(
-                f"{exc}; the store keeps every checkpointed generation: free space, then "
-                f"'taxons resume {self.path}'",
-                code=1,
-            ) from None
-        except OSError as exc:
-            raise RunError(
-                f"writing {self.path} failed: {exc}; the store keeps every checkpointed "
-                f"generation: free space or fix the cause, then 'taxons resume {self.path}'",
-                code=1,
-                abrupt=True,
-            ) from None
+        except (PoolError, OSError) as exc:
+            raise _stopped_by(exc, self.path) from None
         return self.state.generation >= self.job.generations
 
     def _checkpoint(self) -> float:
@@ -661,19 +663,8 @@ def run_session(
             finished = run.execute(live, on_generation=each, should_stop=should_stop)
             recorder.close()
             return SessionEnd(finished=finished, summary=run.store.summary())
-    except PoolError as exc:  # raised while the pool starts, before the run steps
-        raise RunError(
-            f"{exc}; the store keeps every checkpointed generation: "
-            f"'taxons resume {run.path}' continues",
-            code=1,
-        ) from None
-    except OSError as exc:  # the recording's writer
-        raise RunError(
-            f"writing {run.path} failed: {exc}; the store keeps every checkpointed "
-            f"generation: free space or fix the cause, then 'taxons resume {run.path}'",
-            code=1,
-            abrupt=True,
-        ) from None
+    except (PoolError, OSError) as exc:  # the pool's start, the recording's writer
+        raise _stopped_by(exc, run.path) from None
     except StoreError as exc:
         raise RunError(str(exc)) from None
 
