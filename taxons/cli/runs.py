@@ -16,7 +16,7 @@ from taxons import __version__
 from taxons.core.config import MAX_THREADS
 from taxons.core.job import METHODS, JobError, load_job
 from taxons.core.methods import METHODS as METHOD_SPECS
-from taxons.core.methods import METRIC_NAMES
+from taxons.core.methods import METRIC_NAMES, training_due
 from taxons.run.ray_pool import RayMissingError
 from taxons.run.session import (
     WORKER_TIMEOUT,
@@ -247,7 +247,8 @@ def _execute(
 
     def stopping_note() -> str:
         # a stop waits for the generation in flight, and a training can take a minute
-        if trains and (len(walls) + 1) % interval == 0:
+        # the generation in flight is the one after those timed
+        if training_due(len(walls), interval=interval, trains=trains):
             known = to_go and to_go.training_seconds is not None
             return " and its training" + (
                 f" (about {duration(to_go.generation_seconds + to_go.training_seconds)})"

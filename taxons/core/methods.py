@@ -55,6 +55,7 @@ __all__ = [
     "SURPRISE",
     "Method",
     "descriptor_dim",
+    "training_due",
 ]
 
 #: The selection metrics, in the order of their codes in the store (``archive/metric``,
@@ -192,3 +193,10 @@ def descriptor_dim(method: str, *, latent_dim: int, param_count: int) -> int:
         "random": RANDOM_DESCRIPTOR_DIM,
         "none": 1,
     }[METHODS[method].descriptor]
+
+
+def training_due(generation: int, *, interval: int, trains: bool) -> bool:
+    """Whether generation ``generation`` (0-based) ends in a training: every ``interval``
+    generations (``autoencoder.train_interval``), for a method that ``trains``. The search, its
+    time to go and the CLI's stop note all read the schedule here."""
+    return trains and (generation + 1) % interval == 0

@@ -54,7 +54,7 @@ import numpy as np
 from taxons.core.autoencoder import Autoencoder, TrainingReport
 from taxons.core.coverage import coverage
 from taxons.core.job import Job
-from taxons.core.methods import METHODS, RANDOM, SURPRISE, descriptor_dim
+from taxons.core.methods import METHODS, RANDOM, SURPRISE, descriptor_dim, training_due
 from taxons.core.novelty import NoveltyIndex, novelty
 from taxons.core.records import Checkpoint, GenerationHistory, GenerationRecord, autoencoder_file
 from taxons.envs.environment import EnvironmentSpec, Outcome
@@ -541,8 +541,11 @@ class Search:
     def training_due(self) -> bool:
         """Whether the generation being told ends a training interval (every I generations,
         for the methods that train)."""
-        interval = self.job.autoencoder.train_interval
-        return self.method.trains and (self.state.generation + 1) % interval == 0
+        return training_due(
+            self.state.generation,
+            interval=self.job.autoencoder.train_interval,
+            trains=self.method.trains,
+        )
 
     def train(self) -> TrainingReport:
         """Step 6, the training step: trains the autoencoder on the job's training set,

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from taxons.core.job import JobError
+from taxons.core.methods import METHODS, training_due
 from taxons.io.checkpoint import CHECKPOINT_DIR, checkpoint_problem
 from taxons.io.store import Store, StoreError, StoreLock
 from taxons.util.provenance import describe as describe_provenance
@@ -99,7 +100,9 @@ def time_to_go(
     is never counted.
     """
     done = len(wall_time)
-    left_training = [g for g in range(done, target) if trains and (g + 1) % interval == 0]
+    left_training = [
+        g for g in range(done, target) if training_due(g, interval=interval, trains=trains)
+    ]
     if done >= target:
         return ToGo(0.0, 0, 0, 0.0, 0.0)
     steps = np.diff(np.asarray(wall_time, dtype=float))  # steps[i - 1]: generation i's time
@@ -136,8 +139,6 @@ def time_to_go(
 def _time_to_go(job, history: dict, sessions: list[dict]) -> ToGo | None:
     """:func:`time_to_go` of a store's history, within the latest session (from generation 0
     for a store without session records)."""
-    from taxons.core.methods import METHODS
-
     start = int(sessions[-1]["generation"]) if sessions else 0
     return time_to_go(
         history["wall_time"],
