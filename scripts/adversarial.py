@@ -16,8 +16,9 @@ checks that each gives one ``taxons: error:`` line, a non-zero exit, and leaves 
 the absence of one) as it was; then issue 59's (a full disk on a small tmpfs, root only;
 flipped stored attributes; crafted checkpoints without their digest; damaged and crafted run
 digests; unbounded job values, arguments and campaign files; a stored ``module:Class``; a
-start into a user's directory; a FIFO for an archive), tallied per category. Prints one line per trial and a tally per environment. The
-tests cover each of these cases once; this runs them many times, at moments no test picks.
+start into a user's directory; a FIFO for an archive), tallied per category. Prints one line
+per trial and a tally per environment. The tests cover each of these cases once; this runs
+them many times, at moments no test picks.
 """
 
 from __future__ import annotations

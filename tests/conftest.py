@@ -117,3 +117,20 @@ def pytest_collection_modifyitems(items):
         uses_ray = "ray_local" in getattr(item, "fixturenames", ())
         if uses_ray or item.get_closest_marker("ray") is not None:
             item.add_marker(pytest.mark.xdist_group("ray"))
+
+
+@pytest.fixture
+def saved_figures(monkeypatch) -> dict:
+    """The matplotlib figures the code under test saves, by file name, as it left them
+    (after drawing, for their text and extents), each still written to its file."""
+    import matplotlib.figure
+
+    drawn: dict = {}
+    save = matplotlib.figure.Figure.savefig
+
+    def keep(fig, path, *args, **kwargs):
+        save(fig, path, *args, **kwargs)
+        drawn[Path(path).name] = fig
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
+    return drawn

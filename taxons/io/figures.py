@@ -139,14 +139,12 @@ def coverage_figure(
     fig, ax = plt.subplots(figsize=(7, 4.5))
     styles = method_styles(methods)
     generations = 0
-    sizes = []
     for m in methods:
         runs = by_method[m]
         n = min(r.generations for r in runs)
         generations = max(generations, n)
         curves = np.stack([r.coverage[:n] for r in runs])
         x = runs[0].archive_size[:n]
-        sizes.append(runs[0].archive_size)
         mean = curves.mean(axis=0)
         colour, style = styles[m]
         ax.plot(x, mean, color=colour, linestyle=style, label=f"{display_name(m)} ({len(runs)})")
@@ -159,7 +157,7 @@ def coverage_figure(
     span = f"{generations} generations"
     if counted is not None and counted < generations:
         # runs of several budgets: the curves run on, the tables stop at the shortest
-        at = int(sizes[0][counted - 1])
+        at = int(by_method[methods[0]][0].archive_size[counted - 1])
         ax.axvline(at, color="0.3", linestyle=":", linewidth=1)
         span = f"up to {generations} generations; the tables count at {counted} (dotted)"
     ax.set_title(f"{group}: coverage over {span}{budget}", fontsize=10)
@@ -307,7 +305,7 @@ def heatmap_figure(
         ticks = [t for t in (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000) if t <= norm.vmax]
         bar.set_ticks(ticks, labels=[str(t) for t in ticks])
         bar.ax.minorticks_off()
-    if values is None and norm is None:
+    elif values is None:
         from matplotlib.ticker import MaxNLocator
 
         bar.locator = MaxNLocator(integer=True)  # counts: no ticks at 1.25

@@ -197,6 +197,11 @@ def _world_view(layer: str, name: str, bounds: np.ndarray | None, y_down: bool):
     )
 
 
+def _axes_words(units: str, y_down: bool) -> str:
+    """How a world view's title names its axes: "x, y in m", "x, y in world units, y down"."""
+    return f"x, y in {units}" + (", y down" if y_down else "")
+
+
 def _blueprint(
     bounds: np.ndarray | None = None,
     y_down: bool = False,
@@ -207,7 +212,7 @@ def _blueprint(
 
     # the units in the world views' titles: as the arrows' labels they were cut at the view's
     # edge ("(world units)") and hard to read on the arrows' colours
-    axes = f"x, y in {units}" + (", y down" if y_down else "")
+    axes = _axes_words(units, y_down)
 
     # every time series from generation 0 to the budget, whatever its first point: each had
     # fitted its own data (the loss from the first training, surprise from its first use), so
@@ -713,7 +718,7 @@ def write_replay(
     world = []
     if bounds is not None and not np.isnan(bounds).any():
         units, y_down = ground_truth_axes(environment)
-        axes = f"x, y in {units}" + (", y down" if y_down else "")
+        axes = _axes_words(units, y_down)
         world = [
             rrb.Spatial2DView(
                 origin="/",

@@ -41,21 +41,12 @@ def test_contact_sheet_scales_and_labels_each_frame():
 
 
 def test_a_long_heatmap_title_stays_inside_the_figure_and_off_the_colour_bar(
-    tmp_path, monkeypatch
+    tmp_path, saved_figures
 ):
-    import matplotlib.figure
     import numpy as np
 
     from taxons.io.figures import heatmap_figure
 
-    drawn = []
-    save = matplotlib.figure.Figure.savefig
-
-    def keep(fig, *args, **kwargs):
-        save(fig, *args, **kwargs)
-        drawn.append(fig)
-
-    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
     heatmap_figure(
         positions=np.random.default_rng(0).uniform(0.1, 1.1, (50, 2)),
         bounds=np.array([[0.1, 1.1], [-0.45, 0.45]]),
@@ -64,7 +55,7 @@ def test_a_long_heatmap_title_stays_inside_the_figure_and_off_the_colour_bar(
         title="kuka-full-episode-and-more: TAXONS seed 0 after 400 generations, coverage 38.1%",
         path=tmp_path / "heatmap.png",
     )
-    (fig,) = drawn
+    fig = saved_figures["heatmap.png"]
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     renderer = FigureCanvasAgg(fig).get_renderer()
@@ -75,24 +66,15 @@ def test_a_long_heatmap_title_stays_inside_the_figure_and_off_the_colour_bar(
     assert title.x1 < bar.get_window_extent(renderer).x0
 
 
-def test_a_comparison_s_box_labels_do_not_overlap(tmp_path, monkeypatch):
-    import matplotlib.figure
+def test_a_comparison_s_box_labels_do_not_overlap(tmp_path, saved_figures):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     from taxons.io.figures import final_figure
 
-    drawn = []
-    save = matplotlib.figure.Figure.savefig
-
-    def keep(fig, *args, **kwargs):
-        save(fig, *args, **kwargs)
-        drawn.append(fig)
-
-    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
     methods = ["kuka-full-episode:nt", "kuka-full-episode:taxons", "kuka:nt", "kuka:taxons"]
     finals = {m: [(30.0 + i, 0)] for i, m in enumerate(methods)}
     final_figure(tmp_path, "border-stop", methods, finals, generations=400)
-    fig = drawn[-1]
+    fig = saved_figures["border-stop-final.png"]
     renderer = FigureCanvasAgg(fig).get_renderer()
     boxes = [t.get_window_extent(renderer) for t in fig.axes[0].get_xticklabels()]
     assert len(boxes) == 4

@@ -1,5 +1,3 @@
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -436,26 +434,11 @@ def test_the_paper_comparisons_say_which_findings_reproduce(tmp_path):
     assert "the paper's comparisons" in (tmp_path / "out" / "report.md").read_text()
 
 
-def _drawn_figures(monkeypatch) -> dict:
-    """The figures a report saves, by file name, as matplotlib left them."""
-    import matplotlib.figure
-
-    drawn = {}
-    save = matplotlib.figure.Figure.savefig
-
-    def keep(fig, path, *args, **kwargs):
-        save(fig, path, *args, **kwargs)
-        drawn[Path(path).name] = fig
-
-    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
-    return drawn
-
-
-def test_runs_of_mixed_length_say_in_the_curve_where_the_tables_count(tmp_path, monkeypatch):
+def test_runs_of_mixed_length_say_in_the_curve_where_the_tables_count(tmp_path, saved_figures):
     from taxons.io.digest import save_digest
     from taxons.tools.report import write_report
 
-    drawn = _drawn_figures(monkeypatch)
+    drawn = saved_figures
     runs = [_run(tmp_path, "taxons", s, generations=12) for s in (0, 1)]
     runs += [_run(tmp_path, "nt", s, generations=5) for s in (0, 1)]
     for r in runs:
@@ -469,14 +452,14 @@ def test_runs_of_mixed_length_say_in_the_curve_where_the_tables_count(tmp_path, 
     assert "after 5 generations" in (tmp_path / "out" / "maze-table.md").read_text()
 
 
-def test_the_paper_s_figures_are_marked_only_beside_runs_at_its_budget(tmp_path, monkeypatch):
+def test_the_paper_s_figures_are_marked_only_beside_runs_at_its_budget(tmp_path, saved_figures):
     # at 6 generations the paper's stars at 1000 (66 % and 73 %) squashed the boxes flat
     from dataclasses import replace
 
     from taxons.io.digest import save_digest
     from taxons.tools.report import write_report
 
-    drawn = _drawn_figures(monkeypatch)
+    drawn = saved_figures
     short = [_run(tmp_path, m, s) for m in ("taxons", "ns") for s in (0, 1)]
     (tmp_path / "short").mkdir()
     for r in short:
