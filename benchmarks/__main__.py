@@ -57,6 +57,8 @@ BENCHMARKS = [
     Benchmark("campaign-backends", ("benchmarks.campaign_backends",)),
     Benchmark("recording", ("benchmarks.recording_overhead", "--generations", "40")),
     Benchmark("store-checksums", ("benchmarks.store_checksums", "--dir", "store")),
+    Benchmark("store-format", ("benchmarks.store_format",)),
+    Benchmark("space-checks", ("benchmarks.space_checks",)),
     Benchmark("maze-run", ("benchmarks.generation_split", "store/maze"), "store/maze"),
     Benchmark("maze-resume", ("benchmarks.resume_startup", "store/maze"), "store/maze"),
     # the default job and the paper's set-up, each run alone on an idle machine (docs/notebook)

@@ -28,7 +28,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-from taxons.envs.environment import make_environment  # noqa: E402
+from taxons.envs.registry import make_environment
 from taxons.run.pool import EvaluatorPool  # noqa: E402
 
 # name -> (environment, options, policies per call)

@@ -36,7 +36,7 @@ import torch
 
 from taxons.core.job import load_job
 from taxons.core.search import Search, SearchState
-from taxons.envs.environment import make_environment
+from taxons.envs.registry import make_environment
 from taxons.run.pool import EvaluatorPool
 
 #: run by the Kheperax interpreter: argv is episode steps, batch size, timed repeats
@@ -99,8 +99,8 @@ def main() -> None:
         searches = {}
         for always in (True, False):
             state = SearchState.fresh(job, env.spec, env.initial_params)
-            searches[always] = Search(
-                job=job,
+            searches[always] = Search.from_job(
+                job,
                 spec=env.spec,
                 state=state,
                 evaluate=pool.evaluate,

@@ -20,7 +20,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 from benchmarks.evaluation import SETUPS  # noqa: E402
-from taxons.envs.environment import make_environment  # noqa: E402
+from taxons.envs.registry import make_environment
 from taxons.run.pool import EvaluatorPool  # noqa: E402
 from taxons.run.ray_pool import RayEvaluatorPool  # noqa: E402
 

@@ -20,10 +20,11 @@ from pathlib import Path
 from benchmarks.store_checksums import ROOT, maze_records
 from taxons.core.job import load_job
 from taxons.envs.maze import HardMaze
-from taxons.io import store as store_module
 from taxons.io.checkpoint import CHECKPOINT_DIR, checkpoint_bytes
 from taxons.io.space import require_free
 from taxons.io.store import Store
+from taxons.io.store import reader as store_reader
+from taxons.io.store import writer as store_writer
 from taxons.run.session import store_schema
 
 
@@ -31,9 +32,9 @@ def one_run(path: Path, generations: int, reserving: bool) -> tuple[float, float
     """Seconds per generation of the store's write, and of the check before a generation."""
     job = load_job(ROOT / "jobs" / "maze.toml")
     spec = HardMaze().spec
-    real = store_module.reserve
+    real = store_writer.reserve
     if not reserving:
-        store_module.reserve = lambda *args, **kwargs: None
+        store_writer.reserve = lambda *args, **kwargs: None
     write = check = 0.0
     try:
         with Store.create(path, schema=store_schema(job, spec), force=True) as store:
@@ -49,22 +50,22 @@ def one_run(path: Path, generations: int, reserving: bool) -> tuple[float, float
                 store.append(record)
                 write += time.perf_counter() - start
     finally:
-        store_module.reserve = real
+        store_writer.reserve = real
     return write / generations, check / generations
 
 
 def opening(path: Path, sealed: bool, times: int = 200) -> float:
     """Seconds a ``Store.open`` takes, with the attributes' check or without."""
-    real = store_module.damaged_attributes
+    real = store_reader.damaged_attributes
     if not sealed:
-        store_module.damaged_attributes = lambda file: []
+        store_reader.damaged_attributes = lambda file: []
     try:
         start = time.perf_counter()
         for _ in range(times):
             Store.open(path).close()
         return (time.perf_counter() - start) / times
     finally:
-        store_module.damaged_attributes = real
+        store_reader.damaged_attributes = real
 
 
 def main() -> None:

@@ -23,8 +23,8 @@ import h5py
 from benchmarks.store_checksums import ROOT, maze_records
 from taxons.core.job import load_job
 from taxons.envs.maze import HardMaze
-from taxons.io import store as store_module
 from taxons.io.store import Store
+from taxons.io.store import writer as store_writer
 from taxons.run.session import store_schema
 
 
@@ -32,8 +32,8 @@ def write_run(path: Path, generations: int, version: int) -> tuple[list[float], 
     """Seconds of each generation's store write, and what resume's open needs."""
     job = load_job(ROOT / "jobs" / "maze.toml")
     spec = HardMaze().spec
-    real = store_module.FORMAT_VERSION
-    store_module.FORMAT_VERSION = version
+    real = store_writer.FORMAT_VERSION
+    store_writer.FORMAT_VERSION = version
     seconds = []
     try:
         with Store.create(path, schema=store_schema(job, spec), force=True) as store:
@@ -48,7 +48,7 @@ def write_run(path: Path, generations: int, version: int) -> tuple[list[float], 
                 "job_toml": store.job_text,
             }
     finally:
-        store_module.FORMAT_VERSION = real
+        store_writer.FORMAT_VERSION = real
     with h5py.File(path / "archive.h5", "r") as f:
         assert f.attrs["format_version"] == version
     return seconds, resume

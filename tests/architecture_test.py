@@ -21,10 +21,17 @@ LAYERS = {
         "util.faults",
         "util.clock",
         "util.provenance",
-        "util.exports",
         "util.allowed",
     },
-    "world": {"envs.environment", "envs.maze", "envs.ant", "envs.kuka", "envs.gym"},
+    "world": {
+        "envs.environment",
+        "envs.registry",
+        "envs.extras",
+        "envs.maze",
+        "envs.ant",
+        "envs.kuka",
+        "envs.gym",
+    },
     "parts": {
         "core.config",
         "core.coverage",
@@ -38,20 +45,35 @@ LAYERS = {
     "storage": {
         "io.space",
         "io.store",
+        "io.store.schema",
+        "io.store.layout",
+        "io.store.lock",
+        "io.store.hdf5",
+        "io.store.reader",
+        "io.store.writer",
         "io.digest",
         "io.checkpoint",
         "io.recording",
+        "io.recording.files",
+        "io.recording.blueprint",
+        "io.recording.world",
+        "io.recording.recorder",
+        "io.recording.replay",
         "io.figures",
     },
     "evaluators": {"run.pool", "run.ray_pool", "run.resources"},
-    "session": {"run.session"},
+    "session": {"run.validation", "run.control", "run.session"},
     "campaigns": {"run.campaign", "run.scheduler", "run.ray_campaign"},
     "tools": {
         "tools.report",
+        "tools.report.statistics",
+        "tools.report.rendering",
+        "tools.report.make",
         "tools.verify",
         "tools.repertoire",
         "tools.reproduce",
         "tools.status",
+        "tools.view",
     },
     "interface": {"cli.common", "cli.runs", "cli.stores", "cli.repertoire", "cli.__main__"},
 }
@@ -82,10 +104,12 @@ def imports_of(path: Path) -> set[str]:
 
 
 def graph() -> dict[str, set[str]]:
+    """Every module's imports; a package inside a floor (``io.store``) is a module of its
+    floor with its face, the floors' own faces are not."""
     return {
         module_name(path): imports_of(path)
         for path in PACKAGE.rglob("*.py")
-        if path.name != "__init__.py"
+        if path.name != "__init__.py" or len(path.relative_to(PACKAGE).parts) > 2
     }
 
 

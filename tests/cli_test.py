@@ -283,7 +283,7 @@ def test_a_second_signal_during_shutdown_still_stops_with_the_signals_code(tmp_p
         main, ["start", str(job), "--store", str(tmp_path / "s"), "--quiet", "--workers", "1"]
     )
     assert result.exit_code == 0, result.output
-    from taxons.run.session import StopRequest
+    from taxons.run.control import StopRequest
 
     for closed in ("pool", "store"):
         assert isinstance(getattr(seen[closed], "__self__", None), StopRequest), seen[closed]

@@ -83,3 +83,21 @@ def test_every_local_link_in_the_docs_is_there():
             if not (doc.parent / target).exists():
                 missing.append(f"{doc.relative_to(ROOT)}: {target}")
     assert not missing, missing
+
+
+def test_the_store_docs_table_is_the_columns_the_store_is_made_from():
+    from taxons.core.records import schema_table
+    from taxons.io import store
+
+    text = (ROOT / "docs" / "store.md").read_text()
+    assert schema_table() in text
+    assert schema_table() in store.__doc__
+
+
+def test_the_environment_extras_table_is_the_list_the_tools_look_them_up_in():
+    from taxons.envs.extras import EXTRAS, extra, extras_table
+
+    assert extras_table() in (ROOT / "docs" / "environments.md").read_text()
+    assert {e.name for e in EXTRAS} >= {"position_units", "rollout", "render_goal", "close"}
+    with pytest.raises(KeyError, match="not an environment extra"):
+        extra(object(), "colour_of_the_sky")

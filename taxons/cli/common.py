@@ -12,18 +12,11 @@ import math
 import os
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import click
 
 from taxons.core.job import BACKENDS, Job
-from taxons.run.session import (
-    WORKER_TIMEOUT,
-)
-
-if TYPE_CHECKING:  # torch comes with them: imported by the commands that run a search
-    pass
-
+from taxons.run.session import WORKER_TIMEOUT
 
 DEFAULT_STORE_ROOT = Path("store")
 

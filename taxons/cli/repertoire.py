@@ -10,7 +10,8 @@ import click
 import numpy as np
 
 from taxons.core.job import JobError
-from taxons.envs.environment import UnknownEnvironmentError, ground_truth_axes
+from taxons.envs.extras import ground_truth_axes
+from taxons.envs.registry import UnknownEnvironmentError
 from taxons.io.checkpoint import CheckpointError
 from taxons.io.store import StoreError
 

@@ -6,34 +6,12 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import click
 import numpy as np
 from tqdm import tqdm
 
 from taxons import __version__
-from taxons.core.config import MAX_THREADS
-from taxons.core.job import METHODS, JobError, load_job
-from taxons.core.methods import METHODS as METHOD_SPECS
-from taxons.core.methods import METRIC_NAMES, training_due
-from taxons.run.ray_pool import RayMissingError
-from taxons.run.session import (
-    WORKER_TIMEOUT,
-    ProgressLines,
-    Run,
-    RunComplete,
-    RunError,
-    StopRequest,
-    resume_run,
-    run_session,
-    start_run,
-    validate,
-)
-
-if TYPE_CHECKING:  # torch comes with them: imported by the commands that run a search
-    from taxons.core.search import GenerationReport
-
 from taxons.cli.common import (
     DEFAULT_STORE_ROOT,
     backend_options,
@@ -50,6 +28,22 @@ from taxons.cli.common import (
     workers_option,
     workers_text,
 )
+from taxons.core.config import MAX_THREADS
+from taxons.core.job import METHODS, JobError, load_job
+from taxons.core.methods import METHODS as METHOD_SPECS
+from taxons.core.methods import METRIC_NAMES, training_due
+from taxons.core.records import GenerationReport
+from taxons.run.control import ProgressLines, StopRequest
+from taxons.run.ray_pool import RayMissingError
+from taxons.run.session import (
+    WORKER_TIMEOUT,
+    Run,
+    RunComplete,
+    open_run,
+    resume_run,
+    run_session,
+)
+from taxons.run.validation import RunError
 
 
 @click.command(
@@ -115,8 +109,9 @@ def start(
         fail(str(exc))
     store_dir = store_dir or DEFAULT_STORE_ROOT / job.name
     try:
-        environment = validate(job, str(job_file), workers=workers, address=address)
-        run = start_run(job, environment, store_dir, force=force)
+        run = open_run(
+            job, store_dir, source=str(job_file), workers=workers, address=address, force=force
+        )
     except RunError as exc:
         fail(exc.message, exc.code)
     _announce(run, workers)
@@ -228,100 +223,17 @@ def _execute(
             f"{_processes(workers)}) and the recording",
             err=True,
         )
-    # a bar redrawn with \r where someone watches; where stderr is a file or a pipe (a log,
-    # `| tail`), one plain line now and then instead
-    lines = not quiet and not sys.stderr.isatty()
-    bar = tqdm(disable=True)
-    progress_lines = None  # from the first generation on, as the bar
-    started = last = 0.0
-    first = run.state.evaluations
-    # the run's history as status reads it (taxons.tools.status.time_to_go), carried on here
-    # so that the time to go counts the trainings left apart from the generations
-    from taxons.tools.status import time_to_go
-
-    walls: list[float] = []
-    trained: list[bool] = []
-    trains = METHOD_SPECS[job.method].trains
-    interval = job.autoencoder.train_interval
-    to_go = None
-
-    def stopping_note() -> str:
-        # a stop waits for the generation in flight, and a training can take a minute
-        # the generation in flight is the one after those timed
-        if training_due(len(walls), interval=interval, trains=trains):
-            known = to_go and to_go.training_seconds is not None
-            return " and its training" + (
-                f" (about {duration(to_go.generation_seconds + to_go.training_seconds)})"
-                if known
-                else ""
-            )
-        return ""
-
-    stop.note = stopping_note
+    progress = _Progress(run, quiet=quiet)
+    stop.note = progress.stopping_note
 
     def on_start(pool) -> None:
-        nonlocal bar, started, progress_lines, last
         if job.backend == "ray":
             click.echo(f"taxons: Ray: {pool.workers} actors", err=True)
         # after the pool: ray.init installs signal handlers of its own, which ours replace;
         # restored only once the pool and the store are closed, so that a second Ctrl-C
         # during their shutdown still stops at once with 130, not "Aborted!"
         stop.install()
-        history = run.store.history()
-        walls[:] = history["wall_time"].tolist()
-        trained[:] = np.isfinite(history["ae_loss"]).tolist()
-        bar = tqdm(
-            total=job.generations,
-            initial=run.started_at,
-            disable=quiet or lines,
-            unit="gen",
-            # a terminal that reports no size (0x0: some containers' and serial consoles')
-            # got no bar at all from tqdm (its width and height read 0): it gets 80 x 24
-            **({"dynamic_ncols": True} if _terminal_width() else {"ncols": 80, "nrows": 24}),
-            # tqdm's own time left is one pace over generations and trainings alike, which
-            # jumped at every training: the postfix gives time_to_go's instead
-            bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]",
-        )
-        started, progress_lines = time.perf_counter(), ProgressLines(job.generations)
-        last = started
-
-    def show(report: GenerationReport) -> None:
-        nonlocal to_go, last
-        bar.update(1)
-        now = time.perf_counter()
-        walls.append((walls[-1] if walls else 0.0) + now - last)
-        last = now
-        trained.append(bool(np.isfinite(report.ae_loss)))
-        to_go = time_to_go(
-            np.array(walls),
-            np.array(trained),
-            target=job.generations,
-            interval=interval,
-            trains=trains,
-            session_start=run.started_at,
-        )
-        rate = (report.evaluations - first) / (now - started)
-        progress = (
-            f"{rate:.0f} eval/s, archive {report.archive_size}, "
-            f"coverage {percent(report.coverage)}, metric {METRIC_NAMES[report.metric]}"
-        )
-        if to_go and to_go.seconds:
-            progress += f", about {duration(to_go.seconds)} to go"
-        bar.set_postfix_str(progress)
-        done = report.generation + 1
-        if report.ae_undone:
-            bar.write(
-                f"generation {done}: the training ended above "
-                f"{job.autoencoder.divergence_guard:g}x its frames' loss before it and was "
-                "undone (autoencoder.divergence_guard): the network is the one before it",
-                file=sys.stderr,
-            )
-        if lines and progress_lines.due(done):
-            click.echo(
-                f"generation {done} of {job.generations}: {progress}, "
-                f"{(now - started) / 60:.1f} min this session",
-                err=True,
-            )
+        progress.start()
 
     try:
         end = run_session(
@@ -330,14 +242,14 @@ def _execute(
             worker_timeout=worker_timeout,
             viewer=viewer,
             on_start=on_start,
-            on_generation=show,
+            on_generation=progress.show,
             should_stop=stop,
         )
     except RunError as exc:
         # the pool is shut down and the store's lock released by now
         (fail_now if exc.abrupt else fail)(exc.message, exc.code)
     finally:
-        bar.close()
+        progress.close()
         stop.restore()
     summary = end.summary
     if not end.finished:
@@ -352,6 +264,105 @@ def _execute(
         f"archive {summary['archive_size']}, coverage {percent(summary['coverage'])} "
         f"in {run.path}"
     )
+
+
+class _Progress:
+    """A session's progress: a bar redrawn with \\r where someone watches; where stderr is a
+    file or a pipe (a log, ``| tail``), one plain line now and then instead
+    (:class:`ProgressLines`); and the time to go, from the run's history as ``taxons status``
+    reads it (:func:`taxons.tools.status.time_to_go`), carried on here so that it counts the
+    trainings left apart from the generations."""
+
+    def __init__(self, run: Run, *, quiet: bool):
+        self.run, self.job, self.quiet = run, run.job, quiet
+        self.lines = not quiet and not sys.stderr.isatty()
+        self.bar = tqdm(disable=True)
+        self.progress_lines = None  # from the first generation on, as the bar
+        self.started = self.last = 0.0
+        self.first = run.state.evaluations
+        self.walls: list[float] = []
+        self.trained: list[bool] = []
+        self.trains = METHOD_SPECS[self.job.method].trains
+        self.interval = self.job.autoencoder.train_interval
+        self.to_go = None
+
+    def stopping_note(self) -> str:
+        """What a stop waits for beyond the generation in flight: its training, which can
+        take a minute (the generation in flight is the one after those timed)."""
+        if training_due(len(self.walls), interval=self.interval, trains=self.trains):
+            to_go = self.to_go
+            known = to_go and to_go.training_seconds is not None
+            return " and its training" + (
+                f" (about {duration(to_go.generation_seconds + to_go.training_seconds)})"
+                if known
+                else ""
+            )
+        return ""
+
+    def start(self) -> None:
+        """Once the pool is up: the history so far, and the bar."""
+        job = self.job
+        history = self.run.store.history()
+        self.walls[:] = history["wall_time"].tolist()
+        self.trained[:] = np.isfinite(history["ae_loss"]).tolist()
+        self.bar = tqdm(
+            total=job.generations,
+            initial=self.run.started_at,
+            disable=self.quiet or self.lines,
+            unit="gen",
+            # a terminal that reports no size (0x0: some containers' and serial consoles')
+            # got no bar at all from tqdm (its width and height read 0): it gets 80 x 24
+            **({"dynamic_ncols": True} if _terminal_width() else {"ncols": 80, "nrows": 24}),
+            # tqdm's own time left is one pace over generations and trainings alike, which
+            # jumped at every training: the postfix gives time_to_go's instead
+            bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]",
+        )
+        self.started = self.last = time.perf_counter()
+        self.progress_lines = ProgressLines(job.generations)
+
+    def show(self, report: GenerationReport) -> None:
+        """One generation done: the bar, its postfix, and a line where one is due."""
+        from taxons.tools.status import time_to_go
+
+        job = self.job
+        self.bar.update(1)
+        now = time.perf_counter()
+        self.walls.append((self.walls[-1] if self.walls else 0.0) + now - self.last)
+        self.last = now
+        self.trained.append(bool(np.isfinite(report.ae_loss)))
+        self.to_go = time_to_go(
+            np.array(self.walls),
+            np.array(self.trained),
+            target=job.generations,
+            interval=self.interval,
+            trains=self.trains,
+            session_start=self.run.started_at,
+        )
+        rate = (report.evaluations - self.first) / (now - self.started)
+        progress = (
+            f"{rate:.0f} eval/s, archive {report.archive_size}, "
+            f"coverage {percent(report.coverage)}, metric {METRIC_NAMES[report.metric]}"
+        )
+        if self.to_go and self.to_go.seconds:
+            progress += f", about {duration(self.to_go.seconds)} to go"
+        self.bar.set_postfix_str(progress)
+        done = report.generation + 1
+        if report.ae_undone:
+            self.bar.write(
+                f"generation {done}: the training ended above "
+                f"{job.autoencoder.divergence_guard:g}x its frames' loss before it and was "
+                "undone (autoencoder.divergence_guard): the network is the one before it",
+                file=sys.stderr,
+            )
+        if self.lines and self.progress_lines.due(done):
+            click.echo(
+                f"generation {done} of {job.generations}: {progress}, "
+                f"{(now - self.started) / 60:.1f} min this session",
+                err=True,
+            )
+
+    def close(self) -> None:
+        self.bar.close()
 
 
 @click.command(
@@ -556,8 +567,9 @@ def reproduce(
     stem = digest.name.removesuffix(".run.npz")
     store_dir = store_dir or DEFAULT_STORE_ROOT / "reproduce" / stem
     try:
-        environment = validate(job, str(digest), workers=workers, address=None, stored=True)
-        run = start_run(job, environment, store_dir, force=force)
+        run = open_run(
+            job, store_dir, source=str(digest), workers=workers, force=force, stored=True
+        )
     except RunError as exc:
         fail(exc.message, exc.code)
     click.echo(

@@ -290,7 +290,8 @@ def view(store_dir: Path, at: int | None, screenshot: Path | None, window) -> No
     """Open a run's recordings in the rerun viewer at its last generation (or --at), paused,
     with this version's layout; a recording opened with plain `rerun` starts at generation 0
     and plays."""
-    from taxons.io.recording import SNAPSHOT_EVERY, ViewerError, show_store
+    from taxons.io.recording import SNAPSHOT_EVERY
+    from taxons.tools.view import ViewerError, show_store
 
     try:
         address, generations, snapshot = show_store(

@@ -32,6 +32,7 @@ from taxons.core.config import (
     InputNormalisation,
     OutputBias,
     choices,
+    option_problem,
 )
 from taxons.util.faults import fault_point
 
@@ -191,7 +192,7 @@ def resolve_precision(precision: str, device: torch.device) -> str:
     return "bf16" if _cpu_has_bf16() else "fp32"
 
 
-def _flushing_denormals() -> bool:
+def flushing_denormals() -> bool:
     """Whether this thread flushes denormal results to zero: the smallest normal float64 halved
     is a denormal, which the mode turns into 0."""
     return bool(np.float64(np.finfo(np.float64).smallest_normal) / np.float64(2.0) == 0.0)
@@ -209,7 +210,7 @@ def denormals_flushed():
     (ns descriptors clipped onto a bound of 0), recursed until the process died of a
     segmentation fault. So it is on only around the network's work.
     """
-    before = _flushing_denormals()
+    before = flushing_denormals()
     torch.set_flush_denormal(True)
     try:
         yield
@@ -281,10 +282,9 @@ class Autoencoder:
         input_std_floor: float = INPUT_STD_FLOOR,
         divergence_guard: float = 0.0,
     ):
-        if not (np.isfinite(divergence_guard) and (divergence_guard == 0 or divergence_guard >= 1)):
-            raise ValueError(
-                f"divergence_guard must be 0 or a finite ratio >= 1, got {divergence_guard}"
-            )
+        problem = option_problem(AutoencoderConfig, "divergence_guard", divergence_guard)
+        if problem is not None:
+            raise ValueError(f"divergence_guard {problem}, got {divergence_guard}")
         self.divergence_guard = float(divergence_guard)
         #: indices (0, 1, ...) of the trainings the divergence guard undid
         self.undone_trainings: list[int] = []

@@ -36,6 +36,7 @@ __all__ = [
     "choices",
     "field_types",
     "option",
+    "option_problem",
     "reference_markdown",
 ]
 
@@ -69,7 +70,16 @@ MAX_STEPS = 100_000
 
 def option(default: Any, help: str, **checks: Any) -> Any:
     """A config field: its default, its help and its checks (see the module)."""
-    unknown = set(checks) - {"min", "max", "above", "finite", "pattern", "choices", "message"}
+    unknown = set(checks) - {
+        "min",
+        "max",
+        "above",
+        "finite",
+        "pattern",
+        "choices",
+        "message",
+        "off_or_min",
+    }
     if unknown:
         raise TypeError(f"unknown checks {sorted(unknown)}")
     return field(default=default, metadata={"help": help, **checks})
@@ -156,9 +166,9 @@ class AutoencoderConfig:
     divergence_guard: float = option(
         0.0,
         "undo a training that ends its frames' loss above this multiple of where it started "
-        "(0: off; else at least 1)",
-        min=0.0,
+        "(0: off; else at least 1: below 1 it would undo trainings that lowered it)",
         finite=True,
+        off_or_min=1.0,
     )
 
 
@@ -208,7 +218,18 @@ def _problem(value: Any, meta: typing.Mapping, allowed: tuple | None) -> str | N
         return f"must be {finite}>= {lo:g}" if finite else f"must be at least {lo:g}"
     if "above" in meta and not value > meta["above"]:
         return f"must be {finite}> {meta['above']:g}"
+    off = meta.get("off_or_min")
+    if off is not None and value != 0 and not value >= off:
+        return f"must be 0 (off) or at least {off:g}"
     return None
+
+
+def option_problem(config_class: type, name: str, value: Any) -> str | None:
+    """The problem with ``value`` for ``config_class``'s field ``name`` (its checks, as a job
+    file is checked), or None: for the parts that take a config's value as an argument."""
+    meta = next(f.metadata for f in fields(config_class) if f.name == name)
+    problem = _problem(value, meta, choices(field_types(config_class)[name], meta))
+    return None if problem is None else meta.get("message", problem)
 
 
 def check_options(config: Any, where: str) -> str | None:
@@ -243,6 +264,8 @@ def _bounds_words(meta: typing.Mapping) -> str:
         words.append(f"> {meta['above']}")
     if meta.get("finite"):
         words.append("finite")
+    if "off_or_min" in meta:
+        words.append(f"0 or >= {meta['off_or_min']}")
     if "pattern" in meta:
         words.append(f"matches `{meta['pattern']}`")
     return ", ".join(words)

@@ -230,12 +230,6 @@ def _check_values(job: Job, source: str) -> None:
             f"{at}search.archive_parents: rs draws a new population every generation, so it "
             f"has no parents to replace; leave it 0, got {s.archive_parents}"
         )
-    if 0.0 < a.divergence_guard < 1.0:
-        raise JobError(
-            f"{at}autoencoder.divergence_guard: must be 0 (off) or at least 1 (a multiple of "
-            f"the training frames' loss before the training; below 1 it would undo trainings "
-            f"that lowered it), got {a.divergence_guard}"
-        )
     if not job.checkpoint_interval <= a.train_interval:
         raise JobError(
             f"{at}checkpoint_interval: must be in [1, autoencoder.train_interval = "

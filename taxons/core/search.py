@@ -35,8 +35,14 @@ A generation is :meth:`Search.ask` (step 1: the population to evaluate) and
 :meth:`Search.tell` (steps 3-6, given the population's outcome), so a script can evaluate with
 an evaluator of its own; :meth:`Search.step` is the two around the search's own evaluator.
 
-The loop is pure: :meth:`Search.step` returns what the generation produced (a
-:class:`~taxons.core.records.GenerationRecord` and a :class:`GenerationReport`) and writes nothing.
+The search is composed of its parts: the variation of step 1 (:func:`mutation`, or
+:func:`redraw` for ``rs``), the method's descriptor and metric (steps 3-4), the archive
+(:class:`~taxons.core.records.Archive`, in the state) and the trainer of step 6
+(:func:`autoencoder_trainer`), each given to :class:`Search` with the config sections it reads
+(:meth:`Search.from_job` builds them from a job). It writes nothing and advances its state in
+place: :meth:`Search.step` returns what the generation produced (a
+:class:`~taxons.core.records.GenerationRecord` and a
+:class:`~taxons.core.records.GenerationReport`) and writes nothing.
 Its state is one :class:`SearchState`, built fresh (:meth:`SearchState.fresh`) or from a
 checkpoint (:meth:`SearchState.restored`), and mirrored into a checkpoint by
 :meth:`SearchState.to_checkpoint`. The store, the checkpoint files and the order they are
@@ -47,22 +53,33 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from taxons.core.autoencoder import Autoencoder, TrainingReport
+from taxons.core.config import AutoencoderConfig, SearchConfig
 from taxons.core.coverage import coverage
 from taxons.core.job import Job
-from taxons.core.methods import METHODS, RANDOM, SURPRISE, descriptor_dim, training_due
+from taxons.core.methods import METHODS, RANDOM, SURPRISE, Method, descriptor_dim, training_due
 from taxons.core.novelty import NoveltyIndex, novelty
-from taxons.core.records import Checkpoint, GenerationHistory, GenerationRecord, autoencoder_file
+from taxons.core.records import (
+    Archive,
+    Checkpoint,
+    GenerationHistory,
+    GenerationRecord,
+    GenerationReport,
+    autoencoder_file,
+)
 from taxons.envs.environment import EnvironmentSpec, Outcome
 
 __all__ = [
-    "Archive",
-    "GenerationReport",
     "Search",
+    "Trainer",
+    "Variation",
+    "autoencoder_trainer",
+    "mutation",
+    "redraw",
     "SearchState",
     "make_autoencoder",
     "most_novel",
@@ -124,29 +141,6 @@ def make_autoencoder(job: Job, *, seed: int = 0) -> Autoencoder:
 
 
 @dataclass
-class Archive:
-    """The repertoire in memory (the store holds the same rows on disk), one entry of
-    ``params``, ``frames`` and ``positions`` per generation."""
-
-    params: list[np.ndarray] = field(default_factory=list)
-    frames: list[np.ndarray] = field(default_factory=list)
-    positions: list[np.ndarray] = field(default_factory=list)
-    latents: np.ndarray | None = None
-
-    def __len__(self) -> int:
-        return sum(len(p) for p in self.params)
-
-    def all_params(self) -> np.ndarray:
-        return np.concatenate(self.params) if self.params else np.zeros((0, 0), np.float32)
-
-    def all_frames(self) -> np.ndarray:
-        return np.concatenate(self.frames) if self.frames else np.zeros((0, 64, 64, 3), np.uint8)
-
-    def all_positions(self) -> np.ndarray:
-        return np.concatenate(self.positions) if self.positions else np.zeros((0, 2), np.float32)
-
-
-@dataclass
 class SearchState:
     """Everything that carries a search from one generation to the next.
 
@@ -198,7 +192,7 @@ class SearchState:
             evaluations=0,
             elapsed=0.0,
             population=initial_params(np.random.default_rng(seeds["init"]), job.search.population),
-            archive=Archive(latents=np.zeros((0, width), np.float32)),
+            archive=Archive(descriptor_dim=width),
             rngs={
                 name: np.random.default_rng(seeds[name])
                 for name in ("mutation", "metric", "training", "random")
@@ -240,7 +234,7 @@ class SearchState:
             rngs["random"] = np.random.default_rng(seeds[STREAMS.index("random")])
         autoencoder = make_autoencoder(job)
         autoencoder.load_state_dict(autoencoder_state)
-        q, m = job.search.archive_per_generation, job.search.population
+        m = job.search.population
 
         def per_generation(values: np.ndarray, size: int) -> list[np.ndarray]:
             return [values[i : i + size] for i in range(0, len(values), size)]
@@ -250,11 +244,11 @@ class SearchState:
             evaluations=checkpoint.evaluations,
             elapsed=checkpoint.elapsed,
             population=checkpoint.population.copy(),
-            archive=Archive(
-                params=per_generation(archive_rows["params"], q),
-                frames=per_generation(archive_rows["frames"], q),
-                positions=per_generation(archive_rows["positions"], q),
-                latents=checkpoint.latents.copy(),
+            archive=Archive.of(
+                params=archive_rows["params"],
+                frames=archive_rows["frames"],
+                positions=archive_rows["positions"],
+                latents=checkpoint.latents,
             ),
             rngs=rngs,
             autoencoder=autoencoder,
@@ -286,72 +280,162 @@ class SearchState:
         )
 
 
-@dataclass(frozen=True)
-class GenerationReport:
-    """What :meth:`Search.step` returns for display (progress bar, recording)."""
+#: ``vary(population, rngs)`` -> the population to evaluate (step 1): the last one mutated, or
+#: (``rs``) a new draw from the prior; ``rngs`` are the search's generators by name
+Variation = Callable[[np.ndarray, dict], np.ndarray]
+#: ``train(state)`` -> the training's report (step 6): the autoencoder trained on the training
+#: set, the buffer emptied, the archive re-encoded
+Trainer = Callable[["SearchState"], TrainingReport]
 
-    generation: int
-    metric: int
-    archive_size: int
-    evaluations: int
-    coverage: float
-    ae_loss: float
-    seconds: float
-    #: whether the generation's training was undone by the divergence guard (its loss is
-    #: ``ae_loss``; the network kept is the one before it)
-    ae_undone: bool = False
-    #: the generation's population: its final frames, and its novelty and surprise where the
-    #: method computes them (None otherwise); for display, not copied
-    frames: np.ndarray | None = None
-    novelty: np.ndarray | None = None
-    surprise: np.ndarray | None = None
+
+def mutation(config: SearchConfig, *, limit: float) -> Variation:
+    """The paper's variation: every parameter, with probability ``p_d``, gets N(0, sigma)
+    noise, kept within ``limit``; from the ``mutation`` stream."""
+
+    def vary(population: np.ndarray, rngs: dict) -> np.ndarray:
+        return mutate(
+            population,
+            rngs["mutation"],
+            rate=config.mutation_rate,
+            sigma=config.mutation_sigma,
+            limit=limit,
+        )
+
+    return vary
+
+
+def redraw(
+    initial_params: Callable[[np.random.Generator, int], np.ndarray], size: int
+) -> Variation:
+    """``rs``'s variation: a new population from the prior every generation, from the
+    ``random`` stream."""
+    return lambda population, rngs: initial_params(rngs["random"], size)
+
+
+def autoencoder_trainer(config: AutoencoderConfig) -> Trainer:
+    """The training step of the autoencoder methods: ``config.epochs`` epochs on the training
+    set (``config.training_set``: the archive's frames, the buffer's, or both; a draw of
+    ``config.training_frames`` of them where it is set), then the buffer emptied and every
+    archived frame re-encoded (so archived descriptors always match the network, the one kept
+    when the divergence guard undid the training)."""
+
+    def train(st: SearchState) -> TrainingReport:
+        # the buffer is the population's last I generations, bunched where it is now;
+        # the archive is spread over every place the search has been (docs/notebook/README.md)
+        frames = np.concatenate(
+            {
+                "buffer": st.buffer,
+                "buffer+archive": [*st.buffer, st.archive.frames],
+                "archive": [st.archive.frames],
+            }[config.training_set]
+        )
+        if config.training_frames:
+            # a fixed size whatever the set's: the cost of a training stays the paper's
+            # (M x I frames), and a small archive is seen as often as a full buffer
+            draw = st.rngs["training"].integers(0, len(frames), config.training_frames)
+            frames = frames[np.sort(draw)]
+        report = st.autoencoder.train(frames, epochs=config.epochs, rng=st.rngs["training"])
+        st.buffer.clear()
+        st.last_training = st.generation
+        st.archive.relabel(st.autoencoder.encode(st.archive.frames))
+        return report
+
+    return train
 
 
 class Search:
-    """One TAXONS run: Algorithm 1 over a :class:`SearchState`.
+    """One TAXONS run: Algorithm 1 over a :class:`SearchState`, composed of its parts.
 
     Args:
-        job: the validated job.
+        config: the loop's keys (M, Q, k, the variation's rates, ``archive_parents``,
+            ``position_descriptor``).
+        method: what describes an outcome and picks the metric (:mod:`taxons.core.methods`),
+            and whether the autoencoder trains.
+        train_interval: I, generations between two trainings (for the methods that train).
+        grid: the coverage grid's cells per side.
         spec: the environment's static facts.
         state: where the search starts (:meth:`SearchState.fresh` or
-            :meth:`SearchState.restored`); the search advances it in place.
+            :meth:`SearchState.restored`); the search advances it in place, with its archive
+            (:class:`~taxons.core.records.Archive`) and its autoencoder.
+        variation: step 1 (:func:`mutation`, or :func:`redraw` for ``rs``).
+        trainer: step 6 (:func:`autoencoder_trainer`); None for a method that never trains.
         evaluate: maps a (M, P) float32 population to its :class:`Outcome` (usually
             :meth:`taxons.run.pool.EvaluatorPool.evaluate`), for :meth:`step`; None for a search
             driven by :meth:`ask` and :meth:`tell` alone.
-        initial_params: draws policies from the environment's prior (``rs`` draws a new
-            population every generation).
         faults: returns the evaluator's fault count so far (for the history).
         always_surprise: compute the population's surprise in every generation, not only in
             those that select by it (the decoder is a third of describing a population). The
             archive and the store are the same either way; only the report's ``surprise``
             (shown in the recordings) is ``None`` in the other generations.
+
+    :meth:`from_job` builds one from a job's sections, the parts its method uses.
     """
 
     def __init__(
         self,
         *,
-        job: Job,
+        config: SearchConfig,
+        method: Method,
+        train_interval: int,
+        grid: int,
         spec: EnvironmentSpec,
         state: SearchState,
+        variation: Variation,
+        trainer: Trainer | None,
         evaluate: Evaluator | None = None,
-        initial_params: Callable[[np.random.Generator, int], np.ndarray],
         faults: Callable[[], int] = lambda: 0,
         always_surprise: bool = False,
     ):
-        self.job = job
-        self.always_surprise = always_surprise
+        if method.trains and trainer is None:
+            raise ValueError(f"{method.name} trains its autoencoder: give the search a trainer")
+        self.config = config
+        self.method = method
+        self.train_interval = train_interval
+        self.grid = grid
         self.spec = spec
         self.state = state
+        self.variation = variation
+        self.trainer = trainer
         self.evaluate = evaluate
-        self.initial_params = initial_params
         self.faults = faults
-        self.method = METHODS[job.method]
+        self.always_surprise = always_surprise
         # the archive's k-d tree, kept between generations (rebuilt after a re-encoding)
-        self.novelty_index = NoveltyIndex(k=job.search.novelty_k)
+        self.novelty_index = NoveltyIndex(k=config.novelty_k)
         self.elapsed_before = state.elapsed
         self.started = time.perf_counter()
         # (start time, evaluator faults) of the generation asked for and not yet told
         self._asked: tuple[float, int] | None = None
+
+    @classmethod
+    def from_job(
+        cls,
+        job: Job,
+        *,
+        spec: EnvironmentSpec,
+        state: SearchState,
+        initial_params: Callable[[np.random.Generator, int], np.ndarray],
+        **kwargs,
+    ) -> Search:
+        """The search a job describes: its ``[search]``, the autoencoder's schedule and
+        training, the coverage grid, and its method's variation and trainer; ``kwargs`` are
+        :class:`Search`'s ``evaluate``, ``faults`` and ``always_surprise``."""
+        method = METHODS[job.method]
+        variation = (
+            redraw(initial_params, job.search.population)
+            if method.random_policies
+            else mutation(job.search, limit=spec.param_limit)
+        )
+        return cls(
+            config=job.search,
+            method=method,
+            train_interval=job.autoencoder.train_interval,
+            grid=job.coverage.grid,
+            spec=spec,
+            state=state,
+            variation=variation,
+            trainer=autoencoder_trainer(job.autoencoder) if method.trains else None,
+            **kwargs,
+        )
 
     # the state's parts most readers want
     archive = property(lambda self: self.state.archive)
@@ -386,19 +470,9 @@ class Search:
         """
         if self._asked is not None:
             raise RuntimeError("ask() again before tell(): evaluate the population asked for")
-        st, s = self.state, self.job.search
+        st = self.state
         t0 = time.perf_counter()
-        # 1. mutate (or, for rs, draw a new population)
-        if self.method.random_policies:
-            st.population = self.initial_params(st.rngs["random"], s.population)
-        else:
-            st.population = mutate(
-                st.population,
-                st.rngs["mutation"],
-                rate=s.mutation_rate,
-                sigma=s.mutation_sigma,
-                limit=self.spec.param_limit,
-            )
+        st.population = self.variation(st.population, st.rngs)  # 1. mutate (rs: redraw)
         self._asked = (t0, self.faults())
         return st.population
 
@@ -441,12 +515,12 @@ class Search:
         t4 = time.perf_counter()
 
         q = len(best)
-        cov = coverage(st.archive.all_positions(), self.spec.bounds, self.job.coverage.grid)
+        cov = coverage(st.archive.positions, self.spec.bounds, self.grid)
         record = GenerationRecord(
-            params=st.archive.params[-1],
-            frames=st.archive.frames[-1],
+            params=st.archive.params[-q:],
+            frames=st.archive.frames[-q:],
             latents=st.archive.latents[-q:],
-            positions=st.archive.positions[-1],
+            positions=st.archive.positions[-q:],
             score=scores[best].astype(np.float32),
             metric=metric,
             relabelled=st.archive.latents[:-q] if retrained else None,
@@ -493,7 +567,7 @@ class Search:
         st, method = self.state, self.method
         metric = method.choose_metric(st.rngs["metric"], st.autoencoder.trainings)
         bounds = self.spec.bounds
-        if self.job.search.position_descriptor == "clipped" and bounds is not None:
+        if self.config.position_descriptor == "clipped" and bounds is not None:
             # only the descriptor is clipped: the archive keeps the simulated positions
             clipped = np.clip(outcome.positions, bounds[:, 0], bounds[:, 1])
             outcome = replace(outcome, positions=clipped.astype(np.float32))
@@ -513,7 +587,7 @@ class Search:
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """Step 4: the scores that select, and the novelty (None in random generations)."""
         if metric == RANDOM:
-            return self.state.rngs["random"].random(self.job.search.population), None
+            return self.state.rngs["random"].random(self.config.population), None
         # novelty is computed in surprise generations too: the recordings show both
         novelty_scores = self.novelty_index.novelty(latents, self.state.archive.latents)
         return (surprise if metric == SURPRISE else novelty_scores), novelty_scores
@@ -524,18 +598,20 @@ class Search:
         most novel policies (novelty among the archive's descriptors alone, the ones just
         archived included), which brings parents back to where the population has left: a
         function of the archive, so it draws nothing and needs nothing more in a checkpoint."""
-        st, s = self.state, self.job.search
+        st, s = self.state, self.config
         q = s.archive_per_generation
         best, worst = select(scores, q)
-        st.archive.params.append(st.population[best].copy())
-        st.archive.frames.append(outcome.frames[best])
-        st.archive.positions.append(outcome.positions[best])
-        st.archive.latents = np.concatenate([st.archive.latents, latents[best]])
+        st.archive.append(
+            params=st.population[best],
+            frames=outcome.frames[best],
+            positions=outcome.positions[best],
+            latents=latents[best],
+        )
         st.population[worst] = st.population[best]
         if s.archive_parents:
             picks = most_novel(st.archive.latents, s.archive_parents, s.novelty_k)
             slots = next_worst(scores, q, len(picks))
-            st.population[slots] = st.archive.all_params()[picks]
+            st.population[slots] = st.archive.params[picks]
         return best
 
     def training_due(self) -> bool:
@@ -543,33 +619,13 @@ class Search:
         for the methods that train)."""
         return training_due(
             self.state.generation,
-            interval=self.job.autoencoder.train_interval,
+            interval=self.train_interval,
             trains=self.method.trains,
         )
 
     def train(self) -> TrainingReport:
-        """Step 6, the training step: trains the autoencoder on the job's training set,
-        empties the buffer and re-encodes the archive (so archived descriptors always match
-        the network, the one kept when the divergence guard undid the training); returns the
-        training's report. :meth:`tell` calls it when :meth:`training_due`."""
-        st, a = self.state, self.job.autoencoder
-        # the buffer is the population's last I generations, bunched where it is now;
-        # the archive is spread over every place the search has been (docs/notebook/README.md)
-        frames = np.concatenate(
-            {
-                "buffer": st.buffer,
-                "buffer+archive": st.buffer + st.archive.frames,
-                "archive": st.archive.frames,
-            }[a.training_set]
-        )
-        if a.training_frames:
-            # a fixed size whatever the set's: the cost of a training stays the paper's
-            # (M x I frames), and a small archive is seen as often as a full buffer
-            draw = st.rngs["training"].integers(0, len(frames), a.training_frames)
-            frames = frames[np.sort(draw)]
-        report = st.autoencoder.train(frames, epochs=a.epochs, rng=st.rngs["training"])
-        st.buffer.clear()
-        st.last_training = st.generation
-        st.archive.latents = st.autoencoder.encode(st.archive.all_frames())
+        """Step 6, the training step (the search's trainer: :func:`autoencoder_trainer`);
+        returns the training's report. :meth:`tell` calls it when :meth:`training_due`."""
+        report = self.trainer(self.state)
         self.novelty_index.invalidate()
         return report

@@ -13,7 +13,7 @@ joint in [-5, 5], read as an offset ``g / 5 * spread`` (``spread`` 0.8 rad) from
 (``params[7 k + j]`` is joint j of waypoint k). The ready pose bends the arm over the table with
 its flange at the cube's height, 0.2 m short of it: with genes spread over the whole joint range
 instead, only 1 to 3% of random policies touch the cube at all, against about 25% here
-(``python -m benchmarks.kuka_reach``). The targets start at the arm's initial pose (upright, all
+(``python -m experiments.kuka_reach``). The targets start at the arm's initial pose (upright, all
 angles 0), move to each waypoint in turn along a cosine ease over equal stretches of the first 80%
 of the episode, and hold the last pose for the remaining 20%, which lets the cube come to rest.
 Targets change every ``frame_skip`` (5) physics steps: one control step.

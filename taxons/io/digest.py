@@ -164,107 +164,30 @@ def _digest_result(path: Path, fields: dict[str, np.ndarray]) -> RunResult:
     A digest is input like a job file: a damaged or crafted one is refused here, in one line
     naming the file and the field, never passed on to fail later in a figure or a run.
     """
-
-    def bad(name: str, why: str) -> DigestError:
-        return DigestError(f"{path}: run digest field {name!r}: {why}")
-
-    def get(name: str) -> np.ndarray:
-        if name not in fields:
-            raise DigestError(f"{path}: run digest without its {name!r} field")
-        return fields[name]
-
-    def integer(name: str, low: int, high: int | None = None) -> int:
-        value = get(name)
-        if value.shape != () or value.dtype.kind not in "iu":
-            raise bad(name, f"expected an integer, found {value.dtype} of shape {value.shape}")
-        number = int(value)
-        if number < low or (high is not None and number > high):
-            raise bad(name, f"{number} is out of range ({low} to {high if high else 'any'})")
-        return number
-
-    def text(name: str, default: str | None = None) -> str:
-        if name not in fields and default is not None:
-            return default
-        value = get(name)
-        if value.shape != () or value.dtype.kind != "U":
-            raise bad(name, f"expected a string, found {value.dtype} of shape {value.shape}")
-        return str(value)
-
-    def array(name: str, kinds: str, ndim: int) -> np.ndarray:
-        value = get(name)
-        if value.dtype.kind not in kinds or value.ndim != ndim:
-            raise bad(name, f"expected a {ndim}-D numeric array, found {value.dtype} {value.shape}")
-        return value
-
-    version = get("version")
+    f = _Fields(path, fields)
+    version = f.get("version")
     if version.shape != () or version.dtype.kind not in "iu" or int(version) != DIGEST_VERSION:
         shown = int(version) if version.shape == () and version.dtype.kind in "iu" else "?"
         raise DigestError(
             f"{path}: run digest version {shown}, this taxons reads version {DIGEST_VERSION}"
         )
-    group, environment, method = text("group"), text("environment"), text("method")
+    group, environment, method = f.text("group"), f.text("environment"), f.text("method")
     for name, value in (("group", group), ("environment", environment), ("method", method)):
         if not value or "\n" in value or len(value) > 200:
-            raise bad(name, "expected a short non-empty name")
+            raise f.bad(name, "expected a short non-empty name")
     if method not in METHODS:
-        raise bad("method", f"{method!r} is not one of {', '.join(METHODS)}")
-    seed = integer("seed", 0, 2**32 - 1)
-    grid = integer("grid", 1, MAX_GRID)
-    archive_size = array("archive_size", "iu", 1)
-    coverage = array("coverage", "f", 1)
-    positions = array("positions", "f", 2)
-    archive_generation = array("archive_generation", "iu", 1)
-    bounds = array("bounds", "f", 2)
-    g = len(coverage)
-    if g == 0:
-        raise bad("coverage", "no generation")
-    if len(archive_size) != g:
-        raise bad("archive_size", f"{len(archive_size)} generations, the coverage has {g}")
-    if (archive_size < 0).any() or (np.diff(archive_size) < 0).any():
-        raise bad("archive_size", "not a non-decreasing count")
-    if not np.isfinite(coverage).all() or (coverage < 0).any() or (coverage > 100).any():
-        raise bad("coverage", "values outside 0-100 %")
-    n = int(archive_size[-1])
-    if positions.shape != (n, 2):
-        raise bad("positions", f"shape {positions.shape}, the archive holds ({n}, 2)")
-    if archive_generation.shape != (n,):
-        raise bad("archive_generation", f"{archive_generation.shape[0]} rows, the archive {n}")
-    if n and (
-        archive_generation.min() < 0
-        or archive_generation.max() >= g
-        or (np.diff(archive_generation) < 0).any()
-    ):
-        raise bad("archive_generation", f"not generations 0 to {g - 1} in archiving order")
-    if bounds.shape != (2, 2):
-        raise bad("bounds", f"shape {bounds.shape}, expected (2, 2)")
-    if np.isfinite(bounds).all():
-        if not (bounds[:, 0] < bounds[:, 1]).all():
-            raise bad("bounds", "each lower bound must be below its upper one")
-        if not np.isfinite(positions).all():
-            raise bad("positions", "not finite")
-    elif not np.isnan(bounds).all():
-        raise bad("bounds", "partly NaN (an environment without ground truth has all NaN)")
-    job_toml, provenance = text("job"), text("provenance", "[]")
-    try:
-        sessions = json.loads(provenance)
-    except ValueError as exc:
-        raise bad("provenance", f"not JSON ({exc})") from None
-    if not isinstance(sessions, list) or not all(isinstance(x, dict) for x in sessions):
-        raise bad("provenance", "expected a list of session records")
-    for session in sessions:
-        threads = session.get("torch_threads", 1)
-        if not isinstance(threads, int) or isinstance(threads, bool):
-            raise bad("provenance", f"torch_threads {threads!r} is not a thread count")
-        if not 1 <= threads <= MAX_THREADS:
-            # reproduce pins the count it records: 100000 had started as many threads
-            raise bad(
-                "provenance",
-                f"torch_threads {threads} is not a thread count from 1 to {MAX_THREADS}",
-            )
+        raise f.bad("method", f"{method!r} is not one of {', '.join(METHODS)}")
+    seed = f.integer("seed", 0, 2**32 - 1)
+    grid = f.integer("grid", 1, MAX_GRID)
+    archive_size, coverage = _checked_history(f)
+    n, g = int(archive_size[-1]), len(coverage)
+    positions, archive_generation, bounds = _checked_archive(f, n, g)
+    job_toml, provenance = f.text("job"), f.text("provenance", "[]")
+    _check_provenance(f, provenance)
     try:
         job = parse_job(job_toml, f"{path} (job field)")
     except JobError as exc:
-        raise bad("job", str(exc)) from None
+        raise f.bad("job", str(exc)) from None
     for name, theirs, ours in (
         ("group", job.name, group),
         ("method", job.method, method),
@@ -272,7 +195,7 @@ def _digest_result(path: Path, fields: dict[str, np.ndarray]) -> RunResult:
         ("environment", job.environment.name, environment),
     ):
         if theirs != ours:
-            raise bad(name, f"{ours!r}, its job text says {theirs!r}")
+            raise f.bad(name, f"{ours!r}, its job text says {theirs!r}")
     return RunResult(
         store=path,
         group=group,
@@ -288,6 +211,111 @@ def _digest_result(path: Path, fields: dict[str, np.ndarray]) -> RunResult:
         job_toml=job_toml,
         provenance=provenance,
     )
+
+
+class _Fields:
+    """A digest's fields, read with their type checked; each refusal one line naming the
+    file and the field."""
+
+    def __init__(self, path: Path, fields: dict[str, np.ndarray]):
+        self.path, self.fields = path, fields
+
+    def bad(self, name: str, why: str) -> DigestError:
+        return DigestError(f"{self.path}: run digest field {name!r}: {why}")
+
+    def get(self, name: str) -> np.ndarray:
+        if name not in self.fields:
+            raise DigestError(f"{self.path}: run digest without its {name!r} field")
+        return self.fields[name]
+
+    def integer(self, name: str, low: int, high: int | None = None) -> int:
+        value = self.get(name)
+        if value.shape != () or value.dtype.kind not in "iu":
+            raise self.bad(name, f"expected an integer, found {value.dtype} of shape {value.shape}")
+        number = int(value)
+        if number < low or (high is not None and number > high):
+            raise self.bad(name, f"{number} is out of range ({low} to {high if high else 'any'})")
+        return number
+
+    def text(self, name: str, default: str | None = None) -> str:
+        if name not in self.fields and default is not None:
+            return default
+        value = self.get(name)
+        if value.shape != () or value.dtype.kind != "U":
+            raise self.bad(name, f"expected a string, found {value.dtype} of shape {value.shape}")
+        return str(value)
+
+    def array(self, name: str, kinds: str, ndim: int) -> np.ndarray:
+        value = self.get(name)
+        if value.dtype.kind not in kinds or value.ndim != ndim:
+            raise self.bad(
+                name, f"expected a {ndim}-D numeric array, found {value.dtype} {value.shape}"
+            )
+        return value
+
+
+def _checked_history(f: _Fields) -> tuple[np.ndarray, np.ndarray]:
+    """The archive sizes and coverage, one per generation, at least one."""
+    archive_size = f.array("archive_size", "iu", 1)
+    coverage = f.array("coverage", "f", 1)
+    g = len(coverage)
+    if g == 0:
+        raise f.bad("coverage", "no generation")
+    if len(archive_size) != g:
+        raise f.bad("archive_size", f"{len(archive_size)} generations, the coverage has {g}")
+    if (archive_size < 0).any() or (np.diff(archive_size) < 0).any():
+        raise f.bad("archive_size", "not a non-decreasing count")
+    if not np.isfinite(coverage).all() or (coverage < 0).any() or (coverage > 100).any():
+        raise f.bad("coverage", "values outside 0-100 %")
+    return archive_size, coverage
+
+
+def _checked_archive(f: _Fields, n: int, g: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``n`` archived positions and their generations (of ``g``), and the bounds."""
+    positions = f.array("positions", "f", 2)
+    archive_generation = f.array("archive_generation", "iu", 1)
+    bounds = f.array("bounds", "f", 2)
+    if positions.shape != (n, 2):
+        raise f.bad("positions", f"shape {positions.shape}, the archive holds ({n}, 2)")
+    if archive_generation.shape != (n,):
+        raise f.bad("archive_generation", f"{archive_generation.shape[0]} rows, the archive {n}")
+    if n and (
+        archive_generation.min() < 0
+        or archive_generation.max() >= g
+        or (np.diff(archive_generation) < 0).any()
+    ):
+        raise f.bad("archive_generation", f"not generations 0 to {g - 1} in archiving order")
+    if bounds.shape != (2, 2):
+        raise f.bad("bounds", f"shape {bounds.shape}, expected (2, 2)")
+    if np.isfinite(bounds).all():
+        if not (bounds[:, 0] < bounds[:, 1]).all():
+            raise f.bad("bounds", "each lower bound must be below its upper one")
+        if not np.isfinite(positions).all():
+            raise f.bad("positions", "not finite")
+    elif not np.isnan(bounds).all():
+        raise f.bad("bounds", "partly NaN (an environment without ground truth has all NaN)")
+    return positions, archive_generation, bounds
+
+
+def _check_provenance(f: _Fields, provenance: str) -> None:
+    """The session records: a JSON list of objects, each thread count from 1 to the most a
+    run may ask for."""
+    try:
+        sessions = json.loads(provenance)
+    except ValueError as exc:
+        raise f.bad("provenance", f"not JSON ({exc})") from None
+    if not isinstance(sessions, list) or not all(isinstance(x, dict) for x in sessions):
+        raise f.bad("provenance", "expected a list of session records")
+    for session in sessions:
+        threads = session.get("torch_threads", 1)
+        if not isinstance(threads, int) or isinstance(threads, bool):
+            raise f.bad("provenance", f"torch_threads {threads!r} is not a thread count")
+        if not 1 <= threads <= MAX_THREADS:
+            # reproduce pins the count it records: 100000 had started as many threads
+            raise f.bad(
+                "provenance",
+                f"torch_threads {threads} is not a thread count from 1 to {MAX_THREADS}",
+            )
 
 
 def load_digests(paths: list[Path]) -> list[RunResult]:

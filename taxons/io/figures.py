@@ -2,8 +2,8 @@
 
 Built on :func:`taxons.core.coverage.coverage_grid`, so a heatmap bins positions exactly as the
 coverage metric counts them, and on the environments' declared extras
-(:func:`taxons.envs.environment.ground_truth_axes`,
-:func:`~taxons.envs.environment.obstacle_map`), so that a plot is drawn the way the
+(:func:`taxons.envs.extras.ground_truth_axes`,
+:func:`~taxons.envs.extras.obstacle_map`), so that a plot is drawn the way the
 environment's frames show it. matplotlib is imported when a figure is drawn, with its
 non-interactive back end.
 """
@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from taxons.core.coverage import coverage_grid
-from taxons.envs.environment import FRAME_SHAPE, ground_truth_axes, obstacle_map, start_position
+from taxons.envs.environment import FRAME_SHAPE
+from taxons.envs.extras import ground_truth_axes, obstacle_map, start_position
 
 __all__ = [
     "METHOD_COLOURS",

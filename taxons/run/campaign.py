@@ -43,6 +43,7 @@ import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from taxons.core.config import (
     MAX_THREADS,
@@ -54,6 +55,9 @@ from taxons.core.config import (
 )
 from taxons.core.job import Job, JobError, coerce_value, load_job, parse_job, unknown_key_hint
 from taxons.core.methods import METHODS
+
+if TYPE_CHECKING:  # h5py comes with the digests' module: read only where digests are kept
+    from taxons.io.digest import RunResult
 
 __all__ = [
     "Campaign",
@@ -160,7 +164,7 @@ def load_campaign(
     only_jobs: Sequence[str] = (),
     only_methods: Sequence[str] = (),
     only_seeds: Sequence[int] = (),
-    kept: Sequence = (),
+    kept: Sequence[RunResult] = (),
 ) -> Campaign:
     """Reads and checks a campaign file, and every job file it names.
 
@@ -186,9 +190,8 @@ def load_campaign(
     filter skips what is done. A name the campaign does not hold is an error, not an empty
     plan.
 
-    ``kept`` (run digests as :func:`taxons.io.digest.load_digests` reads them: anything
-    with a ``RunResult``'s ``group``, ``method``, ``seed``, ``job_toml``, ``generations`` and
-    ``store``) marks the plan's runs they hold as finished (:attr:`Campaign.kept`): a digest
+    ``kept`` (run digests as :func:`taxons.io.digest.load_digests` reads them) marks the
+    plan's runs they hold as finished (:attr:`Campaign.kept`): a digest
     stands for a run of the same job name, method and seed when it ran the job the campaign
     would run (its job file with the run's method, seed and budget; environment options left
     at their defaults count as written out) for at least the run's generations. A shorter
@@ -205,13 +208,6 @@ def load_campaign(
     src = str(path)
     raw = _read_campaign_file(path)
     jobs, methods, seeds = _campaign_lists(raw, src, seeds)
-    scalar_keys = {f.name for f in fields(CampaignFile)}
-    types = field_types(CampaignFile)
-    scalars = {
-        name: coerce_value(raw[name], types[name], f"{src}: {name}")
-        for name in scalar_keys
-        if name in raw
-    }
     overrides = {
         "generations": generations,
         "backend": backend,
@@ -219,25 +215,14 @@ def load_campaign(
         "parallel": parallel,
         "workers_per_run": workers_per_run,
     }
-    scalars.update({k: v for k, v in overrides.items() if v is not None})
-    spec = CampaignFile(**scalars)
-    problem = check_options(spec, f"{src}: ")
-    if problem is not None:
-        raise JobError(problem)
-    if spec.ray_address and spec.backend != "ray":
-        raise JobError(f"{src}: ray_address: a Ray cluster's address, only with backend 'ray'")
+    spec = _campaign_options(raw, src, overrides)
     name, generations, workers = spec.name, spec.generations or None, spec.workers_per_run
     parallel = spec.parallel or max(1, (os.cpu_count() or 1) // workers)
     store = Path(spec.store or Path("store") / name)
-    runs = []
-    loaded = []
-    for entry in jobs:
-        job_file = (path.parent / entry).resolve()
-        job = load_job(job_file)  # a JobError names the job file and key
-        loaded.append((job_file, job))
-    job_names = [job.name for _, job in loaded]
+    # a JobError names the job file and key
+    loaded = [(f, load_job(f)) for f in ((path.parent / entry).resolve() for entry in jobs)]
     parts = (
-        ("job", only_jobs, job_names),
+        ("job", only_jobs, [job.name for _, job in loaded]),
         ("method", only_methods, methods),
         ("seed", only_seeds, seeds),
     )
@@ -252,21 +237,20 @@ def load_campaign(
         methods = [m for m in methods if m in only_methods]
     if only_seeds:
         seeds = [seed for seed in seeds if seed in only_seeds]
-    for seed in seeds:
-        for job_file, job in loaded:
-            for method in methods:
-                g = generations or job.generations
-                runs.append(
-                    CampaignRun(
-                        job_file=job_file,
-                        job_name=job.name,
-                        method=method,
-                        seed=seed,
-                        generations=g,
-                        store=store / job.name / method / f"seed-{seed}",
-                        device=job.autoencoder.device,
-                    )
-                )
+    runs = [
+        CampaignRun(
+            job_file=job_file,
+            job_name=job.name,
+            method=method,
+            seed=seed,
+            generations=generations or job.generations,
+            store=store / job.name / method / f"seed-{seed}",
+            device=job.autoencoder.device,
+        )
+        for seed in seeds
+        for job_file, job in loaded
+        for method in methods
+    ]
     return Campaign(
         name=name,
         source=path,
@@ -282,8 +266,31 @@ def load_campaign(
     )
 
 
+def _campaign_options(raw: dict, src: str, overrides: dict) -> CampaignFile:
+    """The file's scalar keys (:class:`CampaignFile`), each coerced and checked, with the
+    command line's ``overrides`` (None: the file's) over them.
+
+    Raises:
+        JobError: a key of the wrong type or out of range (the message names it).
+    """
+    types = field_types(CampaignFile)
+    scalars = {
+        name: coerce_value(raw[name], types[name], f"{src}: {name}")
+        for name in (f.name for f in fields(CampaignFile))
+        if name in raw
+    }
+    scalars.update({k: v for k, v in overrides.items() if v is not None})
+    spec = CampaignFile(**scalars)
+    problem = check_options(spec, f"{src}: ")
+    if problem is not None:
+        raise JobError(problem)
+    if spec.ray_address and spec.backend != "ray":
+        raise JobError(f"{src}: ray_address: a Ray cluster's address, only with backend 'ray'")
+    return spec
+
+
 def _kept_runs(
-    runs: list[CampaignRun], jobs: dict[Path, Job], kept: Sequence
+    runs: list[CampaignRun], jobs: dict[Path, Job], kept: Sequence[RunResult]
 ) -> frozenset[CampaignRun]:
     """The runs of ``runs`` that the run digests ``kept`` stand for (:func:`load_campaign`)."""
     by_key = {(r.job_name, r.method, r.seed): r for r in runs}
@@ -317,7 +324,7 @@ def _spelled_out(job: Job) -> Job:
     later spelled a default out still matches the runs made before, and with the keys its
     method never reads at their defaults (``search.position_descriptor`` outside ``ns``), so
     that a job file that later set one for ``ns`` still matches the other methods' runs."""
-    from taxons.envs.environment import options_with_defaults
+    from taxons.envs.registry import options_with_defaults
 
     env = job.environment
     search = job.search
@@ -426,7 +433,7 @@ def check_campaign(campaign: Campaign) -> None:
     """
     from taxons.run.ray_pool import require_ray
     from taxons.run.resources import check_resources
-    from taxons.run.session import check_environment
+    from taxons.run.validation import check_environment
 
     if campaign.store.exists() and not campaign.store.is_dir():
         raise JobError(f"{campaign.source}: store: {campaign.store} exists and is not a directory")

@@ -39,7 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from taxons.envs.environment import Environment, Outcome, make_environment
+from taxons.envs.environment import Environment, Outcome
+from taxons.envs.registry import make_environment
 from taxons.util.clock import AwakeDeadline, RunQueueWait
 
 __all__ = ["EvaluatorPool", "InProcessPool", "PoolError", "gather", "split", "worker_environment"]

@@ -71,7 +71,7 @@ def die_with_parent() -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
-def _wait_for_store(run: CampaignRun, stopped: list[int], echo: Callable[[str], None]) -> None:
+def wait_for_store(run: CampaignRun, stopped: list[int], echo: Callable[[str], None]) -> None:
     """Waits while another live process holds the run's store: an earlier driver's child,
     left to finish its generation in flight."""
     from taxons.io.store import StoreError, StoreLock
@@ -119,15 +119,9 @@ def execute_run(spec: dict, out: TextIO, should_stop: Callable[[], bool]) -> dic
     """
     import torch
 
-    from taxons.run.session import (
-        ProgressLines,
-        RunComplete,
-        RunError,
-        resume_run,
-        run_session,
-        start_run,
-        validate,
-    )
+    from taxons.run.control import ProgressLines
+    from taxons.run.session import RunComplete, open_run, resume_run, run_session
+    from taxons.run.validation import RunError
 
     torch.set_num_threads(spec["threads"])
     store = Path(spec["store"])
@@ -144,8 +138,7 @@ def execute_run(spec: dict, out: TextIO, should_stop: Callable[[], bool]) -> dic
             job = load_job(spec["job_file"]).with_overrides(
                 method=spec["method"], seed=spec["seed"], generations=spec["generations"]
             )
-            environment = validate(job, spec["job_file"], workers=spec["workers"])
-            run = start_run(job, environment, store)
+            run = open_run(job, store, source=spec["job_file"], workers=spec["workers"])
     except RunComplete:
         return {"status": "done", "generation": generations_done(store)}
     except RunError as exc:
@@ -186,7 +179,7 @@ def child_main() -> None:
 
     Exits 0 when the run's budget is done, 128 + the signal when a SIGINT or SIGTERM stopped
     it after its generation in flight, the run's error code (1 or 2) when it failed."""
-    from taxons.run.session import StopRequest
+    from taxons.run.control import StopRequest
 
     die_with_parent()
     spec = json.loads(sys.argv[1])
@@ -382,7 +375,7 @@ class LocalBackend:
         self.ended.put((run, result))
 
     def _child(self, run: CampaignRun, spec: dict) -> dict:
-        _wait_for_store(run, self.stopping, self.echo)
+        wait_for_store(run, self.stopping, self.echo)
         if self.stopping:
             return {"status": "stopped"}
         with open(spec["log"], "a") as out:

@@ -1,4 +1,4 @@
-"""A run's session: validating its job, starting or resuming it, stepping it, stopping it.
+"""A run's session: starting or resuming it, stepping it, stopping it.
 
 The search (:mod:`taxons.core.search`) is pure; this module puts it between the disk and the
 evaluator pool. It owns the order that makes every kill safe, one generation at a time:
@@ -13,8 +13,10 @@ A kill between 2 and 3 leaves a checkpoint one generation behind the store, whic
 
 Every problem a user can cause or meet (a bad job, a store in use or damaged, a failed pool,
 a full disk) is a :class:`RunError` with the one-line message and the exit code that the CLI
-gives; benchmarks and tests drive runs through the same entry points: :func:`validate`,
-:func:`start_run`, :func:`resume_run` and :meth:`Run.execute`.
+gives (:mod:`taxons.run.validation` checks a job before anything is written); benchmarks and
+tests drive runs through the same entry points: :func:`open_run` (or
+:func:`~taxons.run.validation.validate` and :func:`start_run`), :func:`resume_run` and
+:meth:`Run.execute`.
 
 :func:`run_session` is the one driver of a session around them: the job's evaluator pool, the
 run's recording, the loop until the budget or a stop request, and the errors on the way out
@@ -24,10 +26,6 @@ or a Ray actor) and scripts all run a session through it.
 
 from __future__ import annotations
 
-import inspect
-import os
-import signal
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -36,14 +34,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from taxons.core.config import MAX_STEPS
 from taxons.core.job import Job, JobError, parse_job
+from taxons.core.records import Checkpoint, GenerationReport
 from taxons.envs.environment import (
     Environment,
     EnvironmentSpec,
-    UnknownEnvironmentError,
-    make_environment,
-    resolve_environment,
 )
 from taxons.io.checkpoint import (
     CHECKPOINT_DIR,
@@ -60,54 +55,34 @@ from taxons.io.checkpoint import (
 from taxons.io.space import DiskFullError, require_free
 from taxons.io.store import ARCHIVE_FILE, Store, StoreError, StoreLock, StoreSchema
 from taxons.run.pool import EvaluatorPool, PoolError
-from taxons.run.ray_pool import RayEvaluatorPool, RayMissingError, require_ray
-from taxons.run.resources import check_resources
-from taxons.util.allowed import allow_module
+from taxons.run.ray_pool import RayEvaluatorPool
+from taxons.run.validation import RunError, validate
 from taxons.util.faults import fault_point
 from taxons.util.provenance import session_provenance
 
 # the search (and torch with it) is imported where a run is built: validating a job, the
 # errors and `taxons status` or a campaign's parent then start in a fraction of a second
 if TYPE_CHECKING:
-    from taxons.core.search import GenerationReport, Search, SearchState
+    from taxons.core.search import Search, SearchState
 
 __all__ = [
     "WORKER_TIMEOUT",
     "Run",
     "RunComplete",
-    "RunError",
-    "ProgressLines",
     "SessionEnd",
-    "StopRequest",
-    "check_environment",
     "make_pool",
+    "open_run",
+    "recorder_for",
     "resume_run",
     "run_session",
     "start_run",
     "store_schema",
-    "validate",
 ]
 
 #: seconds a population's evaluation may take, once the workers are up, before hung workers
 #: are replaced
 WORKER_TIMEOUT = 600.0
 
-
-class RunError(Exception):
-    """A run that cannot start or go on, with the CLI's one-line message and exit code.
-
-    Attributes:
-        message: what went wrong, naming the file, key or store.
-        code: 2 for what the user can fix before anything runs (a bad job, a store in use
-            or damaged), 1 for a run that failed midway (the pool, the disk).
-        abrupt: the process must leave without the interpreter's teardown: after a failed
-            write, HDF5 (a broken store) and rerun (a stopped file writer) would try their
-            writes again there, HDF5 crashing the process and rerun waiting for ever.
-    """
-
-    def __init__(self, message: str, *, code: int = 2, abrupt: bool = False):
-        super().__init__(message)
-        self.message, self.code, self.abrupt = message, code, abrupt
 
 
 def _stopped_by(exc: PoolError | OSError, path: Path) -> RunError:
@@ -141,99 +116,6 @@ class RunComplete(Exception):
         self.generations = generations
 
 
-def check_environment(job: Job, source: str, *, stored: bool = False) -> Environment:
-    """Builds the job's environment in this process to validate its options.
-
-    ``stored``: the job was read from a store or a digest, whose ``module:Class`` environment
-    is imported only where the user allowed its module (:func:`resolve_environment`). A job
-    the caller gave (a job file, a script's job) allows its own module.
-
-    Raises:
-        JobError: the environment is unknown, not allowed, or rejects its options.
-    """
-    env = job.environment
-    steps = env.options.get("steps")
-    if isinstance(steps, int) and not isinstance(steps, bool) and steps > MAX_STEPS:
-        raise JobError(
-            f"{source}: environment.steps: {steps} is more than the most an episode may have, "
-            f"{MAX_STEPS}"
-        )
-    try:
-        cls = resolve_environment(env.name, stored=stored)
-    except UnknownEnvironmentError as exc:
-        raise JobError(f"{source}: environment.name: {exc}") from None
-    # a module:Class can name anything importable: say so in one line when it is no class an
-    # environment can be built from, before calling it
-    not_one = f"{source}: environment.name: {env.name!r} is not an environment class"
-    if not inspect.isclass(cls):
-        raise JobError(f"{not_one} (it is a {type(cls).__name__})")
-    try:
-        params = inspect.signature(cls).parameters.values()
-    except (TypeError, ValueError):
-        raise JobError(f"{not_one} (its constructor has no signature to check)") from None
-    known = [p.name for p in params if p.kind is inspect.Parameter.KEYWORD_ONLY]
-    open_ended = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params)
-    unknown = [] if open_ended else sorted(set(env.options) - set(known))
-    if unknown:
-        raise JobError(
-            f"{source}: environment.{unknown[0]}: unknown option for {env.name!r} "
-            f"(known: {', '.join(known)})"
-        )
-    if not stored and ":" in env.name:
-        # named by the caller: its workers, recordings and figures may import it too
-        allow_module(env.name.partition(":")[0])
-    try:
-        environment = make_environment(env.name, env.options)
-    except (TypeError, ValueError) as exc:
-        raise JobError(f"{source}: {exc}") from None
-    missing = [
-        name for name in ("spec", "initial_params", "evaluate") if not hasattr(environment, name)
-    ]
-    if missing or not isinstance(environment.spec, EnvironmentSpec):
-        lacks = ", ".join(missing) or "spec (an EnvironmentSpec)"
-        raise JobError(f"{not_one}: it has no {lacks} (taxons.envs.environment.Environment)")
-    if job.method == "ns" and environment.spec.bounds is None:
-        raise JobError(
-            f"{source}: method: 'ns' searches on the ground-truth position, which "
-            f"{env.name!r} does not give (set environment.position)"
-        )
-    return environment
-
-
-def validate(
-    job: Job,
-    source: str,
-    *,
-    workers: int | None = None,
-    address: str | None = None,
-    stored: bool = False,
-) -> Environment:
-    """Everything checked before a run writes anything: the environment and its options, the
-    backend, and the memory the run will need.
-
-    Args:
-        job: the job, with its overrides.
-        source: names the job in messages (its file, or the store it is read from).
-        workers: the evaluator processes asked for (None: the default).
-        address: the Ray address asked for on the command line, if any.
-        stored: the job was read from a store or a digest (see :func:`check_environment`).
-
-    Returns:
-        The job's environment, built in this process.
-
-    Raises:
-        RunError: the first problem found (exit code 2).
-    """
-    try:
-        environment = check_environment(job, source, stored=stored)
-        if address and job.backend != "ray":
-            raise JobError("--address: a Ray cluster's address, only with --backend ray")
-        if job.backend == "ray":
-            require_ray()
-        check_resources(job, environment.spec, source, workers=workers)
-    except (JobError, RayMissingError) as exc:
-        raise RunError(str(exc)) from None
-    return environment
 
 
 @dataclass
@@ -307,8 +189,8 @@ class Run:
         pool.faults = self.state.faults
         from taxons.core.search import Search
 
-        self.search = search = Search(
-            job=self.job,
+        self.search = search = Search.from_job(
+            self.job,
             spec=self.environment.spec,
             state=self.state,
             evaluate=pool.evaluate,
@@ -430,6 +312,28 @@ def start_run(job: Job, environment: Environment, path: str | Path, *, force: bo
     return run
 
 
+def open_run(
+    job: Job,
+    path: str | Path,
+    *,
+    source: str,
+    workers: int | None = None,
+    address: str | None = None,
+    force: bool = False,
+    stored: bool = False,
+) -> Run:
+    """A new run of ``job`` at ``path``: checked before anything is written
+    (:func:`~taxons.run.validation.validate`; ``source`` names the job in its messages,
+    ``stored`` says it was read from a store or digest), then created (:func:`start_run`).
+    How ``taxons start``, ``taxons reproduce`` and a campaign's runs begin, on either backend.
+
+    Raises:
+        RunError: the first problem found, before anything is written.
+    """
+    environment = validate(job, source, workers=workers, address=address, stored=stored)
+    return start_run(job, environment, path, force=force)
+
+
 def _first_checkpoint_bytes(state: SearchState) -> int:
     """What the checkpoints up to the first training write, at most: the network's tensors
     three times over (its weights and Adam's two moments), with the state's arrays."""
@@ -468,6 +372,50 @@ def resume_run(
         RunError: the store is in use, damaged or unreadable, or the job cannot run here.
     """
     path = Path(path)
+    job, checkpoint = _stored_run(path, generations=generations, backend=backend, address=address)
+    environment = validate(job, str(path), workers=workers, address=address, stored=True)
+    if checkpoint is None:
+        # stopped before its first checkpoint: nothing to keep, so begin it again
+        run = start_run(job, environment, path, force=True)
+        run.restarted = True
+        return run
+    _check_against_job(path / CHECKPOINT_DIR, checkpoint, job, environment.spec)
+    store, autoencoder_state = _reopened(path, job, checkpoint)
+    from taxons.core.search import SearchState
+
+    try:
+        state = SearchState.restored(
+            job,
+            checkpoint,
+            autoencoder_state=autoencoder_state,
+            archive_rows=store.archive(),
+            buffered=store.buffer(range(checkpoint.last_training + 1, checkpoint.generation)),
+        )
+    except BaseException:
+        store.close()
+        raise
+    run = Run(
+        job=job, environment=environment, store=store, state=state, started_at=checkpoint.generation
+    )
+    run._saved_autoencoder = checkpoint.autoencoder_file
+    # a checkpoint from before the digests were kept gets its file's now, once it has loaded
+    run._autoencoder_sha256 = checkpoint.autoencoder_sha256 or file_sha256(
+        path / CHECKPOINT_DIR / checkpoint.autoencoder_file
+    )
+    run._checkpointed = checkpoint.generation
+    return run
+
+
+def _stored_run(
+    path: Path, *, generations: int | None, backend: str | None, address: str | None
+) -> tuple[Job, Checkpoint | None]:
+    """The stored run's job (with the new budget and backend) and its checkpoint (None for a
+    store stopped before its first), read whole and checked before anything is written.
+
+    Raises:
+        RunError: the store is in use, damaged or unreadable, its checkpoint too, or the new
+            budget is below what is done.
+    """
     try:
         # before reading its checkpoint: a live run moves it on (and removes old files)
         StoreLock.check_free(path)
@@ -493,15 +441,16 @@ def resume_run(
                 )
     except (StoreError, CheckpointError, JobError) as exc:
         raise RunError(str(exc)) from None
-    job = job.with_overrides(generations=generations)
-    environment = validate(job, str(path), workers=workers, address=address, stored=True)
-    if checkpoint is not None:
-        _check_against_job(path / CHECKPOINT_DIR, checkpoint, job, environment.spec)
-    if checkpoint is None:
-        # stopped before its first checkpoint: nothing to keep, so begin it again
-        run = start_run(job, environment, path, force=True)
-        run.restarted = True
-        return run
+    return job.with_overrides(generations=generations), checkpoint
+
+
+def _reopened(path: Path, job: Job, checkpoint: Checkpoint) -> tuple[Store, dict]:
+    """The store opened to write on from ``checkpoint``, and the checkpoint's autoencoder.
+
+    Raises:
+        RunComplete: the checkpoint is at the budget (the store is settled for readers).
+        RunError: the store or the autoencoder file is unusable, or the disk too full.
+    """
     try:
         autoencoder_state = load_autoencoder(
             path / CHECKPOINT_DIR, checkpoint.autoencoder_file, checkpoint.autoencoder_sha256
@@ -527,29 +476,7 @@ def resume_run(
         raise RunError(
             f"{path}: cannot open the store for writing: {exc.strerror or exc}"
         ) from None
-    from taxons.core.search import SearchState
-
-    try:
-        state = SearchState.restored(
-            job,
-            checkpoint,
-            autoencoder_state=autoencoder_state,
-            archive_rows=store.archive(),
-            buffered=store.buffer(range(checkpoint.last_training + 1, checkpoint.generation)),
-        )
-    except BaseException:
-        store.close()
-        raise
-    run = Run(
-        job=job, environment=environment, store=store, state=state, started_at=checkpoint.generation
-    )
-    run._saved_autoencoder = checkpoint.autoencoder_file
-    # a checkpoint from before the digests were kept gets its file's now, once it has loaded
-    run._autoencoder_sha256 = checkpoint.autoencoder_sha256 or file_sha256(
-        path / CHECKPOINT_DIR / checkpoint.autoencoder_file
-    )
-    run._checkpointed = checkpoint.generation
-    return run
+    return store, autoencoder_state
 
 
 def _check_against_job(directory: Path, checkpoint, job: Job, spec: EnvironmentSpec) -> None:
@@ -640,8 +567,6 @@ def run_session(
     """
     from contextlib import nullcontext
 
-    from taxons.io.recording import Recorder
-
     try:
         with (
             run,
@@ -653,10 +578,10 @@ def run_session(
         ):
             if on_start is not None:
                 on_start(live)
-            recorder = Recorder.for_run(run, viewer=viewer)
+            recorder = recorder_for(run, viewer=viewer)
 
             def each(report: GenerationReport) -> None:
-                recorder.log_run(run, report)
+                recorder.log(report, run.state.archive)
                 if on_generation is not None:
                     on_generation(report)
 
@@ -669,62 +594,30 @@ def run_session(
         raise RunError(str(exc)) from None
 
 
-class StopRequest:
-    """SIGINT and SIGTERM ask a session to stop after its generation in flight; a second one
-    ends the process at once (exit 128 + the signal: the store is safe to kill).
-
-    Call it as ``should_stop``; :meth:`install` and :meth:`restore` put the handlers in
-    place and back.
-    """
-
-    def __init__(self) -> None:
-        self.signal: int | None = None
-        self._saved: dict = {}
-        #: what the generation in flight has still to do, said with the stop ("and its
-        #: training (about 40 s)"), or nothing
-        self.note: Callable[[], str] = lambda: ""
-
-    def __call__(self) -> bool:
-        return self.signal is not None
-
-    def _handle(self, signum: int, frame: object) -> None:
-        if self.signal is not None:
-            os._exit(128 + signum)
-        self.signal = signum
-        print(
-            f"\n{signal.Signals(signum).name}: stopping after this generation{self.note()} "
-            "(again to stop at once)",
-            file=sys.stderr,
-            flush=True,
-        )
-
-    def install(self) -> None:
-        self._saved = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
-
-    def restore(self) -> None:
-        for s, handler in self._saved.items():
-            signal.signal(s, handler)
-        self._saved = {}
 
 
-class ProgressLines:
-    """When a session without a terminal (a log file, a pipe) writes a progress line: every
-    ``generations / LINES`` generations, at the last, and at least every ``SECONDS``; the
-    rule of ``taxons start`` and of a campaign's run logs alike."""
+def recorder_for(run: Run, *, viewer: str | None = None):
+    """The :class:`~taxons.io.recording.Recorder` of an open run: its store's recording, the
+    map of its environment, its autoencoder's reconstructions where its method has one. A run
+    resumed after a kill first gets its earlier recording closed (a footer written)."""
+    from taxons.core.methods import METHODS
+    from taxons.io.recording import Recorder, finalise_recordings
 
-    LINES = 20
-    SECONDS = 60.0
-
-    def __init__(self, generations: int):
-        self.generations = generations
-        self.every = max(1, generations // self.LINES)
-        self.last = time.monotonic()
-
-    def due(self, done: int) -> bool:
-        """Whether a line is due after ``done`` generations in all (and, if so, it is
-        counted as written)."""
-        now = time.monotonic()
-        if done % self.every and done != self.generations and now - self.last < self.SECONDS:
-            return False
-        self.last = now
-        return True
+    if run.started_at:
+        finalise_recordings(run.path)
+    job = run.job
+    return Recorder(
+        store=run.path,
+        run_id=run.store.run_id,
+        environment=job.environment.name,
+        bounds=run.environment.spec.bounds,
+        grid=job.coverage.grid,
+        viewer=viewer,
+        reconstruct=(
+            run.state.autoencoder.reconstruct if METHODS[job.method].uses_autoencoder else None
+        ),
+        method=job.method,
+        options=job.environment.options,
+        generations=job.generations,
+        trained=run.state.last_training >= 0,
+    )

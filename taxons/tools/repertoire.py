@@ -24,7 +24,9 @@ import numpy as np
 from taxons.core.coverage import coverage
 from taxons.core.job import Job
 from taxons.core.methods import METHODS, METRIC_NAMES
-from taxons.envs.environment import FRAME_SHAPE, make_environment, reachable
+from taxons.envs.environment import FRAME_SHAPE
+from taxons.envs.extras import extra, reachable
+from taxons.envs.registry import make_environment
 from taxons.io.checkpoint import CHECKPOINT_DIR, load_autoencoder, load_checkpoint
 from taxons.io.figures import contact_sheet, save_png
 from taxons.io.store import Store
@@ -145,7 +147,7 @@ class Repertoire:
         env = self.environment
         outcome = env.evaluate(params)
         trajectory = None
-        rollout = getattr(env, "rollout", None)  # optional (taxons.envs.environment)
+        rollout = extra(env, "rollout")
         if rollout is not None:
             _, track = rollout(params, record=True)
             trajectory = np.asarray(track[0], dtype=np.float64)
@@ -193,7 +195,7 @@ class Repertoire:
                     f"x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}]"
                 )
         env = self.environment
-        if getattr(env, "render_goal", None) is None:  # optional (taxons.envs.environment)
+        if extra(env, "render_goal") is None:
             raise ValueError(
                 f"environment {self.job.environment.name!r} cannot render a goal for a position"
             )
@@ -258,7 +260,7 @@ class Repertoire:
 
     def reaching_figure(self, cells: int, out: Path) -> tuple[dict, Path]:
         """:meth:`evaluate_reaching`, and its errors drawn over the goals' grid in ``out``."""
-        from taxons.envs.environment import ground_truth_axes
+        from taxons.envs.extras import ground_truth_axes
         from taxons.io.figures import heatmap_figure
 
         result = self.evaluate_reaching(cells)

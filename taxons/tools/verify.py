@@ -25,9 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from taxons.core.job import JobError
+from taxons.core.job import Job, JobError
 from taxons.core.methods import descriptor_dim
 from taxons.envs.environment import FRAME_SHAPE
+from taxons.envs.extras import extra
 from taxons.io.checkpoint import (
     CHECKPOINT_DIR,
     CheckpointError,
@@ -72,6 +73,36 @@ def verify_store(path: str | Path, *, replay: int = 0, seed: int = 0) -> Verdict
     """
     path = Path(path)
     verdict = Verdict()
+    read = _read(path, verdict)
+    if read is None:
+        return verdict
+    verdict.generations, verdict.policies = read.generations, len(read.archive["params"])
+    _check_shapes(read, verdict.problems, f"{path}")
+    _check_values(read, verdict.problems, f"{path}")
+    _check_checkpoint(path, read, verdict)
+    n = verdict.policies
+    if replay and n and not verdict.problems:
+        verdict.replayed = _replay(path, read.archive, min(replay, n), seed, verdict.problems)
+    return verdict
+
+
+@dataclass
+class _Read:
+    """What the checks after the chunks' own read of a store look at."""
+
+    job: Job
+    history: dict[str, np.ndarray]
+    archive: dict[str, np.ndarray]
+    generations: int
+    rows: dict[str, int]
+    buffer_shape: tuple[int, ...]
+    bounds: np.ndarray
+    param_count: int
+
+
+def _read(path: Path, verdict: Verdict) -> _Read | None:
+    """Reads every chunk and the root attributes' seals; then, where nothing is damaged,
+    what the other checks need (None where something is, or the job does not parse)."""
     with Store.open(path, check_attributes=False) as store:
         verdict.problems += damaged_attributes(store.file)
         if ATTRIBUTES_DIGEST not in store.file.attrs:
@@ -87,41 +118,45 @@ def verify_store(path: str | Path, *, replay: int = 0, seed: int = 0) -> Verdict
                 "by an older taxons): damage to their data shows only as impossible values"
             )
         if verdict.problems:
-            return verdict  # the rest would read the damaged chunks again
+            return None  # the rest would read the damaged chunks again
         try:
             job = store.job
         except JobError as exc:
             verdict.problems.append(f"{store.file.filename}: the job attribute: {exc}")
-            return verdict
-        history, archive = store.history(), store.archive()
-        g = store.generations_done
-        rows = {name: store._dataset(f"archive/{name}").shape[0] for name in ARCHIVE_FIELDS}
-        buffer_shape = store._dataset("buffer/frames").shape
-        bounds = store.bounds
-        param_count = store.param_count
-    verdict.generations, verdict.policies = g, len(archive["params"])
-    problems = verdict.problems
-    where = f"{path}"
+            return None
+        return _Read(
+            job=job,
+            history=store.history(),
+            archive=store.archive(),
+            generations=store.generations_done,
+            rows={name: store.shape(f"archive/{name}")[0] for name in ARCHIVE_FIELDS},
+            buffer_shape=store.shape("buffer/frames"),
+            bounds=store.bounds,
+            param_count=store.param_count,
+        )
 
-    # lengths and shapes
+
+def _check_shapes(read: _Read, problems: list[str], where: str) -> None:
+    """The columns' lengths and orders, and each row's shape against the job's."""
+    history, archive, g, rows = read.history, read.archive, read.generations, read.rows
     if history["generation"].tolist() != list(range(g)):
         problems.append(f"{where}: /history/generation is not 0, 1, ..., {g - 1}")
     if len(set(rows.values())) != 1:
         problems.append(f"{where}: the archive's columns differ in length: {rows}")
-    n = verdict.policies
+    n = len(archive["params"])
     if n > min(rows.values()):
         problems.append(f"{where}: history says {n} archived policies, the archive holds fewer")
-    sizes = history["archive_size"]
-    if g and np.any(np.diff(sizes) < 0):
+    if g and np.any(np.diff(history["archive_size"]) < 0):
         problems.append(f"{where}: /history/archive_size decreases")
     gens = archive["generation"]
     if n and (np.any(np.diff(gens) < 0) or gens.min() < 0 or gens.max() >= g):
         problems.append(f"{where}: /archive/generation is not in generation order within 0-{g - 1}")
+    job = read.job
     latent_dim = descriptor_dim(
-        job.method, latent_dim=job.autoencoder.latent_dim, param_count=param_count
+        job.method, latent_dim=job.autoencoder.latent_dim, param_count=read.param_count
     )
     expected = {
-        "params": (param_count,),
+        "params": (read.param_count,),
         "frames": FRAME_SHAPE,
         "latents": (latent_dim,),
         "positions": (2,),
@@ -132,15 +167,18 @@ def verify_store(path: str | Path, *, replay: int = 0, seed: int = 0) -> Verdict
                 f"{where}: /archive/{name} rows are {archive[name].shape[1:]}, the job's {shape}"
             )
     want_buffer = (2 * job.autoencoder.train_interval, job.search.population, *FRAME_SHAPE)
-    if tuple(buffer_shape) != want_buffer:
+    if tuple(read.buffer_shape) != want_buffer:
         problems.append(
-            f"{where}: /buffer/frames is {tuple(buffer_shape)}, the job's {want_buffer}"
+            f"{where}: /buffer/frames is {tuple(read.buffer_shape)}, the job's {want_buffer}"
         )
 
-    # possible values
-    spec = _environment(job).spec
-    params = archive["params"]
-    if n and params.shape[1:] == (param_count,):
+
+def _check_values(read: _Read, problems: list[str], where: str) -> None:
+    """Parameters within the environment's limit, positions possible for its bounds."""
+    spec = _environment(read.job).spec
+    params, bounds = read.archive["params"], read.bounds
+    n = len(params)
+    if n and params.shape[1:] == (read.param_count,):
         bad = ~np.isfinite(params).all(axis=1) | (np.abs(params) > spec.param_limit).any(axis=1)
         if bad.any():
             first = np.flatnonzero(bad)
@@ -149,7 +187,7 @@ def verify_store(path: str | Path, *, replay: int = 0, seed: int = 0) -> Verdict
                 f"[-{spec.param_limit:g}, {spec.param_limit:g}] (rows {_rows(first)})"
             )
     if n and np.isfinite(bounds).all():
-        pos = archive["positions"]
+        pos = read.archive["positions"]
         span = bounds[:, 1] - bounds[:, 0]
         lo, hi = bounds[:, 0] - span, bounds[:, 1] + span  # a robot may leave the bounds a little
         out = ~(np.isfinite(pos).all(axis=1) & (pos >= lo).all(axis=1) & (pos <= hi).all(axis=1))
@@ -159,51 +197,50 @@ def verify_store(path: str | Path, *, replay: int = 0, seed: int = 0) -> Verdict
                 f"(rows {_rows(np.flatnonzero(out))})"
             )
 
-    # the checkpoint against the archive
+
+def _check_checkpoint(path: Path, read: _Read, verdict: Verdict) -> None:
+    """The checkpoint against the archive: its generation, size, codes, population and
+    autoencoder file."""
+    problems, where, g = verdict.problems, f"{path}", read.generations
     directory = path / CHECKPOINT_DIR
     try:
-        checkpoint = load_checkpoint(directory)
+        c = load_checkpoint(directory)
     except MissingCheckpointError:
         if g:
             problems.append(f"{where}: {g} generations but no checkpoint")
         else:
             verdict.notes.append("no checkpoint yet (stopped before its first generation)")
-        checkpoint = None
+        return
     except CheckpointError as exc:
         problems.append(str(exc))
-        checkpoint = None
-    if checkpoint is not None:
-        c = checkpoint
-        if c.generation > g:
-            problems.append(
-                f"{where}: the checkpoint is at generation {c.generation}, the store holds {g}"
-            )
-        elif c.generation and c.archive_size != int(sizes[c.generation - 1]):
-            problems.append(
-                f"{where}: the checkpoint has {c.archive_size} archived policies, the history "
-                f"{int(sizes[c.generation - 1])} at its generation"
-            )
-        elif c.generation == g and not np.array_equal(
-            c.latents, archive["latents"][: c.archive_size], equal_nan=True
-        ):
-            problems.append(f"{where}: the checkpoint's latent codes differ from the archive's")
-        if c.population.shape != (job.search.population, param_count):
-            problems.append(
-                f"{where}: the checkpoint's population is {c.population.shape}, the job's "
-                f"{(job.search.population, param_count)}"
-            )
-        try:
-            load_autoencoder(directory, c.autoencoder_file, c.autoencoder_sha256)
-        except CheckpointError as exc:
-            problems.append(str(exc))
-
-    if replay and n and not problems:
-        verdict.replayed = _replay(path, archive, min(replay, n), seed, problems)
-    return verdict
+        return
+    sizes, job = read.history["archive_size"], read.job
+    if c.generation > g:
+        problems.append(
+            f"{where}: the checkpoint is at generation {c.generation}, the store holds {g}"
+        )
+    elif c.generation and c.archive_size != int(sizes[c.generation - 1]):
+        problems.append(
+            f"{where}: the checkpoint has {c.archive_size} archived policies, the history "
+            f"{int(sizes[c.generation - 1])} at its generation"
+        )
+    elif c.generation == g and not np.array_equal(
+        c.latents, read.archive["latents"][: c.archive_size], equal_nan=True
+    ):
+        problems.append(f"{where}: the checkpoint's latent codes differ from the archive's")
+    if c.population.shape != (job.search.population, read.param_count):
+        problems.append(
+            f"{where}: the checkpoint's population is {c.population.shape}, the job's "
+            f"{(job.search.population, read.param_count)}"
+        )
+    try:
+        load_autoencoder(directory, c.autoencoder_file, c.autoencoder_sha256)
+    except CheckpointError as exc:
+        problems.append(str(exc))
 
 
 def _environment(job):
-    from taxons.envs.environment import make_environment
+    from taxons.envs.registry import make_environment
 
     return make_environment(job.environment.name, job.environment.options, stored=True)
 
@@ -221,7 +258,7 @@ def _replay(path: Path, archive: dict, count: int, seed: int, problems: list[str
         )
         if not same:
             differ.append(int(index))
-    close = getattr(rep.environment, "close", None)
+    close = extra(rep.environment, "close")
     if close is not None:
         close()
     if differ:

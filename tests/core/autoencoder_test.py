@@ -140,27 +140,27 @@ def test_training_reduces_the_reconstruction_error():
 
 
 def test_denormals_are_flushed_while_the_network_computes_and_only_then(monkeypatch):
-    from taxons.core.autoencoder import _flushing_denormals
+    from taxons.core.autoencoder import flushing_denormals
 
     frames = np.random.default_rng(0).integers(0, 256, (8, 64, 64, 3), dtype=np.uint8)
     seen = []
     step = torch.optim.Adam.step
 
     def spy(self, *args, **kwargs):
-        seen.append(_flushing_denormals())
+        seen.append(flushing_denormals())
         return step(self, *args, **kwargs)
 
     monkeypatch.setattr(torch.optim.Adam, "step", spy)
-    assert not _flushing_denormals()
+    assert not flushing_denormals()
     ae = Autoencoder(seed=0, batch_size=4)
     ae.train(frames, epochs=1, rng=np.random.default_rng(0))
     ae.encode(frames), ae.describe(frames), ae.reconstruct(frames)
     assert seen == [True, True]  # training ran flushed (two minibatches)
-    assert not _flushing_denormals()  # and the thread's mode is back as it was
+    assert not flushing_denormals()  # and the thread's mode is back as it was
     torch.set_flush_denormal(True)  # a mode the caller set stays set
     try:
         ae.encode(frames)
-        assert _flushing_denormals()
+        assert flushing_denormals()
     finally:
         torch.set_flush_denormal(False)
 

@@ -61,7 +61,7 @@ def test_every_key_a_job_file_omits_takes_maze_tomls_value(path):
     one gets that value; an omitted environment option gets the environment's own default."""
     import inspect
 
-    from taxons.envs.environment import environment_class
+    from taxons.envs.registry import environment_class
 
     maze = _raw(ROOT / "jobs" / "maze.toml")
     raw = _raw(path)
@@ -177,7 +177,7 @@ def test_backend_keys_round_trip():
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: str(p.relative_to(ROOT)))
 def test_every_shipped_job_file_is_valid(path):
-    from taxons.run.session import check_environment
+    from taxons.run.validation import check_environment
 
     job = load_job(path)
     if job.environment.name == "gym":

@@ -136,7 +136,7 @@ def test_rs_ignores_every_score_and_draws_new_policies(tmp_path, monkeypatch):
 def test_ns_needs_ground_truth():
     pytest.importorskip("gymnasium")
     from taxons.core.job import JobError
-    from taxons.run.session import check_environment
+    from taxons.run.validation import check_environment
 
     job = parse_job('name = "x"\nmethod = "ns"\n[environment]\nname = "gym"\nid = "Reacher-v5"\n')
     with pytest.raises(JobError, match="'ns' searches on the ground-truth position"):

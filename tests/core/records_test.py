@@ -57,3 +57,35 @@ def test_the_search_imports_no_storage_code():
     done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"
+
+
+def test_the_archive_grows_without_copying_what_it_holds_and_a_relabel_keeps_old_views():
+    from taxons.core.records import Archive
+
+    archive = Archive(descriptor_dim=3)
+    assert len(archive) == 0 and archive.latents.shape == (0, 3)
+    rows = []
+    for g in range(30):  # past the first capacity (64 rows) and a growth
+        params = np.full((5, 4), g, np.float32)
+        frames = np.full((5, 64, 64, 3), g, np.uint8)
+        positions = np.full((5, 2), g, np.float32)
+        latents = np.full((5, 3), g, np.float32)
+        archive.append(params=params, frames=frames, positions=positions, latents=latents)
+        rows.append(params)
+        if g == 3:
+            early = archive.params
+    assert len(archive) == 150 and archive.params.dtype == np.float32
+    np.testing.assert_array_equal(archive.params, np.concatenate(rows))
+    np.testing.assert_array_equal(early, np.concatenate(rows[:4]))  # a view kept its rows
+    before = archive.latents
+    archive.relabel(np.zeros((150, 3), np.float32))
+    assert before[-1, 0] == 29 and archive.latents[-1, 0] == 0
+    with pytest.raises(ValueError, match="149 codes for an archive of 150"):
+        archive.relabel(np.zeros((149, 3), np.float32))
+    with pytest.raises(ValueError, match="unequal length"):
+        archive.append(params=params, frames=frames[:2], positions=positions, latents=latents)
+    again = Archive.of(
+        params=archive.params, frames=archive.frames, positions=archive.positions,
+        latents=archive.latents,
+    )
+    np.testing.assert_array_equal(again.frames, archive.frames)

@@ -101,7 +101,7 @@ def test_generation_archives_q_best_and_replaces_q_worst(small_search, monkeypat
     latents, _ = search.autoencoder.describe(outcome.frames)
     scores = novelty(latents, latents, 15)  # empty archive: reference is the population
     best, worst = select(scores, 3)
-    assert np.array_equal(search.archive.params[0], evaluated[best])
+    assert np.array_equal(search.archive.params[: len(best)], evaluated[best])
     assert np.array_equal(search.population[worst], evaluated[best])
     keep = np.setdiff1d(np.arange(12), worst)
     assert np.array_equal(search.population[keep], evaluated[keep])
@@ -132,7 +132,7 @@ def test_archive_parents_replace_the_next_worst_with_the_archives_most_novel(tmp
     def spy(self, outcome, latents, scores):
         before = self.state.population.copy()
         best = original(self, outcome, latents, scores)
-        archived = np.concatenate(self.state.archive.params)
+        archived = self.state.archive.params.copy()
         seen.append(
             (before, self.state.population.copy(), scores, self.state.archive.latents, archived)
         )
@@ -161,7 +161,7 @@ def test_archive_parents_resume_exactly_and_zero_is_the_papers_loop(tmp_path):
     env = HardMaze(**job.environment.options)
 
     def archive(run):
-        return np.concatenate(run.state.archive.params), run.state.population.copy()
+        return run.state.archive.params.copy(), run.state.population.copy()
 
     straight = run_generations(job, env, tmp_path / "straight", 6)
     want = archive(straight)
@@ -184,7 +184,7 @@ def test_latents_always_match_the_current_autoencoder(small_search):
     search = run.state
     for _ in range(6):
         step(run, pool)
-        codes = search.autoencoder.encode(search.archive.all_frames())
+        codes = search.autoencoder.encode(search.archive.frames)
         np.testing.assert_allclose(search.archive.latents, codes, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(
             run.store.file["archive/latents"][()], codes, rtol=1e-6, atol=1e-6
@@ -214,7 +214,7 @@ def test_training_set_is_the_buffer_the_archive_or_both(tmp_path, training_set):
             step(run, pool)
             if search.last_training == search.generation - 1:
                 buffer = store.buffer(range(search.generation - 2, search.generation))
-                archive = search.archive.all_frames()  # the frames just archived included
+                archive = search.archive.frames  # the frames just archived included
                 expected = {
                     "buffer": [buffer],
                     "buffer+archive": [buffer, archive],
@@ -240,7 +240,7 @@ def test_training_frames_draws_a_fixed_number_from_the_training_set(tmp_path):
         )
         run.execute(InProcessPool(env), generations=2)
         (frames,) = trained_on
-        archive = search.archive.all_frames()  # 6 frames, each drawn about 8 times
+        archive = search.archive.frames  # 6 frames, each drawn about 8 times
         assert len(frames) == 50
         assert all((archive == f).all(axis=(1, 2, 3)).any() for f in frames)
         assert len({f.tobytes() for f in frames}) == len({f.tobytes() for f in archive})
@@ -278,8 +278,8 @@ def test_the_surprise_is_computed_only_where_it_selects_and_nothing_else_changes
     runs = []
     for always in (False, True):
         state = SearchState.fresh(job, env.spec, env.initial_params)
-        search = Search(
-            job=job,
+        search = Search.from_job(
+            job,
             spec=env.spec,
             state=state,
             evaluate=env.evaluate,
@@ -289,9 +289,7 @@ def test_the_surprise_is_computed_only_where_it_selects_and_nothing_else_changes
         runs.append((state, [search.step() for _ in range(10)]))
     (lazy, lazy_steps), (full, full_steps) = runs
     for name in ("params", "frames", "positions"):
-        assert np.array_equal(
-            np.concatenate(getattr(lazy.archive, name)), np.concatenate(getattr(full.archive, name))
-        ), name
+        assert np.array_equal(getattr(lazy.archive, name), getattr(full.archive, name)), name
     assert np.array_equal(lazy.archive.latents, full.archive.latents)
     metrics = []
     for (record, report), (full_record, full_report) in zip(lazy_steps, full_steps, strict=True):
@@ -309,14 +307,14 @@ def test_ask_and_tell_with_an_evaluator_of_ones_own_is_step_to_the_bit():
     job = parse_job(SMALL_JOB).with_overrides(generations=8)
     env = HardMaze(**job.environment.options)
     states = [SearchState.fresh(job, env.spec, env.initial_params) for _ in range(2)]
-    stepped = Search(
-        job=job,
+    stepped = Search.from_job(
+        job,
         spec=env.spec,
         state=states[0],
         evaluate=env.evaluate,
         initial_params=env.initial_params,
     )
-    driven = Search(job=job, spec=env.spec, state=states[1], initial_params=env.initial_params)
+    driven = Search.from_job(job, spec=env.spec, state=states[1], initial_params=env.initial_params)
     for _ in range(8):
         record, _ = stepped.step()
         population = driven.ask()
@@ -324,12 +322,8 @@ def test_ask_and_tell_with_an_evaluator_of_ones_own_is_step_to_the_bit():
         assert np.array_equal(record.params, told.params) and record.metric == told.metric
         assert record.history.generation == told.history.generation
     assert states[0].autoencoder.trainings == states[1].autoencoder.trainings >= 1
-    for name in ("params", "frames", "positions"):
-        assert np.array_equal(
-            np.concatenate(getattr(states[0].archive, name)),
-            np.concatenate(getattr(states[1].archive, name)),
-        ), name
-    assert np.array_equal(states[0].archive.latents, states[1].archive.latents)
+    for name in ("params", "frames", "positions", "latents"):
+        assert np.array_equal(getattr(states[0].archive, name), getattr(states[1].archive, name))
 
 
 @pytest.mark.parametrize("descriptor", ["raw", "clipped"])
@@ -347,12 +341,12 @@ def test_ns_descriptor_is_the_position_raw_or_clipped_into_the_bounds(descriptor
         return replace(outcome, positions=(outcome.positions * 3 - 600).astype(np.float32))
 
     state = SearchState.fresh(job, env.spec, env.initial_params)
-    search = Search(
-        job=job, spec=env.spec, state=state, evaluate=far, initial_params=env.initial_params
+    search = Search.from_job(
+        job, spec=env.spec, state=state, evaluate=far, initial_params=env.initial_params
     )
     for _ in range(4):
         search.step()
-    positions = np.concatenate(state.archive.positions)
+    positions = state.archive.positions
     (x0, x1), (y0, y1) = env.spec.bounds
     outside = (
         (positions[:, 0] < x0)
@@ -373,7 +367,7 @@ def test_ask_and_tell_must_alternate():
     job = parse_job(SMALL_JOB)
     env = HardMaze(**job.environment.options)
     state = SearchState.fresh(job, env.spec, env.initial_params)
-    search = Search(job=job, spec=env.spec, state=state, initial_params=env.initial_params)
+    search = Search.from_job(job, spec=env.spec, state=state, initial_params=env.initial_params)
     with pytest.raises(RuntimeError, match="without ask"):
         search.tell(env.evaluate(state.population))
     with pytest.raises(RuntimeError, match="use ask"):
@@ -399,3 +393,47 @@ def test_the_readmes_ask_and_tell_example_runs(monkeypatch, capsys):
     exec(compile(example, "README.md", "exec"), {})
     size, coverage = capsys.readouterr().out.split()
     assert int(size) > 0 and float(coverage) > 0
+
+
+def test_a_search_is_composed_of_the_parts_it_is_given():
+    from taxons.core.methods import METHODS
+    from taxons.core.search import autoencoder_trainer
+
+    job = parse_job(SMALL_JOB).with_overrides(generations=4)
+    env = HardMaze(**job.environment.options)
+    state = SearchState.fresh(job, env.spec, env.initial_params)
+    start = state.population.copy()
+    trained = []
+
+    def trainer(st):
+        trained.append(st.generation)
+        return autoencoder_trainer(job.autoencoder)(st)
+
+    search = Search(
+        config=job.search,
+        method=METHODS["taxons"],
+        train_interval=2,
+        grid=job.coverage.grid,
+        spec=env.spec,
+        state=state,
+        variation=lambda population, rngs: population,  # no variation at all
+        trainer=trainer,
+        evaluate=env.evaluate,
+    )
+    search.step()
+    # the population asked for is the one given (less the Q worst, replaced by the best)
+    assert len(search.archive) == job.search.archive_per_generation
+    assert all(any(np.array_equal(p, q) for q in start) for p in search.archive.params)
+    search.step()
+    assert trained == [1]  # the trainer it was given, every train_interval generations
+    with pytest.raises(ValueError, match="give the search a trainer"):
+        Search(
+            config=job.search,
+            method=METHODS["taxons"],
+            train_interval=2,
+            grid=job.coverage.grid,
+            spec=env.spec,
+            state=state,
+            variation=lambda population, rngs: population,
+            trainer=None,
+        )

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from taxons.envs.ant import ARENA, PARAM_COUNT, SEGMENT, Ant, dmp_controls
-from taxons.envs.environment import make_environment
+from taxons.envs.registry import make_environment
 
 
 @pytest.fixture(scope="module")

@@ -7,11 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from taxons.envs.environment import (
-    UnknownEnvironmentError,
-    make_environment,
-    registered_environments,
-)
+from taxons.envs.registry import UnknownEnvironmentError, make_environment, registered_environments
 from tests.conftest import ROOT
 
 REACHER = {
@@ -104,7 +100,7 @@ def test_an_episode_does_not_depend_on_the_episodes_before_it(name, options, cou
 
 
 def test_environments_declare_their_extras_and_the_tools_ask_for_them():
-    from taxons.envs.environment import ground_truth_axes, obstacle_map, reachable
+    from taxons.envs.extras import ground_truth_axes, obstacle_map, reachable
     from taxons.envs.maze import ROBOT_RADIUS, distance_to_walls, wall_mask
 
     assert ground_truth_axes("maze") == ("world units", True)
@@ -119,7 +115,8 @@ def test_environments_declare_their_extras_and_the_tools_ask_for_them():
 
 
 def test_the_ant_and_the_kuka_draw_their_arena_from_above_where_their_start_is():
-    from taxons.envs.environment import arena_picture, make_environment, start_position
+    from taxons.envs.extras import arena_picture, start_position
+    from taxons.envs.registry import make_environment
 
     assert arena_picture("maze", 100) is None  # its walls are its picture (obstacle_map)
     # the torso (blue) and the cube (red) over their starts, rows along y from the bounds'
@@ -158,8 +155,9 @@ class ShadedArena:
 
 
 def test_the_arena_picture_is_drawn_with_the_jobs_options(monkeypatch):
-    from taxons.envs.environment import arena_picture
+    from taxons.envs.extras import arena_picture
     from taxons.io import recording
+    from taxons.io.recording import world
 
     name = "tests.envs.environment_test:ShadedArena"
     # the figures read names from stores: a module is imported where its user allowed it
@@ -171,7 +169,7 @@ def test_the_arena_picture_is_drawn_with_the_jobs_options(monkeypatch):
     # the recording asks for its picture with the options it was given
     asked = []
     monkeypatch.setattr(
-        recording, "arena_picture", lambda *args: asked.append(args) or arena_picture(*args)
+        world, "arena_picture", lambda *args: asked.append(args) or arena_picture(*args)
     )
 
     class Stream:

@@ -17,8 +17,8 @@ import pytest
 
 from taxons.core.job import parse_job
 from taxons.envs.maze import HardMaze
-from taxons.io import store as store_module
-from taxons.io.store import FORMAT_VERSION, Store
+from taxons.io.store import FORMAT_VERSION, Store, StoreLock
+from taxons.io.store import writer as store_writer
 from tests.conftest import TINY_JOB, run_generations, run_taxons
 
 OLD_H5PY = "3.11.0"  # bundles HDF5 1.14.2, as many researchers' environments still have it
@@ -198,7 +198,7 @@ def test_h5py_on_hdf5_1_14_reads_a_store_while_its_run_writes_it(old_h5py, tmp_p
 def format_1_store(path: Path, monkeypatch, generations: int = 2) -> Path:
     """A run's store as taxons wrote them before format 2 (``libver="latest"``)."""
     with monkeypatch.context() as m:
-        m.setattr(store_module, "FORMAT_VERSION", 1)
+        m.setattr(store_writer, "FORMAT_VERSION", 1)
         run = run_generations(parse_job(TINY_JOB), HardMaze(steps=100), path, generations)
         run.store.close()
     return path
@@ -289,7 +289,7 @@ def test_upgrade_leaves_a_damaged_or_live_store_as_it_was(tmp_path, monkeypatch)
 
     live = format_1_store(tmp_path / "live", monkeypatch)
     before = (live / "archive.h5").read_bytes()
-    lock = store_module.StoreLock(live)
+    lock = StoreLock(live)
     lock.acquire()  # as a running run holds it
     try:
         done = run_taxons("upgrade", live)

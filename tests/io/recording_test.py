@@ -193,9 +193,9 @@ def test_code_spread_is_relative_and_colours_follow_the_direction():
 FILL_THE_DISK = """
 import sys
 import numpy as np
-import taxons.io.recording
+import taxons.io.recording.files
 from taxons.io.recording import Recorder
-taxons.io.recording.FLUSH_TIMEOUT = 5.0  # where rerun waits on its stopped writer
+taxons.io.recording.files.FLUSH_TIMEOUT = 5.0  # where rerun waits on its stopped writer
 recorder = Recorder(store=__import__("pathlib").Path(sys.argv[1]),
                     run_id="00000000-0000-0000-0000-000000000002", environment="maze",
                     bounds=np.array([[0.0, 600.0], [0.0, 600.0]]), grid=50)
@@ -235,12 +235,13 @@ def test_a_full_disk_under_the_recording_is_one_oserror_and_no_rerun_lines(tmp_p
 def test_each_snapshot_says_which_generation_the_world_panels_show(tmp_path, monkeypatch):
     from taxons.core.job import parse_job
     from taxons.envs.maze import HardMaze
-    from taxons.io.recording import Recorder, snapshot_shown
+    from taxons.io.recording import snapshot_shown
+    from taxons.run.session import recorder_for
 
     job = parse_job(TINY_JOB)
     env = HardMaze(steps=100)
     with make_run(job, env, tmp_path / "s") as run:
-        recorder = Recorder.for_run(run)
+        recorder = recorder_for(run)
         recorder.every = 2
         notes = {}
         log = recorder.stream.log
@@ -254,7 +255,7 @@ def test_each_snapshot_says_which_generation_the_world_panels_show(tmp_path, mon
         reports = []
 
         def on(report):
-            recorder.log_run(run, report)
+            recorder.log(report, run.state.archive)
             reports.append(report)
 
         run.execute(InProcessPool(env), generations=4, on_generation=on)

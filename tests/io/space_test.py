@@ -12,7 +12,7 @@ from taxons.io.checkpoint import atomic_write
 from taxons.io.space import DiskFullError, human, require_free, reserve
 from taxons.io.store import Store
 from taxons.run.pool import InProcessPool
-from taxons.run.session import RunError
+from taxons.run.validation import RunError
 from tests.conftest import TINY_JOB, run_generations
 
 

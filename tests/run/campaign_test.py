@@ -404,7 +404,7 @@ def test_a_run_whose_store_is_held_waits_for_it(tmp_path):
 
     from taxons.io.store import StoreLock
     from taxons.run.campaign import CampaignRun
-    from taxons.run.scheduler import _wait_for_store
+    from taxons.run.scheduler import wait_for_store
 
     store = tmp_path / "s"
     store.mkdir()
@@ -414,7 +414,7 @@ def test_a_run_whose_store_is_held_waits_for_it(tmp_path):
         job_file=tmp_path / "j.toml", job_name="j", method="ns", seed=0, generations=1, store=store
     )
     said: list[str] = []
-    waiter = threading.Thread(target=_wait_for_store, args=(run, [], said.append))
+    waiter = threading.Thread(target=wait_for_store, args=(run, [], said.append))
     waiter.start()
     waiter.join(1.0)
     assert waiter.is_alive() and said == [
@@ -425,7 +425,7 @@ def test_a_run_whose_store_is_held_waits_for_it(tmp_path):
     assert not waiter.is_alive()
     stopped = [signal.SIGTERM]  # a stopped campaign does not wait
     held.acquire()
-    _wait_for_store(run, stopped, said.append)
+    wait_for_store(run, stopped, said.append)
     held.release()
 
 

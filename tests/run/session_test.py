@@ -11,7 +11,8 @@ from taxons.core.job import parse_job
 from taxons.envs.maze import HardMaze
 from taxons.io.store import ARCHIVE_FIELDS, Store
 from taxons.run.pool import InProcessPool, PoolError
-from taxons.run.session import RunComplete, RunError, resume_run, start_run, validate
+from taxons.run.session import RunComplete, resume_run, start_run
+from taxons.run.validation import RunError, validate
 from tests.conftest import TINY_JOB
 
 JOB = parse_job(TINY_JOB)  # 4 generations of 20, trainings every 2

@@ -11,7 +11,8 @@ import pytest
 from taxons.core.job import JobError, parse_job
 from taxons.envs.maze import HardMaze
 from taxons.io.store import Store, StoreError, seal_attributes
-from taxons.run.session import RunError, resume_run, start_run, validate
+from taxons.run.session import resume_run, start_run
+from taxons.run.validation import RunError, validate
 from tests.conftest import ROOT, TINY_JOB, run_generations, run_taxons
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from taxons.core.job import parse_job
-from taxons.envs.environment import make_environment
+from taxons.envs.registry import make_environment
 from taxons.io.store import Store
 from tests.conftest import ROOT
 

@@ -2,7 +2,9 @@ import numpy as np
 import pytest
 
 from taxons.core.coverage import uniformity
-from taxons.tools.report import _smallest_p, _write_csv, holm
+from taxons.tools.report import holm
+from taxons.tools.report.rendering import markdown_tables, write_csv
+from taxons.tools.report.statistics import smallest_p
 
 
 def test_holm_step_down():
@@ -35,7 +37,7 @@ def test_csv_floats_follow_one_rule(tmp_path):
     # %.6g for every float: an integral float is written as an integer, float noise is cut, and
     # ints and strings pass through as they are
     rows = [{"a": 3.0, "b": 0.1 + 0.2, "c": 2, "d": "nt"}, {"a": 12.5, "b": 1e-7, "c": 0, "d": ""}]
-    _write_csv(tmp_path / "t.csv", rows, ["a", "b", "c", "d"])
+    write_csv(tmp_path / "t.csv", rows, ["a", "b", "c", "d"])
     lines = (tmp_path / "t.csv").read_text().splitlines()
     assert lines == ["a,b,c,d", "3,0.3,2,nt", "12.5,1e-07,0,"]
 
@@ -45,23 +47,21 @@ def test_smallest_mann_whitney_p():
 
     for n in (2, 3, 5):
         separated = mannwhitneyu(range(n), range(10, 10 + n), alternative="two-sided").pvalue
-        assert _smallest_p(n) == pytest.approx(separated)
+        assert smallest_p(n) == pytest.approx(separated)
     for n, m in ((2, 5), (3, 5), (5, 2)):
         separated = mannwhitneyu(range(n), range(10, 10 + m), alternative="two-sided").pvalue
-        assert _smallest_p(n, m) == pytest.approx(separated)
+        assert smallest_p(n, m) == pytest.approx(separated)
 
 
 def test_seed_bound_names_the_thinnest_tested_pair():
-    from taxons.tools.report import _markdown_tables
-
     # a one-seed method is n/a in every pair, so it must not set the bound the note states
     table = [_row("taxons", 2), _row("nt", 2), _row("taxo-n", 1)]
-    _, tests = _markdown_tables("ant", table, [], "after 4 generations")
+    _, tests = markdown_tables("ant", table, [], "after 4 generations")
     assert "With 2 seeds a side the smallest two-sided p the test can give is 0.333" in tests
-    _, alone = _markdown_tables("ant", [_row("ns", 1)], [], "after 4 generations")
+    _, alone = markdown_tables("ant", [_row("ns", 1)], [], "after 4 generations")
     assert "a side" not in alone
     # one tested method is no pair at all
-    _, single = _markdown_tables("ant", [_row("ns", 3), _row("nt", 1)], [], "after 4 generations")
+    _, single = markdown_tables("ant", [_row("ns", 3), _row("nt", 1)], [], "after 4 generations")
     assert "smallest" not in single
 
 
@@ -71,12 +71,10 @@ def _row(method, seeds):
 
 
 def test_seed_bound_follows_both_sides_of_a_pair():
-    from taxons.tools.report import _markdown_tables
-
     # 2 seeds against 5 allow p = 2 / C(7, 2) = 0.0952, not the 0.333 of 2 against 2; and the
     # pairs of 5 against 5 (0.0079) are not among those that cannot reach 0.05
     table = [_row("taxons", 5), _row("taxo-n", 2), _row("nt", 5), _row("taxo-s", 1)]
-    _, tests = _markdown_tables("ant", table, [], "after 4 generations")
+    _, tests = markdown_tables("ant", table, [], "after 4 generations")
     assert (
         "With 2 seeds against 5 the smallest two-sided p the test can give is 0.0952: "
         "taxons vs taxo-n and taxo-n vs nt cannot show a difference at 0.05, whatever the data."
@@ -85,20 +83,18 @@ def test_seed_bound_follows_both_sides_of_a_pair():
 
 
 def test_holm_floor_over_a_large_family_is_stated():
-    from taxons.tools.report import _markdown_tables
-
     # five methods at 5 seeds: each pair alone reaches 0.0079, but Holm over 10 pairs
     # multiplies the smallest by 10, so nothing can fall below 0.05
     table = [_row(m, 5) for m in ("taxons", "taxo-n", "taxo-s", "nt", "ns")]
-    _, tests = _markdown_tables("ant", table, [], "after 4 generations")
+    _, tests = markdown_tables("ant", table, [], "after 4 generations")
     assert "over all pairs" in tests
     assert "Holm's adjustment over 10 pairs multiplies the smallest p by 10" in tests
     assert "no pair can fall below 0.0794" in tests and "--against METHOD" in tests
     # TAXONS against the four others: 4 x 0.0079 = 0.032, within reach
-    _, against = _markdown_tables("ant", table, [], "after 4 generations", against="taxons")
+    _, against = markdown_tables("ant", table, [], "after 4 generations", against="taxons")
     assert "over the pairs with taxons" in against and "Holm's adjustment over" not in against
     # three methods: 3 x 0.0079 = 0.024, no sentence either
-    _, three = _markdown_tables("ant", table[2:], [], "after 4 generations")
+    _, three = markdown_tables("ant", table[2:], [], "after 4 generations")
     assert "Holm's adjustment over" not in three
 
 
@@ -251,10 +247,11 @@ def test_the_table_names_the_ceiling_a_small_archive_sets(tmp_path):
 
 def test_a_comparison_of_two_budgets_is_made_at_the_shorter_one(tmp_path, monkeypatch):
     import taxons.tools.report as report
+    import taxons.tools.report.make as make
     from taxons.io.digest import save_digest
 
     drawn = {}
-    monkeypatch.setattr(report, "heatmap_figure", lambda **kwargs: drawn.update(kwargs))
+    monkeypatch.setattr(make, "heatmap_figure", lambda **kwargs: drawn.update(kwargs))
     screen = [
         _run(tmp_path, m, s, generations=4, group="screen")
         for m in ("nt", "taxons")

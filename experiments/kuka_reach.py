@@ -1,7 +1,7 @@
 """How many random kuka policies touch the cube: genes around the ready pose (taxons's
 controller) against genes spread over each joint's whole range.
 
-    .venv/bin/python -m benchmarks.kuka_reach [--policies 100] [--seed 1]
+    .venv/bin/python -m experiments.kuka_reach [--policies 100] [--seed 1]
 
 A policy "moves" the cube when its final (x, y) is more than 1 cm from the start.
 """

@@ -1,6 +1,6 @@
 """A diagnostic: how well the paper's autoencoder encodes the maze robot's position.
 
-    .venv/bin/python -m benchmarks.autoencoder_probe --radius 20 40 --trainings 3
+    .venv/bin/python -m experiments.autoencoder_probe --radius 20 40 --trainings 3
 
 Renders 3600 frames of the robot at uniformly random free positions, trains the autoencoder on
 3000 of them as the search would (5 epochs per training), and after each training reports, on

@@ -1,8 +1,8 @@
 """A diagnostic: what the learned outcome space of finished runs carries (issue 13).
 
-    .venv/bin/python -m benchmarks.outcome_space store/screen-300/*/taxons/seed-0
-    .venv/bin/python -m benchmarks.outcome_space STORE... --figure out.png
-    .venv/bin/python -m benchmarks.outcome_space STORE... --markdown --baselines DIR
+    .venv/bin/python -m experiments.outcome_space store/screen-300/*/taxons/seed-0
+    .venv/bin/python -m experiments.outcome_space STORE... --figure out.png
+    .venv/bin/python -m experiments.outcome_space STORE... --markdown --baselines DIR
 
 For each store: generations done, final coverage, the autoencoder's last training losses
 against the loss of predicting the training frames' mean frame (a network below that line
@@ -123,7 +123,7 @@ def figure(runs: dict[Path, Repertoire], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from taxons.envs.environment import ground_truth_axes, start_position
+    from taxons.envs.extras import ground_truth_axes, start_position
 
     # the frames' strip is six frames wide: a wider column for it, so it fills its panel
     fig, axes = plt.subplots(

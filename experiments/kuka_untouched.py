@@ -8,7 +8,7 @@ target poses, and many untouched ones stayed beyond it. It prints how far the pu
 came, how near the untouched ones came, how far an untouched cube still drifts, and the check's
 cost against an episode's.
 
-    .venv/bin/python -m benchmarks.kuka_untouched [--policies 60] [--seed 1]
+    .venv/bin/python -m experiments.kuka_untouched [--policies 60] [--seed 1]
 """
 
 from __future__ import annotations

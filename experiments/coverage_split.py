@@ -1,7 +1,7 @@
 """Coverage split at the grid's outer ring, for stores at one generation: what the ring adds,
 how much of the archive lies on it, and how much ends far past the bounds.
 
-    .venv/bin/python -m benchmarks.coverage_split RUN... [--at GENERATION] [--frames PNG]
+    .venv/bin/python -m experiments.coverage_split RUN... [--at GENERATION] [--frames PNG]
 
 A RUN is a store (read live, beside the run writing it) or a run digest (``*.run.npz``, as a
 report's ``runs/`` keeps them), so a run whose store is gone can still be split.

@@ -9,8 +9,8 @@ the episode ends at the first control step after which every joint turns slower 
 the wall-time ratio of the full episodes to the stopped ones (one process, the same policies)
 and how far the stopped episodes' cubes end from the full ones'.
 
-    .venv/bin/python -m benchmarks.kuka_settle [--policies 100] [--seed 7]
-    .venv/bin/python -m benchmarks.kuka_settle --store store/kuka-1000/kuka/taxons/seed-0
+    .venv/bin/python -m experiments.kuka_settle [--policies 100] [--seed 7]
+    .venv/bin/python -m experiments.kuka_settle --store store/kuka-1000/kuka/taxons/seed-0
 
 With ``--store``, the policies are the last ``--policies`` of that archive (a search's policies
 push the cube far more often than random ones).

@@ -1,6 +1,6 @@
 """What ``autoencoder.divergence_guard`` costs a training, and what it sees on real networks.
 
-    .venv/bin/python -m benchmarks.divergence_guard [--frames 2500] [--repeats 3] [STORE ...]
+    .venv/bin/python -m experiments.divergence_guard [--frames 2500] [--repeats 3] [STORE ...]
 
 Timing: one training of the job's settings (5 epochs, minibatches of 128) on ``--frames`` maze
 frames, from the same weights and in the same minibatch order, without the guard and with it

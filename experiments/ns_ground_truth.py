@@ -1,7 +1,7 @@
 """A diagnostic: novelty search on the ground-truth final (x, y) in the maze, from the same
 parts as TAXONS (``mutate``, ``novelty``, ``select``), with no autoencoder.
 
-    .venv/bin/python -m benchmarks.ns_ground_truth --generations 300 --seed 0
+    .venv/bin/python -m experiments.ns_ground_truth --generations 300 --seed 0
 
 It separates the search and the simulator from the learnt outcome space: if this covers the
 maze well and TAXONS does not, the outcome space is what falls short. (The full NS baseline,

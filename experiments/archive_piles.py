@@ -8,11 +8,12 @@ in cells held by more than one. A search that keeps archiving one outcome (for e
 surprise on a collapsed code re-picking the frame its network reconstructs worst) shows
 as a large pile.
 
-    python -m benchmarks.archive_piles STORE [STORE ...]
+    python -m experiments.archive_piles STORE [STORE ...]
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -41,8 +42,9 @@ def piles(store: Path) -> dict:
 
 
 def main(argv: list[str]) -> None:
-    if not argv:
-        sys.exit(__doc__)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("stores", nargs="+", metavar="STORE")
+    argv = parser.parse_args(argv).stores
     print(
         f"{'store':45s} {'policies':>8s} {'cells':>6s} {'shared':>6s} {'largest pile':>12s}"
         "  at, archived in generations"

@@ -1,7 +1,7 @@
 """Where a kuka archive's cubes end, and what an episode costs, with and without the early end at
 the table region's border (the ``stop_at_border`` option).
 
-    .venv/bin/python -m benchmarks.kuka_border STORE [--policies 40] [--from-generation 600]
+    .venv/bin/python -m experiments.kuka_border STORE [--policies 40] [--from-generation 600]
         [--figure frames.png] [--contacts]
 
 Replays policies drawn (seed 0) from the store's archive, among those that entered it at
