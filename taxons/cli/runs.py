@@ -29,9 +29,8 @@ from taxons.cli.common import (
     workers_text,
 )
 from taxons.core.config import MAX_THREADS
-from taxons.core.job import METHODS, JobError, load_job
-from taxons.core.methods import METHODS as METHOD_SPECS
-from taxons.core.methods import METRIC_NAMES, training_due
+from taxons.core.job import JobError, load_job
+from taxons.core.methods import METHODS, METRIC_NAMES, training_due
 from taxons.core.records import GenerationReport
 from taxons.run.control import ProgressLines, StopRequest
 from taxons.run.ray_pool import RayMissingError
@@ -75,7 +74,7 @@ from taxons.run.validation import RunError
 )
 @click.option(
     "--method",
-    type=click.Choice(METHODS),
+    type=click.Choice(tuple(METHODS)),
     default=None,
     help="Override the job's search method.",
 )
@@ -282,7 +281,7 @@ class _Progress:
         self.first = run.state.evaluations
         self.walls: list[float] = []
         self.trained: list[bool] = []
-        self.trains = METHOD_SPECS[self.job.method].trains
+        self.trains = METHODS[self.job.method].trains
         self.interval = self.job.autoencoder.train_interval
         self.to_go = None
 

@@ -239,8 +239,6 @@ def report(
         )
     try:
         stores = find_stores(list(paths))
-        if heatmap is not None and heatmap.resolve() not in {s.resolve() for s in stores}:
-            raise JobError(f"--heatmap {heatmap}: not one of the stores in this report")
         written = write_report(
             stores, out, heatmap=heatmap, compare=compare, against=against, at=at
         )

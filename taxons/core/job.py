@@ -39,12 +39,11 @@ from taxons.core.config import (
     option,
     reference_markdown,
 )
-from taxons.core.methods import METHODS as _METHODS
+from taxons.core.methods import METHODS
 from taxons.util.allowed import allow_module
 
 __all__ = [
     "BACKENDS",
-    "METHODS",
     "NAME_PATTERN",
     "INPUT_NORMALISATIONS",
     "TRAINING_SETS",
@@ -59,8 +58,6 @@ __all__ = [
     "parse_job",
 ]
 
-#: Search methods this version implements (see :mod:`taxons.core.methods`).
-METHODS = tuple(_METHODS)
 #: what a name that becomes a directory or file name may be (a job's, a report comparison's)
 NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9._-]*"
 TRAINING_SETS = choices(TrainingSet)
@@ -92,7 +89,7 @@ class Job:
     method: str = option(
         "taxons",
         "one of the eight methods (docs/usage.md)",
-        choices=METHODS,
+        choices=tuple(METHODS),
         message=f"unknown method (known: {', '.join(METHODS)})",
     )
     generations: int = option(1000, "the budget in generations", min=1)

@@ -514,31 +514,21 @@ class Search:
         loss = training.epoch_losses[-1] if training is not None else float("nan")
         t4 = time.perf_counter()
 
-        q = len(best)
         cov = coverage(st.archive.positions, self.spec.bounds, self.grid)
-        record = GenerationRecord(
-            params=st.archive.params[-q:],
-            frames=st.archive.frames[-q:],
-            latents=st.archive.latents[-q:],
-            positions=st.archive.positions[-q:],
-            score=scores[best].astype(np.float32),
+        history = GenerationHistory(
+            generation=st.generation,
+            coverage=cov,
+            archive_size=len(st.archive),
             metric=metric,
-            relabelled=st.archive.latents[:-q] if retrained else None,
-            buffer_frames=outcome.frames,
-            history=GenerationHistory(
-                generation=st.generation,
-                coverage=cov,
-                archive_size=len(st.archive),
-                metric=metric,
-                evaluations=st.evaluations,
-                ae_loss=loss,
-                wall_time=self.elapsed_before + t4 - self.started,
-                faults=self.faults() - faults_before,
-                time_evaluate=t1 - t0,
-                time_autoencoder=(t2 - t1) + (t4 - t3),
-                time_novelty=t3 - t2,
-            ),
+            evaluations=st.evaluations,
+            ae_loss=loss,
+            wall_time=self.elapsed_before + t4 - self.started,
+            faults=self.faults() - faults_before,
+            time_evaluate=t1 - t0,
+            time_autoencoder=(t2 - t1) + (t4 - t3),
+            time_novelty=t3 - t2,
         )
+        record = self._record(outcome, scores, best, metric, history, retrained=retrained)
         st.generation += 1
         report = GenerationReport(
             generation=st.generation - 1,
@@ -554,6 +544,31 @@ class Search:
             surprise=surprise,
         )
         return record, report
+
+    def _record(
+        self,
+        outcome: Outcome,
+        scores: np.ndarray,
+        best: np.ndarray,
+        metric: int,
+        history: GenerationHistory,
+        *,
+        retrained: bool,
+    ) -> GenerationRecord:
+        """What the store keeps of the generation: the rows just archived, their scores, the
+        population's frames for the buffer, the archive's new codes after a training."""
+        archive, q = self.state.archive, len(best)
+        return GenerationRecord(
+            params=archive.params[-q:],
+            frames=archive.frames[-q:],
+            latents=archive.latents[-q:],
+            positions=archive.positions[-q:],
+            score=scores[best].astype(np.float32),
+            metric=metric,
+            relabelled=archive.latents[:-q] if retrained else None,
+            buffer_frames=outcome.frames,
+            history=history,
+        )
 
     def describe(self, outcome: Outcome) -> tuple[int, np.ndarray, np.ndarray | None]:
         """Step 3: the generation's metric, and the population's outcome descriptors and

@@ -23,7 +23,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from queue import Empty, Queue
 from typing import Protocol, TextIO
@@ -258,6 +258,41 @@ def _tail(path: str, lines: int = LOG_TAIL) -> str:
     return "\n".join(f"    {line}" for line in text[-lines:]) or "    (empty log)"
 
 
+@dataclass
+class _Tally:
+    """What :func:`schedule` makes of each run's result: done, stopped, or failed and queued
+    again from its checkpoint until ``max_failures``."""
+
+    campaign: Campaign
+    queue: deque
+    finished: list
+    echo: Callable[[str], None]
+    failures: dict = field(default_factory=dict)
+    failed: list = field(default_factory=list)
+
+    def record(self, run: CampaignRun, result: dict, seconds: float, *, stopping: bool) -> None:
+        echo, campaign = self.echo, self.campaign
+        if result["status"] == "done":
+            self.finished.append(run)
+            count = f"[{len(self.finished)}/{len(campaign.runs)}]"
+            echo(f"{count} {run.label}: done in {seconds:.0f} s")
+        elif result["status"] == "stopped" or stopping:
+            echo(f"{run.label}: stopped; it resumes when the campaign is run again")
+        else:
+            failures = self.failures
+            failures[run] = failures.get(run, 0) + 1
+            log = run_spec(campaign, run)["log"]
+            if failures[run] >= campaign.max_failures:
+                self.failed.append((run, f"{result['message']}\n{_tail(log)}"))
+                echo(f"{run.label}: failed {failures[run]} times; given up")
+            else:
+                echo(
+                    f"{run.label}: failed ({result['message']}); resuming it from its "
+                    f"checkpoint (attempt {failures[run] + 1} of {campaign.max_failures})"
+                )
+                self.queue.appendleft(run)
+
+
 def schedule(
     campaign: Campaign, backend: Backend, *, echo: Callable[[str], None] = print
 ) -> CampaignResult:
@@ -278,8 +313,8 @@ def schedule(
         f"finished{kept}, {len(queue)} to run, {how}, into {campaign.store}"
     )
     active: dict[CampaignRun, float] = {}  # run -> its start
-    failures: dict[CampaignRun, int] = {}
-    failed: list[tuple[CampaignRun, str]] = []
+    tally = _Tally(campaign, queue, finished, echo)
+    failed = tally.failed
     stopped: list[int] = []
 
     def handle(signum, _frame):
@@ -305,24 +340,7 @@ def schedule(
                 continue
             for run, result in backend.collect(timeout=1.0):
                 seconds = time.monotonic() - active.pop(run)
-                if result["status"] == "done":
-                    finished.append(run)
-                    count = f"[{len(finished)}/{len(campaign.runs)}]"
-                    echo(f"{count} {run.label}: done in {seconds:.0f} s")
-                elif result["status"] == "stopped" or stopped:
-                    echo(f"{run.label}: stopped; it resumes when the campaign is run again")
-                else:
-                    failures[run] = failures.get(run, 0) + 1
-                    log = run_spec(campaign, run)["log"]
-                    if failures[run] >= campaign.max_failures:
-                        failed.append((run, f"{result['message']}\n{_tail(log)}"))
-                        echo(f"{run.label}: failed {failures[run]} times; given up")
-                    else:
-                        echo(
-                            f"{run.label}: failed ({result['message']}); resuming it from its "
-                            f"checkpoint (attempt {failures[run] + 1} of {campaign.max_failures})"
-                        )
-                        queue.appendleft(run)
+                tally.record(run, result, seconds, stopping=bool(stopped))
             if time.monotonic() - last_line > PROGRESS_EVERY:
                 last_line = time.monotonic()
                 given_up = f", {len(failed)} given up" if failed else ""

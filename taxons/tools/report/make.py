@@ -177,7 +177,7 @@ def write_report(
         chosen = Path(heatmap).resolve()
         picked = next((r for r in runs if r.store.resolve() == chosen), None)
         if picked is None:
-            raise ValueError(f"--heatmap {heatmap}: not one of the stores in this report")
+            raise ReportError(f"--heatmap {heatmap}: not one of the stores in this report")
     _write_digests(runs, out, seen)
     sections = [
         _write_group(out, group, members, picked=picked, compare=compare, against=against)
