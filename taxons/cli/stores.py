@@ -288,7 +288,7 @@ def view(store_dir: Path, at: int | None, screenshot: Path | None, window) -> No
     """Open a run's recordings in the rerun viewer at its last generation (or --at), paused,
     with this version's layout; a recording opened with plain `rerun` starts at generation 0
     and plays."""
-    from taxons.io.recording import SNAPSHOT_EVERY
+    from taxons.io.recording import SNAPSHOT_EVERY, world_panels_note
     from taxons.tools.view import ViewerError, show_store
 
     try:
@@ -308,8 +308,7 @@ def view(store_dir: Path, at: int | None, screenshot: Path | None, window) -> No
         )
     if snapshot != generations - 1:
         click.echo(
-            f"note: the repertoire, outcome space, code spread, frames and coverage grid are "
-            f"logged every {SNAPSHOT_EVERY} generations: they show generation #{snapshot} "
-            f"(--at {snapshot + 1}), the time series #{generations - 1}",
+            f"note: {world_panels_note(snapshot, SNAPSHOT_EVERY)}; the time series show "
+            f"#{generations - 1} (--at {snapshot + 1} shows every panel at #{snapshot})",
             err=True,
         )

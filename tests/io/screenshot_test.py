@@ -159,6 +159,7 @@ def test_view_at_a_generation_between_snapshots_says_what_the_world_panels_show(
         pytest.skip(f"the viewer cannot draw here: {result.stderr.strip().splitlines()[-1]}")
     assert result.returncode == 0 and out.exists(), result.stderr[-2000:]
     assert result.stderr.strip() == (
-        "note: the repertoire, outcome space, code spread, frames and coverage grid are logged "
-        "every 10 generations: they show generation #0 (--at 1), the time series #2"
+        "note: the repertoire, the outcome space, the code spread, the frames and the coverage "
+        "grid show generation 0 (#0): they are logged every 10 generations and at the last; "
+        "the time series show #2 (--at 1 shows every panel at #0)"
     )

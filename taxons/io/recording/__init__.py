@@ -55,6 +55,7 @@ from taxons.io.recording.recorder import (
     Recorder,
     is_snapshot,
     snapshot_shown,
+    world_panels_note,
 )
 from taxons.io.recording.replay import write_replay
 from taxons.io.recording.world import direction_colours, log_world, relative_spread
@@ -75,5 +76,6 @@ __all__ = [
     "recordings_of",
     "relative_spread",
     "snapshot_shown",
+    "world_panels_note",
     "write_replay",
 ]

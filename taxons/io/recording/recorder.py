@@ -20,7 +20,14 @@ from taxons.io.recording.files import (
 )
 from taxons.io.recording.world import direction_colours, log_world, relative_spread
 
-__all__ = ["FRAMES_SHOWN", "SNAPSHOT_EVERY", "Recorder", "is_snapshot", "snapshot_shown"]
+__all__ = [
+    "FRAMES_SHOWN",
+    "SNAPSHOT_EVERY",
+    "Recorder",
+    "is_snapshot",
+    "snapshot_shown",
+    "world_panels_note",
+]
 
 FRAMES_SHOWN = 4
 #: generations between two snapshots of the world panels (:class:`Recorder`'s default)
@@ -31,6 +38,16 @@ def is_snapshot(generation: int, budget: int | None, every: int = SNAPSHOT_EVERY
     """Whether the world panels are logged at ``generation`` (0-based) of a run of ``budget``
     generations: every ``every``, and at the budget's last."""
     return generation % every == 0 or (budget is not None and generation + 1 >= budget)
+
+
+def world_panels_note(shown: int, every: int = SNAPSHOT_EVERY) -> str:
+    """What the world panels show, in the words of the recording's note and of ``taxons
+    view``'s: the generation of their snapshot, and how often one is logged."""
+    return (
+        f"the repertoire, the outcome space, the code spread, the frames and the coverage grid "
+        f"show generation {shown} (#{shown}): they are logged every {every} generations and at "
+        "the last"
+    )
 
 
 def snapshot_shown(generation: int, budget: int, every: int = SNAPSHOT_EVERY) -> int:
@@ -230,11 +247,8 @@ class Recorder:
             if self.reconstruct is not None:
                 rows.append(np.concatenate(list(self.reconstruct(shown)), axis=1))
             log("frames/comparison", rr.Image(np.concatenate(rows, axis=0)))
-        snapshot = (
-            f"The repertoire, the outcome space, the code spread, the frames and the coverage "
-            f"grid show generation {report.generation} (#{report.generation}): they are logged "
-            f"every {self.every} generations and at the last."
-        )
+        words = world_panels_note(report.generation, self.every)
+        snapshot = words[0].upper() + words[1:] + "."
         if self.reconstruct is not None and not self.trained and self.method != "nt":
             snapshot += " No training yet: the reconstructions are an untrained decoder's."
         log("notes", rr.TextDocument(f"{self.note}\n\n{snapshot}"))
