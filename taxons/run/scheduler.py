@@ -71,6 +71,21 @@ def die_with_parent() -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
+def inherit_autogroup(pid: int) -> None:
+    """Gives process ``pid``, the leader of a session of its own, this process's autogroup
+    nice value. Linux schedules sessions against each other by their autogroup's nice, not by
+    their processes' own: a child started in a new session (so that the terminal's Ctrl-C
+    does not reach it) had nice 0 there, and a campaign started with ``nice`` or a lowered
+    autogroup took its share of the cores from the user's work all the same. Nothing where the
+    kernel has no autogroups (or another system)."""
+    try:
+        mine = Path("/proc/self/autogroup").read_text()
+        nice = int(mine.rsplit("nice", 1)[1])
+        Path(f"/proc/{pid}/autogroup").write_text(str(nice))
+    except (OSError, ValueError, IndexError):
+        pass
+
+
 def wait_for_store(run: CampaignRun, stopped: list[int], echo: Callable[[str], None]) -> None:
     """Waits while another live process holds the run's store: an earlier driver's child,
     left to finish its generation in flight."""
@@ -406,6 +421,7 @@ class LocalBackend:
                     env=self.env,
                     start_new_session=True,
                 )
+                inherit_autogroup(child.pid)
                 self.children.add(child)
             code = child.wait()
             with self.lock:

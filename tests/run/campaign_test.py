@@ -552,3 +552,36 @@ def test_every_shipped_campaign_loads_with_the_jobs_it_names(path):
     # a campaign names its jobs relative to itself: a moved file must still find them
     plan = load_campaign(path)
     assert plan.runs and all(run.job_file.is_file() and run.generations >= 1 for run in plan.runs)
+
+
+AUTOGROUP = """
+import subprocess, sys
+from pathlib import Path
+from taxons.run.scheduler import inherit_autogroup
+Path("/proc/self/autogroup").write_text("7")  # this script's own session only
+child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"],
+                         start_new_session=True)
+before = Path(f"/proc/{child.pid}/autogroup").read_text()
+inherit_autogroup(child.pid)
+print(before.split()[-1], Path(f"/proc/{child.pid}/autogroup").read_text().split()[-1])
+child.kill()
+"""
+
+
+def test_a_campaigns_run_in_a_session_of_its_own_keeps_the_campaigns_autogroup_nice():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    if not Path("/proc/self/autogroup").exists():
+        pytest.skip("this kernel schedules no autogroups")
+    done = subprocess.run(
+        [sys.executable, "-c", AUTOGROUP],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        start_new_session=True,
+    )
+    assert done.returncode == 0, done.stderr
+    # a new session starts at nice 0: the campaign's niceness had not reached its runs
+    assert done.stdout.split() == ["0", "7"]
