@@ -409,7 +409,7 @@ def test_a_search_is_composed_of_the_parts_it_is_given():
         trained.append(st.generation)
         return autoencoder_trainer(job.autoencoder)(st)
 
-    search = Search(
+    parts = dict(
         config=job.search,
         method=METHODS["taxons"],
         train_interval=2,
@@ -417,9 +417,8 @@ def test_a_search_is_composed_of_the_parts_it_is_given():
         spec=env.spec,
         state=state,
         variation=lambda population, rngs: population,  # no variation at all
-        trainer=trainer,
-        evaluate=env.evaluate,
     )
+    search = Search(**parts, trainer=trainer, evaluate=env.evaluate)
     search.step()
     # the population asked for is the one given (less the Q worst, replaced by the best)
     assert len(search.archive) == job.search.archive_per_generation
@@ -427,13 +426,4 @@ def test_a_search_is_composed_of_the_parts_it_is_given():
     search.step()
     assert trained == [1]  # the trainer it was given, every train_interval generations
     with pytest.raises(ValueError, match="give the search a trainer"):
-        Search(
-            config=job.search,
-            method=METHODS["taxons"],
-            train_interval=2,
-            grid=job.coverage.grid,
-            spec=env.spec,
-            state=state,
-            variation=lambda population, rngs: population,
-            trainer=None,
-        )
+        Search(**parts, trainer=None)

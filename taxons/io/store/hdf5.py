@@ -176,16 +176,12 @@ def trim_reservation(archive: Path) -> None:
 
 def check_not_truncated(archive: Path) -> None:
     """Compares the file's size with the end of file its superblock (version 2 or 3) records."""
-    with open(archive, "rb") as f:
-        head = f.read(48)
-    if head[:8] != b"\x89HDF\r\n\x1a\n" or head[8] not in (2, 3) or head[9] != 8:
-        return
-    stored_eof = int.from_bytes(head[28:36], "little")
+    stored = stored_eof(archive)
     size = archive.stat().st_size
-    if size < stored_eof:
+    if stored is not None and size < stored:
         raise StoreError(
             f"{archive}: cannot be opened as HDF5 (truncated or corrupted?): the file has "
-            f"{size} bytes, its superblock says {stored_eof}"
+            f"{size} bytes, its superblock says {stored}"
         )
 
 
